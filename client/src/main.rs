@@ -1,1 +1,58 @@
-fn main() {}
+//! `motionctl`: the command-line client of the motion service.
+//!
+//! Offline verbs (`fit`, `rollout`, `plot`, `figures`) use the policy
+//! library directly and need no server.
+
+mod csv;
+mod figures;
+mod offline;
+mod plot;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// Learn rhythmic movements from demonstrations and play them back.
+#[derive(Debug, Parser)]
+#[command(name = "motionctl", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Fit a demonstration CSV into a pattern (JSON) and print the fit report.
+    Fit(offline::FitArgs),
+    /// Play a pattern offline and write its trajectory as CSV.
+    Rollout(offline::RolloutArgs),
+    /// Plot a fit or a rollout as SVG.
+    #[command(subcommand)]
+    Plot(offline::PlotCmd),
+    /// Regenerate the paper's Figures 1, 2, 3 and 8 as SVG.
+    Figures {
+        /// Output directory.
+        #[arg(long, default_value = "docs/figures")]
+        out: PathBuf,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Fit(a) => offline::cmd_fit(a),
+        Command::Rollout(a) => offline::cmd_rollout(a),
+        Command::Plot(p) => offline::cmd_plot(p),
+        Command::Figures { out } => figures::cmd_figures(out),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // One line: the outermost context, then its causes.
+            let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+            eprintln!("error: {}", chain.join(": "));
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 use crate::demo::{Demonstration, PreprocessOptions, Preprocessed};
 use crate::error::{PolicyError, Result, check_positive, check_range};
 use crate::frequency::estimate_frequency;
-use crate::kernels::{DEFAULT_KERNELS, DEFAULT_WIDTH, KernelBank};
+use crate::kernels::{DEFAULT_KERNELS, DEFAULT_WIDTH, KernelBank, KernelEval};
 use crate::oscillator::{OscillatorState, kernel_phase_from_cycle_phase};
 use crate::pattern::{FORMAT_VERSION, Pattern};
 use crate::policy::{DT_RANGE, Policy, PolicyConfig, TempoMode};
@@ -103,6 +103,10 @@ pub struct FitOptions {
     pub lambda: f64,
     /// Resampling and smoothing.
     pub preprocess: PreprocessOptions,
+    /// Compute the per-DOF errors of the report (default true). They take
+    /// a forcing evaluation per sample and a rollout over the whole
+    /// demonstration, about as long as the regression itself.
+    pub evaluate: bool,
 }
 
 impl Default for FitOptions {
@@ -119,6 +123,7 @@ impl Default for FitOptions {
             ridge: 1e-10,
             lambda: 0.9995,
             preprocess: PreprocessOptions::default(),
+            evaluate: true,
         }
     }
 }
@@ -153,7 +158,7 @@ pub struct FitReport {
     pub samples: usize,
     /// Uniform sample step, seconds.
     pub dt: f64,
-    /// Per-DOF quality.
+    /// Per-DOF quality (empty when the fit ran with `evaluate: false`).
     pub dofs: Vec<DofReport>,
     /// Human-readable warnings (few periods, poor fit, aperiodic data).
     pub warnings: Vec<String>,
@@ -295,11 +300,15 @@ pub fn fit_preprocessed(
     if !progress("report", 0.0) {
         return Err(PolicyError::Cancelled);
     }
-    let dofs = quality(&features, &pattern, pre)?;
+    let dofs = if opts.evaluate {
+        quality(&features, &pattern, pre)?
+    } else {
+        Vec::new()
+    };
     for d in &dofs {
         if d.trajectory_nrmse > 0.05 || d.forcing_nrmse > 0.1 {
             warnings.push(format!(
-                "DOF `{}` fits poorly (trajectory NRMSE {:.1} %, forcing NRMSE {:.1} %): try more kernels or a given frequency",
+                "DOF `{}` fits poorly (trajectory NRMSE {:.1} %, forcing NRMSE {:.1} %): smooth noisy recordings, add kernels for complex shapes, or give the frequency",
                 d.name,
                 100.0 * d.trajectory_nrmse,
                 100.0 * d.forcing_nrmse
@@ -327,6 +336,7 @@ pub fn fit_preprocessed(
 struct Features<'a> {
     pre: &'a Preprocessed,
     bank: &'a KernelBank,
+    eval: KernelEval,
     k0: f64,
     e0: f64,
     targets: Vec<Vec<f64>>,
@@ -356,6 +366,7 @@ impl<'a> Features<'a> {
         Self {
             pre,
             bank,
+            eval: KernelEval::new(bank),
             k0: std::f64::consts::TAU * frequency_hz,
             e0,
             targets,
@@ -400,7 +411,7 @@ fn fit_batch(
         for r in 0..rows {
             let t = start + r;
             let (phi, z) = f.state(t);
-            let count = f.bank.normalized(phi, &mut psi, &mut active);
+            let count = f.eval.normalized(phi, &mut psi, &mut active);
             for &i in &active[..count] {
                 x[(r, 2 * i)] = psi[i] * z;
                 x[(r, 2 * i + 1)] = psi[i] * sqrt_e0;
@@ -524,14 +535,13 @@ fn quality(f: &Features<'_>, pattern: &Pattern, pre: &Preprocessed) -> Result<Ve
     let mut forcing_sq = vec![0.0; n];
     for t in 0..f.len() {
         let (phi, z) = f.state(t);
-        let count = f.bank.normalized(phi, &mut psi, &mut active);
-        for j in 0..n {
-            let mut v = 0.0;
-            for &i in &active[..count] {
-                let w = pattern.weights[j][i];
-                v += psi[i] * (w[0] * z + w[1] * sqrt_e0);
-            }
-            forcing_sq[j] += (v - f.targets[j][t]).powi(2);
+        let count = f.eval.normalized(phi, &mut psi, &mut active);
+        for ((sq, w), target) in forcing_sq.iter_mut().zip(&pattern.weights).zip(&f.targets) {
+            let v: f64 = active[..count]
+                .iter()
+                .map(|&i| psi[i] * (w[i][0] * z + w[i][1] * sqrt_e0))
+                .sum();
+            *sq += (v - target[t]).powi(2);
         }
     }
 

@@ -80,7 +80,9 @@ pub fn estimate_frequency(demo: &Preprocessed) -> Result<FrequencyEstimate> {
         .iter()
         .map(|s| s.iter().map(|v| v * v).sum::<f64>())
         .sum::<f64>();
-    let half_range = (0.5 / duration).max(0.03 * coarse).min(0.45 * coarse);
+    // The coarse peak is within a fraction of a spectral bin (1/duration)
+    // unless the record is very short; search one bin either side.
+    let half_range = (1.0 / duration).max(0.002 * coarse).min(0.45 * coarse);
     let (mut hz, mut rss) = model.search(coarse, half_range, duration);
     // A harmonic model at f/2 fits anything that one at f fits, so prefer a
     // multiple of the estimate when it explains the data just as well
@@ -90,6 +92,10 @@ pub fn estimate_frequency(demo: &Preprocessed) -> Result<FrequencyEstimate> {
         let candidate = m as f64 * hz;
         if candidate > 0.25 / dt_r {
             break;
+        }
+        // Cheap screen: a true fundamental at m·f would already fit well there.
+        if model.rss(candidate) > rss + 0.2 * tss {
+            continue;
         }
         let (f, r) = model.search(candidate, (0.5 / duration).min(0.2 * candidate), duration);
         if r <= rss + 0.02 * tss {
@@ -106,7 +112,7 @@ pub fn estimate_frequency(demo: &Preprocessed) -> Result<FrequencyEstimate> {
 }
 
 /// Samples used by the least-squares refinement (after block averaging).
-const REFINE_SAMPLES: usize = 4096;
+const REFINE_SAMPLES: usize = 2048;
 /// Harmonics in the refinement model.
 const MAX_HARMONICS: usize = 6;
 
@@ -124,7 +130,7 @@ impl HarmonicModel<'_> {
     /// golden-section search around the best grid point.
     fn search(&self, center: f64, half_range: f64, duration: f64) -> (f64, f64) {
         let basin = 1.0 / (duration * self.harmonics as f64);
-        let steps = (2.0 * half_range / (0.2 * basin)).ceil().clamp(8.0, 400.0) as usize;
+        let steps = (2.0 * half_range / (0.25 * basin)).ceil().clamp(8.0, 400.0) as usize;
         let lo = (center - half_range).max(1e-6);
         let step = (center + half_range - lo) / steps as f64;
         let (mut best_f, mut best_rss) = (center, self.rss(center));

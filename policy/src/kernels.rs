@@ -20,6 +20,9 @@ use crate::error::{PolicyError, Result, check_positive};
 /// Kernels below `exp(-CUTOFF)` relative to the largest are treated as zero.
 const CUTOFF: f64 = 40.0;
 
+/// `exp(-CUTOFF)`.
+const FLOOR: f64 = 4.248354255291589e-18;
+
 /// Default kernel count, from the paper (Fig 2).
 pub const DEFAULT_KERNELS: usize = 25;
 
@@ -153,6 +156,160 @@ impl KernelBank {
     }
 }
 
+/// A kernel bank prepared for fast evaluation.
+///
+/// For the usual bank (equal widths, equally spaced centres) the
+/// activations follow a recurrence: with `δ` the distance to the nearest
+/// centre and `Δ` the spacing, `Ψ(δ − (m+1)Δ) = Ψ(δ − mΔ) · r_m` with
+/// `r_{m+1} = r_m · e^{−hΔ²}`, so one evaluation costs two exponentials
+/// instead of one per kernel. Images on both sides of the circle are
+/// summed, as in [`KernelBank::normalized`]. Other banks use the general
+/// path.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KernelEval {
+    bank: KernelBank,
+    grid: Option<Grid>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Grid {
+    c0: f64,
+    spacing: f64,
+    h: f64,
+    /// `e^{−hΔ²}`.
+    q: f64,
+}
+
+impl KernelEval {
+    /// Prepares `bank` (which must be valid).
+    pub fn new(bank: &KernelBank) -> Self {
+        let n = bank.len();
+        let spacing = TAU / n as f64;
+        let h = bank.widths[0];
+        let c0 = bank.centers[0];
+        let uniform = bank.widths.iter().all(|&w| w == h)
+            && bank
+                .centers
+                .iter()
+                .enumerate()
+                .all(|(i, &c)| (wrap_pi(c - c0 - i as f64 * spacing)).abs() < 1e-12);
+        Self {
+            bank: bank.clone(),
+            grid: uniform.then(|| Grid {
+                c0,
+                spacing,
+                h,
+                q: (-h * spacing * spacing).exp(),
+            }),
+        }
+    }
+
+    /// The bank.
+    pub fn bank(&self) -> &KernelBank {
+        &self.bank
+    }
+
+    /// Normalised activations, as [`KernelBank::normalized`]. Allocation-free.
+    #[inline]
+    pub fn normalized(&self, phi: f64, out: &mut [f64], active: &mut [usize]) -> usize {
+        if self.grid.is_none() {
+            return self.bank.normalized(phi, out, active);
+        }
+        out.fill(0.0);
+        let sum = self.visit(phi, out, |out, i, v| out[i] += v);
+        let inv = 1.0 / sum;
+        let mut count = 0;
+        for (k, o) in out.iter_mut().enumerate() {
+            if *o > 0.0 {
+                *o *= inv;
+                active[count] = k;
+                count += 1;
+            }
+        }
+        count
+    }
+
+    /// Calls `f(ctx, i, Ψ_i)` for every kernel (an index may come twice,
+    /// once per image) with activations relative to the nearest kernel,
+    /// and returns their sum; the normalised activation is `Ψ_i / sum`.
+    /// Only for uniform grids ([`is_uniform`](Self::is_uniform)); others
+    /// must use [`normalized`](Self::normalized). Allocation-free.
+    #[inline(always)]
+    pub fn visit<C: ?Sized>(
+        &self,
+        phi: f64,
+        ctx: &mut C,
+        mut f: impl FnMut(&mut C, usize, f64),
+    ) -> f64 {
+        let Some(g) = self.grid else {
+            unreachable_general();
+            return 0.0;
+        };
+        let n = self.bank.len();
+        let x = (phi - g.c0).rem_euclid(TAU) / g.spacing;
+        let mut i0 = x.round() as usize;
+        let delta = (x - i0 as f64) * g.spacing;
+        if i0 >= n {
+            i0 -= n;
+        }
+        let floor = FLOOR;
+        // Upwards: kernels i0, i0+1, … at distances δ, δ−Δ, … (each kernel
+        // but i0 is met once each way, i.e. at its two nearest images).
+        let mut value = 1.0;
+        let mut ratio = (g.h * g.spacing * delta - 0.5 * g.h * g.spacing * g.spacing).exp();
+        let mut i = i0;
+        let mut sum = 0.0;
+        for _ in 0..n {
+            if value < floor {
+                break;
+            }
+            f(ctx, i, value);
+            sum += value;
+            value *= ratio;
+            ratio *= g.q;
+            i = if i + 1 == n { 0 } else { i + 1 };
+        }
+        // Downwards: kernels i0−1, i0−2, … at distances δ+Δ, δ+2Δ, …
+        let mut ratio = (-g.h * g.spacing * delta - 0.5 * g.h * g.spacing * g.spacing).exp();
+        let mut value = ratio;
+        ratio *= g.q;
+        let mut i = if i0 == 0 { n - 1 } else { i0 - 1 };
+        for _ in 1..n {
+            if value < floor {
+                break;
+            }
+            f(ctx, i, value);
+            sum += value;
+            value *= ratio;
+            ratio *= g.q;
+            i = if i == 0 { n - 1 } else { i - 1 };
+        }
+        // The nearest kernel's second image, on the far side of the circle
+        // (relative value e^{−h((2π−|δ|)² − δ²)/2} = e^{−2πh(π−|δ|)}).
+        let far = 2.0 * std::f64::consts::PI * g.h * (std::f64::consts::PI - delta.abs());
+        if far < CUTOFF {
+            let v = (-far).exp();
+            f(ctx, i0, v);
+            sum += v;
+        }
+        sum
+    }
+
+    /// True when the fast recurrence applies (equal widths, uniform spacing).
+    pub fn is_uniform(&self) -> bool {
+        self.grid.is_some()
+    }
+}
+
+#[inline(never)]
+#[cold]
+fn unreachable_general() {
+    debug_assert!(
+        false,
+        "KernelEval::visit needs a uniform grid; check is_uniform()"
+    );
+}
+
 /// Exponents `h d²/2` of the nearest image of the centre and of the next one
 /// (on the other side of the circle).
 #[inline]
@@ -205,6 +362,40 @@ mod tests {
                 assert!((out.iter().sum::<f64>() - 1.0).abs() < 1e-12);
             }
         }
+    }
+
+    #[test]
+    fn fast_evaluation_matches_the_general_one() {
+        for &(n, h) in &[
+            (25, DEFAULT_WIDTH),
+            (25, 4.0 * DEFAULT_WIDTH),
+            (10, 1.0),
+            (50, 400.0),
+            (7, 0.3),
+        ] {
+            let bank = KernelBank::uniform(n, h).expect("valid bank");
+            let fast = KernelEval::new(&bank);
+            assert!(fast.grid.is_some());
+            let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
+            let (mut ia, mut ib) = (vec![0; n], vec![0; n]);
+            for step in 0..1000 {
+                let phi = -7.0 + 14.0 * step as f64 / 1000.0;
+                bank.normalized(phi, &mut a, &mut ia);
+                fast.normalized(phi, &mut b, &mut ib);
+                for (x, y) in a.iter().zip(&b) {
+                    assert!((x - y).abs() < 1e-12, "n {n} h {h} phi {phi}: {x} vs {y}");
+                }
+            }
+        }
+        // A bank that is not a uniform grid takes the general path.
+        let mut bank = KernelBank::uniform(10, 5.0).expect("valid bank");
+        bank.widths[3] = 6.0;
+        assert!(KernelEval::new(&bank).grid.is_none());
+    }
+
+    #[test]
+    fn floor_is_exp_of_minus_cutoff() {
+        assert_eq!(FLOOR, (-CUTOFF).exp());
     }
 
     #[test]

@@ -51,7 +51,7 @@ pub use fit::{
     DofReport, FitMethod, FitOptions, FitReport, Fitted, fit, fit_preprocessed, fit_with_progress,
 };
 pub use frequency::{FrequencyEstimate, estimate_frequency};
-pub use kernels::{DEFAULT_KERNELS, DEFAULT_WIDTH, KernelBank};
+pub use kernels::{DEFAULT_KERNELS, DEFAULT_WIDTH, KernelBank, KernelEval};
 pub use oscillator::{
     OscillatorParams, OscillatorState, cycle_phase_from_kernel_phase, kernel_phase_from_cycle_phase,
 };

@@ -30,7 +30,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{PolicyError, Result, check_non_negative, check_positive, check_range};
-use crate::kernels::KernelBank;
+use crate::kernels::KernelEval;
 use crate::oscillator::{OscillatorParams, OscillatorState, cycle_phase_from_kernel_phase};
 use crate::pattern::Pattern;
 use crate::ramp::Ramp;
@@ -215,7 +215,7 @@ pub struct Policy {
     beta: f64,
     tempo: TempoMode,
     phase_coupling: PhaseCoupling,
-    bank: KernelBank,
+    bank: KernelEval,
     /// `w_z` weights, kernel-major: `wz[i * n + j]`.
     wz: Vec<f64>,
     /// Bias weights, kernel-major.
@@ -243,6 +243,11 @@ pub struct Policy {
     /// `(k, e0)` the cached `f_end` was computed at; `None` = stale.
     f_end_at: Option<(f64, f64)>,
     etd: EtdWeights,
+    /// The CPU has AVX2 (detected once; selects the wide forcing loop).
+    avx2: bool,
+    visited: Visited,
+    /// Current midpoint per DOF (mirrors `midpoint` ramps, contiguous for the tick).
+    ym: Vec<f64>,
 }
 
 impl Policy {
@@ -296,7 +301,7 @@ impl Policy {
             beta: pattern.beta,
             tempo: config.tempo,
             phase_coupling: config.phase_coupling,
-            bank: pattern.kernels.clone(),
+            bank: KernelEval::new(&pattern.kernels),
             wz,
             wb,
             midpoint_fit: pattern.midpoint.clone(),
@@ -317,6 +322,9 @@ impl Policy {
             f_end: vec![0.0; n],
             f_end_at: None,
             etd: EtdWeights::new(pattern.beta, config.dt),
+            avx2: has_avx2(),
+            visited: Visited::new(nk),
+            ym: pattern.midpoint.clone(),
         };
         p.ydot = p.velocity_at_rest();
         Ok(p)
@@ -482,6 +490,9 @@ impl Policy {
         }
         set(&mut self.alpha_u, p.alpha_u);
         set(&mut self.alpha_y, p.alpha_y);
+        for (ym, r) in self.ym.iter_mut().zip(&self.midpoint) {
+            *ym = r.value();
+        }
         Ok(())
     }
 
@@ -518,17 +529,44 @@ impl Policy {
     #[inline]
     fn forcing(&mut self, s: OscillatorState, k: f64, e0: f64, out: &mut [f64]) {
         let phi = s.kernel_phase(k);
-        let n_active = self.bank.normalized(phi, &mut self.psi, &mut self.active);
-        out.fill(0.0);
-        let sqrt_e0 = e0.sqrt();
-        let n = self.n;
-        for &i in &self.active[..n_active] {
-            let pz = self.psi[i] * s.z;
-            let pb = self.psi[i] * sqrt_e0;
-            let wz = &self.wz[i * n..(i + 1) * n];
-            let wb = &self.wb[i * n..(i + 1) * n];
-            for ((o, &a), &b) in out.iter_mut().zip(wz).zip(wb) {
-                *o += pz * a + pb * b;
+        let (z, sqrt_e0) = (s.z, e0.sqrt());
+        if self.bank.is_uniform() {
+            #[cfg(target_arch = "x86_64")]
+            if self.avx2 {
+                // SAFETY: `avx2` is true only when the CPU reported AVX2 at
+                // construction (`is_x86_feature_detected!`).
+                #[allow(unsafe_code)]
+                unsafe {
+                    forcing_avx2(
+                        &self.bank,
+                        &self.wz,
+                        &self.wb,
+                        phi,
+                        z,
+                        sqrt_e0,
+                        &mut self.visited,
+                        out,
+                    )
+                };
+                return;
+            }
+            forcing_uniform(
+                &self.bank,
+                &self.wz,
+                &self.wb,
+                phi,
+                z,
+                sqrt_e0,
+                &mut self.visited,
+                out,
+            );
+        } else {
+            out.fill(0.0);
+            let n = out.len();
+            let count = self.bank.normalized(phi, &mut self.psi, &mut self.active);
+            for &i in &self.active[..count] {
+                let (a, b) = (&self.wz[i * n..(i + 1) * n], &self.wb[i * n..(i + 1) * n]);
+                axpy2(out, a, b, self.psi[i] * z, self.psi[i] * sqrt_e0);
             }
         }
     }
@@ -596,15 +634,34 @@ impl Policy {
             self.etd = EtdWeights::new(lambda, h);
         }
         let w = self.etd;
-        for j in 0..self.n {
-            let drive = s * self.beta * self.midpoint[j].value()
-                + measured.map_or(0.0, |m| coupled_y * m[j]);
-            let g0 = drive + s * self.f_start[j];
-            let gm = drive + s * self.f_mid[j];
-            let g1 = drive + s * self.f_end[j];
-            let y = w.decay * self.y[j] + w.w0 * g0 + w.wm * gm + w.w1 * g1;
-            self.y[j] = y;
-            self.ydot[j] = g1 - lambda * y;
+        let sb = s * self.beta;
+        let (f0, fm, f1) = (&self.f_start, &self.f_mid, &self.f_end);
+        let rows = self.y.iter_mut().zip(self.ydot.iter_mut()).zip(&self.ym);
+        match measured {
+            Some(m) => {
+                for (j, ((y, yd), &ym)) in rows.enumerate() {
+                    let drive = sb * ym + coupled_y * m[j];
+                    let g1 = drive + s * f1[j];
+                    let next = w.decay * *y
+                        + w.w0 * (drive + s * f0[j])
+                        + w.wm * (drive + s * fm[j])
+                        + w.w1 * g1;
+                    *y = next;
+                    *yd = g1 - lambda * next;
+                }
+            }
+            None => {
+                for (j, ((y, yd), &ym)) in rows.enumerate() {
+                    let drive = sb * ym;
+                    let g1 = drive + s * f1[j];
+                    let next = w.decay * *y
+                        + w.w0 * (drive + s * f0[j])
+                        + w.wm * (drive + s * fm[j])
+                        + w.w1 * g1;
+                    *y = next;
+                    *yd = g1 - lambda * next;
+                }
+            }
         }
         self.osc = end;
         self.ticks += 1;
@@ -614,10 +671,146 @@ impl Policy {
         self.k.advance(h);
         self.alpha_u.advance(h);
         self.alpha_y.advance(h);
-        for r in &mut self.midpoint {
-            r.advance(h);
+        for (r, ym) in self.midpoint.iter_mut().zip(&mut self.ym) {
+            if r.is_moving() {
+                r.advance(h);
+                *ym = r.value();
+            }
         }
     }
+}
+
+fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// `out += a·x + b·y`, elementwise (the general, non-uniform bank path).
+#[inline(always)]
+fn axpy2(out: &mut [f64], x: &[f64], y: &[f64], a: f64, b: f64) {
+    for ((o, &xv), &yv) in out.iter_mut().zip(x).zip(y) {
+        *o += a * xv + b * yv;
+    }
+}
+
+/// Scratch for one forcing evaluation: the kernels visited (an index may
+/// appear twice, once per image) with their `Ψ·z` and `Ψ·√E0`.
+#[derive(Debug, Clone)]
+struct Visited {
+    index: Vec<usize>,
+    pz: Vec<f64>,
+    pb: Vec<f64>,
+}
+
+impl Visited {
+    fn new(kernels: usize) -> Self {
+        let cap = 2 * kernels + 1;
+        Self {
+            index: vec![0; cap],
+            pz: vec![0.0; cap],
+            pb: vec![0.0; cap],
+        }
+    }
+}
+
+/// Forcing of every DOF for a uniform kernel grid. The kernels are listed
+/// first (recurrence of [`KernelEval::visit`]), then each block of four
+/// DOFs accumulates over them in registers. Each DOF sums its kernels in
+/// visit order with plain IEEE operations (no fused multiply-add), so the
+/// result is the same bit for bit on SSE2 or AVX2 lanes.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn forcing_uniform(
+    bank: &KernelEval,
+    wz: &[f64],
+    wb: &[f64],
+    phi: f64,
+    z: f64,
+    sqrt_e0: f64,
+    visited: &mut Visited,
+    out: &mut [f64],
+) {
+    let n = out.len();
+    let mut count = 0usize;
+    let sum = bank.visit(phi, visited, |v, i, psi| {
+        v.index[count] = i * n;
+        v.pz[count] = psi * z;
+        v.pb[count] = psi * sqrt_e0;
+        count += 1;
+    });
+    let inv = 1.0 / sum;
+    let (index, pz, pb) = (
+        &visited.index[..count],
+        &visited.pz[..count],
+        &visited.pb[..count],
+    );
+    // Blocks of 16 DOFs keep four independent vector accumulators in
+    // flight (the sum over kernels is a dependency chain), then blocks of
+    // 4, then single DOFs.
+    let mut j = 0;
+    while j + 16 <= n {
+        accumulate_block::<16>(index, pz, pb, wz, wb, j, inv, out);
+        j += 16;
+    }
+    while j + 4 <= n {
+        accumulate_block::<4>(index, pz, pb, wz, wb, j, inv, out);
+        j += 4;
+    }
+    while j < n {
+        accumulate_block::<1>(index, pz, pb, wz, wb, j, inv, out);
+        j += 1;
+    }
+}
+
+/// `out[j..j+B] = inv · Σ_e (pz_e · wz[e][j..] + pb_e · wb[e][j..])`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn accumulate_block<const B: usize>(
+    index: &[usize],
+    pz: &[f64],
+    pb: &[f64],
+    wz: &[f64],
+    wb: &[f64],
+    j: usize,
+    inv: f64,
+    out: &mut [f64],
+) {
+    let mut acc = [0.0f64; B];
+    for ((&base, &a), &b) in index.iter().zip(pz).zip(pb) {
+        let start = base + j;
+        let (Some(x), Some(y)) = (wz.get(start..start + B), wb.get(start..start + B)) else {
+            continue;
+        };
+        for l in 0..B {
+            acc[l] += a * x[l] + b * y[l];
+        }
+    }
+    for (o, v) in out[j..j + B].iter_mut().zip(acc) {
+        *o = v * inv;
+    }
+}
+
+/// [`forcing_uniform`] compiled for AVX2 (4-wide lanes; same results).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+fn forcing_avx2(
+    bank: &KernelEval,
+    wz: &[f64],
+    wb: &[f64],
+    phi: f64,
+    z: f64,
+    sqrt_e0: f64,
+    visited: &mut Visited,
+    out: &mut [f64],
+) {
+    forcing_uniform(bank, wz, wb, phi, z, sqrt_e0, visited, out);
 }
 
 fn check_len(what: &'static str, expected: usize, found: usize) -> Result<()> {
@@ -669,6 +862,53 @@ fn check_frequency(k: f64, dt: f64) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn avx2_and_portable_paths_agree_bit_for_bit() {
+        let bank =
+            KernelEval::new(&crate::KernelBank::uniform(25, crate::DEFAULT_WIDTH).expect("bank"));
+        let n = 30;
+        let wz: Vec<f64> = (0..25 * n)
+            .map(|i| ((i * 37) % 101) as f64 / 7.0 - 5.0)
+            .collect();
+        let wb: Vec<f64> = (0..25 * n)
+            .map(|i| ((i * 53) % 97) as f64 / 11.0 - 4.0)
+            .collect();
+        let (mut a, mut b, mut c) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        let mut v = Visited::new(25);
+        let (mut psi, mut act) = (vec![0.0; 25], vec![0; 25]);
+        for step in 0..500 {
+            let phi = -3.2 + step as f64 * 0.013;
+            forcing_uniform(&bank, &wz, &wb, phi, 0.7, 0.9, &mut v, &mut a);
+            if has_avx2() {
+                #[allow(unsafe_code)]
+                // SAFETY: AVX2 was detected just above.
+                unsafe {
+                    forcing_avx2(&bank, &wz, &wb, phi, 0.7, 0.9, &mut v, &mut b)
+                };
+            } else {
+                forcing_uniform(&bank, &wz, &wb, phi, 0.7, 0.9, &mut v, &mut b);
+            }
+            for (x, y) in a.iter().zip(&b) {
+                assert_eq!(x.to_bits(), y.to_bits());
+            }
+            // And the general path agrees to rounding.
+            c.fill(0.0);
+            let count = bank.bank().normalized(phi, &mut psi, &mut act);
+            for &i in &act[..count] {
+                axpy2(
+                    &mut c,
+                    &wz[i * n..(i + 1) * n],
+                    &wb[i * n..(i + 1) * n],
+                    psi[i] * 0.7,
+                    psi[i] * 0.9,
+                );
+            }
+            for (x, y) in a.iter().zip(&c) {
+                assert!((x - y).abs() < 1e-12 * (1.0 + y.abs()), "{x} vs {y}");
+            }
+        }
+    }
 
     #[test]
     fn phi_functions_are_continuous_across_the_series_switch() {

@@ -1,0 +1,392 @@
+//! The offline verbs: `fit`, `rollout`, `plot`. No server needed.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Subcommand, ValueEnum};
+use motion_policy::{
+    FitMethod, FitOptions, Freeze, Frequency, Modulation, Pattern, PhaseCoupling, Policy,
+    PolicyConfig, PreprocessOptions, TempoMode, fit, rollout,
+};
+
+use crate::csv::{read_demo, read_table, rollout_csv};
+use crate::plot::{Panel, Series, render};
+
+/// Learning method flag.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub(crate) enum MethodArg {
+    /// Global batch least squares (faer).
+    Batch,
+    /// Per-kernel locally weighted regression (batch).
+    Lwr,
+    /// Incremental LWR: recursive least squares with forgetting.
+    Rls,
+}
+
+impl From<MethodArg> for FitMethod {
+    fn from(m: MethodArg) -> Self {
+        match m {
+            MethodArg::Batch => FitMethod::Batch,
+            MethodArg::Lwr => FitMethod::Lwr,
+            MethodArg::Rls => FitMethod::Rls,
+        }
+    }
+}
+
+/// `motionctl fit`.
+#[derive(Debug, Args)]
+pub(crate) struct FitArgs {
+    /// Demonstration CSV: header `t,<dof1>,...`, time in seconds.
+    pub(crate) demo: PathBuf,
+    /// Where to write the pattern (JSON).
+    #[arg(short, long)]
+    pub(crate) output: PathBuf,
+    /// Learning method.
+    #[arg(long, value_enum, default_value = "batch")]
+    pub(crate) method: MethodArg,
+    /// Base frequency in Hz; extracted from the data when omitted.
+    #[arg(long)]
+    pub(crate) frequency: Option<f64>,
+    /// Number of kernels N.
+    #[arg(long, default_value_t = 25)]
+    pub(crate) kernels: usize,
+    /// Kernel width h (1/rad²); default depends on N and the method.
+    #[arg(long)]
+    pub(crate) width: Option<f64>,
+    /// Oscillator convergence rate μ.
+    #[arg(long, default_value_t = 20.0)]
+    pub(crate) mu: f64,
+    /// Transformation gain β (1/s).
+    #[arg(long, default_value_t = 3.0)]
+    pub(crate) beta: f64,
+    /// Oscillator energy E0.
+    #[arg(long, default_value_t = 0.5)]
+    pub(crate) e0: f64,
+    /// Baseline y_m: one value, or a comma list with one per DOF; default the demo mean.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    pub(crate) midpoint: Option<Vec<f64>>,
+    /// RLS forgetting factor λ in (0, 1].
+    #[arg(long, default_value_t = 0.9995)]
+    pub(crate) lambda: f64,
+    /// Gaussian smoothing of noisy recordings: standard deviation in seconds.
+    #[arg(long, default_value_t = 0.0)]
+    pub(crate) smoothing: f64,
+    /// Resample onto this step (seconds); default the median step.
+    #[arg(long)]
+    pub(crate) resample: Option<f64>,
+    /// Print the report as JSON instead of a table.
+    #[arg(long)]
+    pub(crate) json: bool,
+}
+
+impl FitArgs {
+    pub(crate) fn options(&self) -> FitOptions {
+        FitOptions {
+            method: self.method.into(),
+            frequency_hz: self.frequency,
+            kernels: self.kernels,
+            width: self.width,
+            mu: self.mu,
+            beta: self.beta,
+            e0: self.e0,
+            midpoint: self.midpoint.clone(),
+            lambda: self.lambda,
+            preprocess: PreprocessOptions {
+                dt: self.resample,
+                smoothing: self.smoothing,
+            },
+            ..FitOptions::default()
+        }
+    }
+}
+
+pub(crate) fn cmd_fit(a: &FitArgs) -> Result<()> {
+    let demo = read_demo(&a.demo)?;
+    let fitted =
+        fit(&demo, &a.options()).with_context(|| format!("{}: fit failed", a.demo.display()))?;
+    write_new(&a.output, &fitted.pattern.to_json())?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&fitted.report)?);
+    } else {
+        print_report(&fitted.report);
+        println!("pattern written to {}", a.output.display());
+    }
+    Ok(())
+}
+
+pub(crate) fn print_report(r: &motion_policy::FitReport) {
+    println!(
+        "method {}  frequency {:.5} Hz ({})  periods {:.1}  samples {} at {:.4} s{}",
+        r.method.as_str(),
+        r.frequency_hz,
+        if r.frequency_extracted {
+            "extracted"
+        } else {
+            "given"
+        },
+        r.periods,
+        r.samples,
+        r.dt,
+        r.periodicity
+            .map(|p| format!("  periodicity {p:.3}"))
+            .unwrap_or_default()
+    );
+    let w = r
+        .dofs
+        .iter()
+        .map(|d| d.name.len())
+        .max()
+        .unwrap_or(3)
+        .max(3);
+    println!(
+        "{:<w$}  {:>14}  {:>17}",
+        "dof", "forcing NRMSE", "trajectory NRMSE"
+    );
+    for d in &r.dofs {
+        println!(
+            "{:<w$}  {:>13.4}%  {:>16.4}%",
+            d.name,
+            100.0 * d.forcing_nrmse,
+            100.0 * d.trajectory_nrmse
+        );
+    }
+    for warning in &r.warnings {
+        println!("warning: {warning}");
+    }
+}
+
+/// `motionctl rollout`.
+#[derive(Debug, Args)]
+pub(crate) struct RolloutArgs {
+    /// Pattern JSON from `motionctl fit`.
+    pub(crate) pattern: PathBuf,
+    /// Where to write the CSV (`t,phase,energy,<dofs...>`).
+    #[arg(short, long)]
+    pub(crate) output: PathBuf,
+    /// Length of the rollout, seconds.
+    #[arg(long)]
+    pub(crate) duration: f64,
+    /// Tick, seconds (0.0001 to 0.02).
+    #[arg(long, default_value_t = 0.001)]
+    pub(crate) dt: f64,
+    /// Amplitude factor on y − y_m (E0 × A²).
+    #[arg(long)]
+    pub(crate) amplitude_scale: Option<f64>,
+    /// Frequency factor on the fitted frequency.
+    #[arg(long, conflicts_with = "frequency")]
+    pub(crate) frequency_scale: Option<f64>,
+    /// Absolute frequency, Hz.
+    #[arg(long)]
+    pub(crate) frequency: Option<f64>,
+    /// Midpoint offset added to the fitted y_m: one value or one per DOF.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    pub(crate) midpoint: Option<Vec<f64>>,
+    /// Use the paper's literal tempo (only k changes) instead of shape-preserving.
+    #[arg(long)]
+    pub(crate) paper_tempo: bool,
+    /// Use the paper's literal phase coupling (eq 7 slows u̇ only).
+    #[arg(long)]
+    pub(crate) paper_coupling: bool,
+    /// Block the actual position between START and END seconds (paper Fig 3).
+    #[arg(long, value_name = "START:END")]
+    pub(crate) freeze: Option<String>,
+    /// Phase coupling gain α_u (default 200 with --freeze, else 0).
+    #[arg(long)]
+    pub(crate) alpha_u: Option<f64>,
+    /// Position coupling gain α_y, 1/s (default 50 with --freeze, else 0).
+    #[arg(long)]
+    pub(crate) alpha_y: Option<f64>,
+}
+
+pub(crate) fn read_pattern(path: &Path) -> Result<Pattern> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("{}: cannot read", path.display()))?;
+    Pattern::from_json(&text).with_context(|| format!("{}: not a valid pattern", path.display()))
+}
+
+fn parse_freeze(s: &str) -> Result<Freeze> {
+    let (a, b) = s
+        .split_once(':')
+        .with_context(|| format!("--freeze `{s}`: expected START:END in seconds"))?;
+    let start: f64 = a
+        .trim()
+        .parse()
+        .with_context(|| format!("--freeze: `{a}` is not a number"))?;
+    let end: f64 = b
+        .trim()
+        .parse()
+        .with_context(|| format!("--freeze: `{b}` is not a number"))?;
+    if !(start.is_finite() && end.is_finite() && start >= 0.0 && end > start) {
+        bail!("--freeze {s}: need 0 <= START < END");
+    }
+    Ok(Freeze { start, end })
+}
+
+pub(crate) fn cmd_rollout(a: &RolloutArgs) -> Result<()> {
+    let pattern = read_pattern(&a.pattern)?;
+    let freeze = a.freeze.as_deref().map(parse_freeze).transpose()?;
+    let default_gain = |paper: f64| if freeze.is_some() { paper } else { 0.0 };
+    let config = PolicyConfig {
+        dt: a.dt,
+        tempo: if a.paper_tempo {
+            TempoMode::Paper
+        } else {
+            TempoMode::ShapePreserving
+        },
+        phase_coupling: if a.paper_coupling {
+            PhaseCoupling::Paper
+        } else {
+            PhaseCoupling::TimeScaling
+        },
+        alpha_u: a.alpha_u.unwrap_or(default_gain(200.0)),
+        alpha_y: a.alpha_y.unwrap_or(default_gain(50.0)),
+        ..PolicyConfig::default()
+    };
+    let mut policy = Policy::new(&pattern, &config)?;
+    let n = pattern.dofs();
+    let offsets = match &a.midpoint {
+        None => None,
+        Some(v) if v.len() == 1 => Some(vec![v[0]; n]),
+        Some(v) if v.len() == n => Some(v.clone()),
+        Some(v) => bail!(
+            "--midpoint: {} values for {n} DOFs (give one, or one per DOF)",
+            v.len()
+        ),
+    };
+    let m = Modulation {
+        amplitude_scale: a.amplitude_scale,
+        frequency: a
+            .frequency
+            .map(Frequency::Hz)
+            .or(a.frequency_scale.map(Frequency::Scale)),
+        midpoint_offset: offsets.clone(),
+        ..Modulation::default()
+    };
+    policy.modulate(&m)?;
+    // Start on the modulated limit cycle, at the correspondingly scaled and
+    // shifted initial position, so the rollout has no start-up transient.
+    let scale = a.amplitude_scale.unwrap_or(1.0);
+    let y0: Vec<f64> = (0..n)
+        .map(|j| {
+            let ym = pattern.midpoint[j];
+            ym + scale * (pattern.initial_position[j] - ym) + offsets.as_ref().map_or(0.0, |o| o[j])
+        })
+        .collect();
+    policy.reset(pattern.initial_phase, &y0)?;
+    let r = rollout(&mut policy, a.duration, freeze, &[])?;
+    write_new(&a.output, &rollout_csv(&pattern.dof_names, &r))?;
+    println!("{} rows written to {}", r.len(), a.output.display());
+    Ok(())
+}
+
+/// `motionctl plot`.
+#[derive(Debug, Subcommand)]
+pub(crate) enum PlotCmd {
+    /// A demonstration against its fitted pattern's rollout.
+    Fit {
+        /// Demonstration CSV.
+        demo: PathBuf,
+        /// Pattern JSON fitted from it.
+        pattern: PathBuf,
+        /// Output SVG.
+        #[arg(short, long)]
+        output: PathBuf,
+    },
+    /// A rollout CSV from `motionctl rollout` (or `session watch`).
+    Rollout {
+        /// Rollout CSV.
+        csv: PathBuf,
+        /// Output SVG.
+        #[arg(short, long)]
+        output: PathBuf,
+    },
+}
+
+pub(crate) fn cmd_plot(cmd: &PlotCmd) -> Result<()> {
+    match cmd {
+        PlotCmd::Fit {
+            demo,
+            pattern,
+            output,
+        } => {
+            let demo = read_demo(demo)?;
+            let pattern = read_pattern(pattern)?;
+            let dt = demo
+                .median_step()
+                .clamp(1e-4, 0.02)
+                .min(0.1 / pattern.frequency_hz);
+            let config = PolicyConfig {
+                dt,
+                ..PolicyConfig::default()
+            };
+            let mut policy = Policy::new(&pattern, &config)?;
+            let r = rollout(&mut policy, demo.duration(), None, &[])?;
+            let t0 = demo.times()[0];
+            let times: Vec<f64> = demo.times().iter().map(|t| t - t0).collect();
+            let panels: Vec<Panel> = (0..pattern.dofs())
+                .map(|j| {
+                    let name = pattern.dof_names[j].as_str();
+                    let mut p = Panel::new(name, "t [s]", name)
+                        .with(
+                            Series::new("demonstration", times.clone(), demo.column(j).to_vec())
+                                .color("#444"),
+                        )
+                        .with(
+                            Series::new("pattern", r.t.clone(), r.dof(j))
+                                .color("#d62728")
+                                .dashed(),
+                        );
+                    p.spans.clear();
+                    p
+                })
+                .collect();
+            let title = format!(
+                "{} pattern at {:.4} Hz vs demonstration",
+                pattern.method.as_str(),
+                pattern.frequency_hz
+            );
+            write_new(output, &render(&title, &panels, 2.min(panels.len())))?;
+        }
+        PlotCmd::Rollout { csv, output } => {
+            let table = read_table(csv)?;
+            if table.names.len() < 4 || table.names[0] != "t" {
+                bail!(
+                    "{}: expected a header `t,phase,energy,<dofs...>`",
+                    csv.display()
+                );
+            }
+            let t = table.columns[0].clone();
+            let mut panels = vec![Panel::new("phase", "t [s]", "θ [rad]").with(Series::new(
+                "",
+                t.clone(),
+                table.columns[1].clone(),
+            ))];
+            for (name, col) in table.names.iter().zip(&table.columns).skip(3) {
+                panels.push(Panel::new(name.as_str(), "t [s]", name).with(Series::new(
+                    "",
+                    t.clone(),
+                    col.clone(),
+                )));
+            }
+            write_new(output, &render(&csv.display().to_string(), &panels, 2))?;
+        }
+    }
+    Ok(())
+}
+
+/// Writes `text` to `path` through a temporary file and a rename, so a
+/// failure never leaves a half-written output.
+pub(crate) fn write_new(path: &Path, text: &str) -> Result<()> {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let tmp = dir.join(format!(
+        ".{}.tmp{}",
+        path.file_name().and_then(|n| n.to_str()).unwrap_or("out"),
+        std::process::id()
+    ));
+    std::fs::write(&tmp, text).with_context(|| format!("{}: cannot write", path.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("{}: cannot write", path.display()))?;
+    Ok(())
+}
