@@ -1,0 +1,330 @@
+//! `motion.v1.DemonstrationService`: thin handlers over storage.
+
+use motion_policy::Demonstration;
+use motion_proto::v1::{self, demonstration_service_server::DemonstrationService};
+use tokio_stream::StreamExt;
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::{Request, Response, Status, Streaming};
+
+use crate::error::{ServiceError, ServiceResult};
+use crate::state::AppState;
+use crate::validate;
+
+/// The demonstration service.
+#[derive(Debug, Clone)]
+pub struct DemonstrationApi {
+    state: AppState,
+}
+
+impl DemonstrationApi {
+    /// A service over `state`.
+    pub fn new(state: AppState) -> Self {
+        Self { state }
+    }
+
+    async fn upload(
+        &self,
+        mut stream: Streaming<v1::UploadDemonstrationRequest>,
+    ) -> ServiceResult<v1::DemonstrationInfo> {
+        use v1::upload_demonstration_request::Part;
+        let cfg = &self.state.config;
+        let header = match stream.next().await {
+            Some(Ok(v1::UploadDemonstrationRequest {
+                part: Some(Part::Header(h)),
+            })) => h,
+            Some(Ok(_)) => {
+                return Err(ServiceError::invalid(
+                    "header",
+                    "the first message must be the header",
+                ));
+            }
+            Some(Err(_)) | None => return Err(ServiceError::Cancelled),
+        };
+        validate::name("header.name", &header.name)?;
+        let n = header.dof_names.len();
+        if n == 0 {
+            return Err(ServiceError::invalid(
+                "header.dof_names",
+                "at least one DOF is needed",
+            ));
+        }
+        if n > cfg.max_dofs {
+            return Err(ServiceError::ResourceExhausted(format!(
+                "{n} DOFs; at most {} per demonstration",
+                cfg.max_dofs
+            )));
+        }
+        for (i, d) in header.dof_names.iter().enumerate() {
+            validate::label(&format!("header.dof_names[{i}]"), d)?;
+            if header.dof_names[..i].contains(d) {
+                return Err(ServiceError::invalid(
+                    "header.dof_names",
+                    format!("`{d}` appears twice"),
+                ));
+            }
+        }
+        if !header.units.is_empty() && header.units.len() != n {
+            return Err(ServiceError::invalid(
+                "header.units",
+                format!(
+                    "{} units for {n} DOFs (give none or one per DOF)",
+                    header.units.len()
+                ),
+            ));
+        }
+        for (i, u) in header.units.iter().enumerate() {
+            validate::label(&format!("header.units[{i}]"), u)?;
+        }
+        if header.tags.len() > 32 {
+            return Err(ServiceError::invalid("header.tags", "at most 32 tags"));
+        }
+        for (i, t) in header.tags.iter().enumerate() {
+            validate::label(&format!("header.tags[{i}]"), t)?;
+        }
+        if header.source.len() > 4096 {
+            return Err(ServiceError::invalid("header.source", "at most 4096 bytes"));
+        }
+        if self.state.storage.demo_info(&header.name).await?.is_some() {
+            return Err(ServiceError::AlreadyExists {
+                kind: "demonstration",
+                name: header.name,
+            });
+        }
+
+        let mut times = Vec::new();
+        let mut columns = vec![Vec::new(); n];
+        let mut complete = None;
+        while let Some(msg) = stream.next().await {
+            // A broken stream (client gone) stores nothing.
+            let msg = msg.map_err(|_| ServiceError::Cancelled)?;
+            if complete.is_some() {
+                return Err(ServiceError::invalid(
+                    "complete",
+                    "must be the last message",
+                ));
+            }
+            let chunk = match msg.part {
+                Some(Part::Chunk(c)) => c,
+                Some(Part::Header(_)) => return Err(ServiceError::invalid("header", "sent twice")),
+                Some(Part::Complete(c)) => {
+                    complete = Some(c.total_samples);
+                    continue;
+                }
+                None => continue,
+            };
+            if chunk.values.len() != chunk.times.len() * n {
+                return Err(ServiceError::invalid(
+                    "chunk.values",
+                    format!(
+                        "{} values for {} times and {n} DOFs (expected {})",
+                        chunk.values.len(),
+                        chunk.times.len(),
+                        chunk.times.len() * n
+                    ),
+                ));
+            }
+            let total = (times.len() + chunk.times.len()) as u64;
+            if total > cfg.max_samples || total * n as u64 > cfg.max_values {
+                return Err(ServiceError::ResourceExhausted(format!(
+                    "more than {} samples or {} values in one demonstration",
+                    cfg.max_samples, cfg.max_values
+                )));
+            }
+            times.extend_from_slice(&chunk.times);
+            for row in chunk.values.chunks_exact(n) {
+                for (c, v) in columns.iter_mut().zip(row) {
+                    c.push(*v);
+                }
+            }
+        }
+        // The stream may also end cleanly when a client is killed: only an
+        // explicit completion with the right count commits.
+        match complete {
+            None => {
+                return Err(ServiceError::invalid(
+                    "complete",
+                    "the upload ended without its completion message; nothing was stored",
+                ));
+            }
+            Some(total) if total != times.len() as u64 => {
+                return Err(ServiceError::invalid(
+                    "complete.total_samples",
+                    format!(
+                        "{total} announced, {} received; nothing was stored",
+                        times.len()
+                    ),
+                ));
+            }
+            Some(_) => {}
+        }
+        let demo = Demonstration::from_columns(header.dof_names.clone(), times, columns)?;
+        let units = if header.units.is_empty() {
+            vec!["rad".to_string(); n]
+        } else {
+            header.units.clone()
+        };
+        match self
+            .state
+            .storage
+            .insert_demo(&header.name, &units, &header.tags, &header.source, &demo)
+            .await?
+        {
+            Some(info) => {
+                tracing::info!(name = %info.name, samples = info.samples, dofs = n, "demonstration stored");
+                Ok((&info).into())
+            }
+            None => Err(ServiceError::AlreadyExists {
+                kind: "demonstration",
+                name: header.name,
+            }),
+        }
+    }
+}
+
+type ChunkStream = ReceiverStream<Result<v1::GetDemonstrationResponse, Status>>;
+
+#[tonic::async_trait]
+impl DemonstrationService for DemonstrationApi {
+    #[tracing::instrument(skip_all)]
+    async fn upload_demonstration(
+        &self,
+        request: Request<Streaming<v1::UploadDemonstrationRequest>>,
+    ) -> Result<Response<v1::UploadDemonstrationResponse>, Status> {
+        let info = self.upload(request.into_inner()).await?;
+        Ok(Response::new(v1::UploadDemonstrationResponse {
+            demonstration: Some(info),
+        }))
+    }
+
+    type GetDemonstrationStream = ChunkStream;
+
+    #[tracing::instrument(skip_all, fields(name = %request.get_ref().name))]
+    async fn get_demonstration(
+        &self,
+        request: Request<v1::GetDemonstrationRequest>,
+    ) -> Result<Response<Self::GetDemonstrationStream>, Status> {
+        use v1::get_demonstration_response::Part;
+        let req = request.into_inner();
+        validate::name("name", &req.name)?;
+        let chunk = match req.chunk_samples {
+            0 => 10_000,
+            c => c.min(100_000) as usize,
+        };
+        let (tx, rx) = tokio::sync::mpsc::channel(4);
+        if !req.include_samples {
+            let info = self
+                .state
+                .storage
+                .demo_info(&req.name)
+                .await
+                .map_err(ServiceError::from)?;
+            let info = info.ok_or(ServiceError::NotFound {
+                kind: "demonstration",
+                name: req.name,
+            })?;
+            let _ = tx
+                .send(Ok(v1::GetDemonstrationResponse {
+                    part: Some(Part::Info((&info).into())),
+                }))
+                .await;
+            return Ok(Response::new(ReceiverStream::new(rx)));
+        }
+        let loaded = self
+            .state
+            .storage
+            .load_demo(&req.name)
+            .await
+            .map_err(ServiceError::from)?;
+        let (info, demo) = loaded.ok_or(ServiceError::NotFound {
+            kind: "demonstration",
+            name: req.name,
+        })?;
+        tokio::spawn(async move {
+            if tx
+                .send(Ok(v1::GetDemonstrationResponse {
+                    part: Some(Part::Info((&info).into())),
+                }))
+                .await
+                .is_err()
+            {
+                return;
+            }
+            let n = demo.dof_names().len();
+            let mut start = 0;
+            while start < demo.len() {
+                let end = (start + chunk).min(demo.len());
+                let mut values = Vec::with_capacity((end - start) * n);
+                for i in start..end {
+                    for c in demo.columns() {
+                        values.push(c[i]);
+                    }
+                }
+                let msg = v1::SampleChunk {
+                    times: demo.times()[start..end].to_vec(),
+                    values,
+                };
+                // A failed send means the client left.
+                if tx
+                    .send(Ok(v1::GetDemonstrationResponse {
+                        part: Some(Part::Chunk(msg)),
+                    }))
+                    .await
+                    .is_err()
+                {
+                    return;
+                }
+                start = end;
+            }
+        });
+        Ok(Response::new(ReceiverStream::new(rx)))
+    }
+
+    #[tracing::instrument(skip_all)]
+    async fn list_demonstrations(
+        &self,
+        request: Request<v1::ListDemonstrationsRequest>,
+    ) -> Result<Response<v1::ListDemonstrationsResponse>, Status> {
+        let req = request.into_inner();
+        let size = validate::page_size(req.page_size);
+        let mut rows = self
+            .state
+            .storage
+            .list_demos(&req.page_token, size + 1, &req.name_prefix, &req.tag)
+            .await
+            .map_err(ServiceError::from)?;
+        let next = if rows.len() > size as usize {
+            rows.truncate(size as usize);
+            rows.last().map(|d| d.name.clone()).unwrap_or_default()
+        } else {
+            String::new()
+        };
+        Ok(Response::new(v1::ListDemonstrationsResponse {
+            demonstrations: rows.iter().map(Into::into).collect(),
+            next_page_token: next,
+        }))
+    }
+
+    #[tracing::instrument(skip_all, fields(name = %request.get_ref().name))]
+    async fn delete_demonstration(
+        &self,
+        request: Request<v1::DeleteDemonstrationRequest>,
+    ) -> Result<Response<v1::DeleteDemonstrationResponse>, Status> {
+        let name = request.into_inner().name;
+        validate::name("name", &name)?;
+        if !self
+            .state
+            .storage
+            .delete_demo(&name)
+            .await
+            .map_err(ServiceError::from)?
+        {
+            return Err(ServiceError::NotFound {
+                kind: "demonstration",
+                name,
+            }
+            .into());
+        }
+        tracing::info!(%name, "demonstration deleted");
+        Ok(Response::new(v1::DeleteDemonstrationResponse {}))
+    }
+}

@@ -1,0 +1,112 @@
+//! # motion-server
+//!
+//! `motiond`, the motion service daemon: demonstrations and pattern
+//! libraries in SQLite behind the `motion.v1` gRPC API, with health and
+//! reflection. Layers: [`storage`] (all SQL) ← services
+//! ([`demonstration_api`], [`pattern_api`]) ← [`serve`] ← `main.rs`.
+
+pub mod config;
+pub mod convert;
+pub mod demonstration_api;
+pub mod error;
+pub mod pattern_api;
+pub mod state;
+pub mod storage;
+pub mod validate;
+
+use std::future::Future;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use motion_proto::v1::demonstration_service_server::DemonstrationServiceServer;
+use motion_proto::v1::pattern_service_server::PatternServiceServer;
+use thiserror::Error;
+use tokio::net::TcpListener;
+use tokio_stream::wrappers::TcpListenerStream;
+
+pub use config::Config;
+use state::AppState;
+use storage::{Storage, StorageError};
+
+/// Why the daemon could not run.
+#[derive(Debug, Error)]
+pub enum ServeError {
+    /// The database could not be opened or migrated.
+    #[error("database {path}: {source}")]
+    Storage {
+        /// Database path.
+        path: String,
+        /// Cause.
+        source: StorageError,
+    },
+    /// The gRPC transport failed.
+    #[error("transport: {0}")]
+    Transport(#[from] tonic::transport::Error),
+    /// Reflection could not be built (a bug).
+    #[error("reflection: {0}")]
+    Reflection(#[from] tonic_reflection::server::Error),
+}
+
+/// Runs the daemon on `listener` until `shutdown` completes, then stops
+/// accepting, lets in-flight requests finish (fits abort at their next
+/// progress point, writing nothing) and closes the database.
+pub async fn serve(
+    config: Config,
+    listener: TcpListener,
+    shutdown: impl Future<Output = ()> + Send,
+) -> Result<(), ServeError> {
+    let storage = Storage::open(&config.database)
+        .await
+        .map_err(|source| ServeError::Storage {
+            path: config.database.display().to_string(),
+            source,
+        })?;
+    let shutting_down = Arc::new(AtomicBool::new(false));
+    let state = AppState {
+        storage: storage.clone(),
+        fits: Arc::new(tokio::sync::Semaphore::new(
+            config.max_concurrent_fits.max(1),
+        )),
+        config: Arc::new(config.clone()),
+        shutting_down: shutting_down.clone(),
+    };
+    let max = config.max_message_bytes;
+    let demos =
+        DemonstrationServiceServer::new(demonstration_api::DemonstrationApi::new(state.clone()))
+            .max_decoding_message_size(max)
+            .max_encoding_message_size(max);
+    let patterns = PatternServiceServer::new(pattern_api::PatternApi::new(state.clone()))
+        .max_decoding_message_size(max)
+        .max_encoding_message_size(max);
+    let (health_reporter, health) = tonic_health::server::health_reporter();
+    health_reporter
+        .set_serving::<DemonstrationServiceServer<demonstration_api::DemonstrationApi>>()
+        .await;
+    health_reporter
+        .set_serving::<PatternServiceServer<pattern_api::PatternApi>>()
+        .await;
+    let reflection = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(motion_proto::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1()?;
+    if let Ok(addr) = listener.local_addr() {
+        tracing::info!(%addr, database = %config.database.display(), "motiond listening");
+    }
+    let flag = shutting_down.clone();
+    let result = tonic::transport::Server::builder()
+        .trace_fn(|req| tracing::info_span!("rpc", method = %req.uri().path()))
+        .add_service(health)
+        .add_service(reflection)
+        .add_service(demos)
+        .add_service(patterns)
+        .serve_with_incoming_shutdown(TcpListenerStream::new(listener), async move {
+            shutdown.await;
+            flag.store(true, Ordering::Relaxed);
+            tracing::info!("shutting down: no new requests");
+        })
+        .await;
+    shutting_down.store(true, Ordering::Relaxed);
+    storage.close().await;
+    tracing::info!("database closed");
+    result.map_err(Into::into)
+}

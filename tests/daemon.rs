@@ -1,0 +1,499 @@
+//! The daemon through its gRPC API: a real server on 127.0.0.1:0, a real
+//! SQLite file per test.
+
+use motion_proto::v1;
+use motion_tests::*;
+use tokio_stream::StreamExt;
+use tonic::Code;
+
+async fn upload(
+    d: &Daemon,
+    msgs: Vec<v1::UploadDemonstrationRequest>,
+) -> Result<v1::DemonstrationInfo, tonic::Status> {
+    let mut c = d.demos().await;
+    let r = c.upload_demonstration(tokio_stream::iter(msgs)).await?;
+    Ok(r.into_inner().demonstration.expect("info"))
+}
+
+async fn fit(
+    d: &Daemon,
+    demo: &str,
+    library: &str,
+    method: v1::FitMethod,
+) -> Result<(v1::PatternInfo, Vec<v1::FitProgress>), tonic::Status> {
+    let mut c = d.patterns().await;
+    let req = v1::FitPatternRequest {
+        demonstration: demo.into(),
+        library: library.into(),
+        parameters: Some(v1::FitParameters {
+            method: method as i32,
+            midpoint: vec![-1.0],
+            ..Default::default()
+        }),
+    };
+    let mut stream = c.fit_pattern(req).await?.into_inner();
+    let mut progress = Vec::new();
+    while let Some(msg) = stream.next().await {
+        match msg?.event.expect("event") {
+            v1::fit_pattern_response::Event::Progress(p) => progress.push(p),
+            v1::fit_pattern_response::Event::Pattern(p) => return Ok((p, progress)),
+        }
+    }
+    panic!("fit stream ended without a pattern");
+}
+
+fn pref(library: &str, version: u32) -> Option<v1::PatternRef> {
+    Some(v1::PatternRef {
+        library: library.into(),
+        version,
+    })
+}
+
+#[tokio::test]
+async fn upload_fit_get_export_import_delete_round_trip() {
+    let (_dir, db) = temp_db();
+    let d = Daemon::start(&db).await;
+    let info = upload(
+        &d,
+        upload_messages("fig2", &["y"], 10_001, 1e-3, 3000, fig2),
+    )
+    .await
+    .expect("upload");
+    assert_eq!(info.samples, 10_001);
+    assert!((info.duration_s - 10.0).abs() < 1e-9);
+
+    // Every method fits; each fit adds a version.
+    for (i, m) in [v1::FitMethod::Batch, v1::FitMethod::Lwr, v1::FitMethod::Rls]
+        .into_iter()
+        .enumerate()
+    {
+        let (p, progress) = fit(&d, "fig2", "gait", m).await.expect("fit");
+        assert_eq!(p.version, i as u32 + 1);
+        assert_eq!(p.method, m as i32);
+        assert!((p.frequency_hz - 1.0).abs() < 5e-3);
+        let report = p.report.expect("report");
+        assert!(report.dofs[0].trajectory_nrmse < 0.01, "{m:?}: {report:?}");
+        assert!(
+            progress.iter().any(|e| e.stage == "regression"),
+            "{progress:?}"
+        );
+    }
+
+    // Latest and a named version.
+    let mut pc = d.patterns().await;
+    let latest = pc
+        .get_pattern(v1::GetPatternRequest {
+            pattern: pref("gait", 0),
+        })
+        .await
+        .expect("get")
+        .into_inner();
+    assert_eq!(latest.pattern.expect("info").version, 3);
+    let first = pc
+        .get_pattern(v1::GetPatternRequest {
+            pattern: pref("gait", 1),
+        })
+        .await
+        .expect("get")
+        .into_inner();
+    let batch = motion_policy::Pattern::from_json(&first.pattern_json).expect("valid json");
+    assert_eq!(batch.method, motion_policy::FitMethod::Batch);
+
+    // Export → import round trip gives the same document.
+    let exported = pc
+        .export_pattern(v1::ExportPatternRequest {
+            pattern: pref("gait", 1),
+        })
+        .await
+        .expect("export")
+        .into_inner();
+    let imported = pc
+        .import_pattern(v1::ImportPatternRequest {
+            library: "copy".into(),
+            pattern_json: exported.pattern_json.clone(),
+        })
+        .await
+        .expect("import")
+        .into_inner()
+        .pattern
+        .expect("info");
+    assert_eq!(imported.version, 1);
+    let back = pc
+        .export_pattern(v1::ExportPatternRequest {
+            pattern: pref("copy", 0),
+        })
+        .await
+        .expect("export")
+        .into_inner();
+    assert_eq!(back.pattern_json, exported.pattern_json);
+
+    // Samples come back exactly.
+    let mut dc = d.demos().await;
+    let mut s = dc
+        .get_demonstration(v1::GetDemonstrationRequest {
+            name: "fig2".into(),
+            include_samples: true,
+            chunk_samples: 4000,
+        })
+        .await
+        .expect("get")
+        .into_inner();
+    let mut times = Vec::new();
+    let mut values = Vec::new();
+    while let Some(m) = s.next().await {
+        if let Some(v1::get_demonstration_response::Part::Chunk(c)) = m.expect("chunk").part {
+            times.extend(c.times);
+            values.extend(c.values);
+        }
+    }
+    assert_eq!(times.len(), 10_001);
+    assert_eq!(values[1234].to_bits(), fig2(1234.0 * 1e-3, 0).to_bits());
+
+    // Delete one version, then everything.
+    let r = pc
+        .delete_pattern(v1::DeletePatternRequest {
+            pattern: pref("gait", 2),
+            all_versions: false,
+        })
+        .await
+        .expect("rm");
+    assert_eq!(r.into_inner().deleted, 1);
+    let e = pc
+        .get_pattern(v1::GetPatternRequest {
+            pattern: pref("gait", 2),
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound);
+    let r = pc
+        .delete_pattern(v1::DeletePatternRequest {
+            pattern: pref("gait", 0),
+            all_versions: true,
+        })
+        .await
+        .expect("rm");
+    assert_eq!(r.into_inner().deleted, 2);
+    dc.delete_demonstration(v1::DeleteDemonstrationRequest {
+        name: "fig2".into(),
+    })
+    .await
+    .expect("rm demo");
+    let e = dc
+        .delete_demonstration(v1::DeleteDemonstrationRequest {
+            name: "fig2".into(),
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound);
+    d.stop().await;
+}
+
+#[tokio::test]
+async fn everything_survives_a_restart_on_the_same_file() {
+    let (_dir, db) = temp_db();
+    let d = Daemon::start(&db).await;
+    upload(
+        &d,
+        upload_messages("walk", &["hip", "knee"], 4000, 2e-3, 1000, fig2),
+    )
+    .await
+    .expect("upload");
+    fit(&d, "walk", "walk", v1::FitMethod::Batch)
+        .await
+        .expect("fit");
+    d.stop().await;
+
+    let d = Daemon::start(&db).await;
+    let mut dc = d.demos().await;
+    let list = dc
+        .list_demonstrations(v1::ListDemonstrationsRequest::default())
+        .await
+        .expect("list")
+        .into_inner();
+    assert_eq!(list.demonstrations.len(), 1);
+    assert_eq!(list.demonstrations[0].dof_names, ["hip", "knee"]);
+    let mut pc = d.patterns().await;
+    let p = pc
+        .get_pattern(v1::GetPatternRequest {
+            pattern: pref("walk", 0),
+        })
+        .await
+        .expect("get")
+        .into_inner();
+    assert_eq!(p.pattern.expect("info").version, 1);
+    d.stop().await;
+}
+
+#[tokio::test]
+async fn paging_visits_every_item_once() {
+    let (_dir, db) = temp_db();
+    let d = Daemon::start(&db).await;
+    for i in 0..7 {
+        upload(
+            &d,
+            upload_messages(&format!("d{i}"), &["a"], 50, 0.1, 50, fig2),
+        )
+        .await
+        .expect("upload");
+    }
+    let mut dc = d.demos().await;
+    let mut seen = Vec::new();
+    let mut token = String::new();
+    loop {
+        let page = dc
+            .list_demonstrations(v1::ListDemonstrationsRequest {
+                page_size: 3,
+                page_token: token.clone(),
+                ..Default::default()
+            })
+            .await
+            .expect("list")
+            .into_inner();
+        assert!(page.demonstrations.len() <= 3);
+        seen.extend(page.demonstrations.into_iter().map(|x| x.name));
+        if page.next_page_token.is_empty() {
+            break;
+        }
+        token = page.next_page_token;
+    }
+    assert_eq!(seen, (0..7).map(|i| format!("d{i}")).collect::<Vec<_>>());
+    let filtered = dc
+        .list_demonstrations(v1::ListDemonstrationsRequest {
+            name_prefix: "d3".into(),
+            tag: "test".into(),
+            ..Default::default()
+        })
+        .await
+        .expect("list")
+        .into_inner();
+    assert_eq!(filtered.demonstrations.len(), 1);
+    d.stop().await;
+}
+
+#[tokio::test]
+async fn an_interrupted_upload_leaves_nothing_behind() {
+    let (_dir, db) = temp_db();
+    let d = Daemon::start(&db).await;
+    // A client stream that fails half way (the client "dies").
+    let mut msgs: Vec<Result<v1::UploadDemonstrationRequest, tonic::Status>> =
+        upload_messages("partial", &["a"], 5000, 1e-3, 1000, fig2)
+            .into_iter()
+            .map(Ok)
+            .collect();
+    msgs.truncate(3);
+    let mut dc = d.demos().await;
+    let stream = tokio_stream::iter(msgs).chain(tokio_stream::once(Err(tonic::Status::aborted(
+        "client died",
+    ))));
+    let stream = stream.filter_map(|m| m.ok()).chain(tokio_stream::pending());
+    let call = dc.upload_demonstration(stream);
+    // Give up on the call after the chunks went out (drops the request stream).
+    let _ = tokio::time::timeout(std::time::Duration::from_millis(500), call).await;
+    let mut dc = d.demos().await;
+    let list = dc
+        .list_demonstrations(v1::ListDemonstrationsRequest::default())
+        .await
+        .expect("list")
+        .into_inner();
+    assert!(list.demonstrations.is_empty(), "{:?}", list.demonstrations);
+    // And the name is free for a complete upload.
+    upload(
+        &d,
+        upload_messages("partial", &["a"], 5000, 1e-3, 1000, fig2),
+    )
+    .await
+    .expect("upload");
+    d.stop().await;
+}
+
+#[tokio::test]
+async fn bad_inputs_get_precise_status_codes() {
+    use v1::upload_demonstration_request::Part;
+    let (_dir, db) = temp_db();
+    let d = Daemon::start(&db).await;
+    let header = |name: &str, dofs: &[&str]| v1::UploadDemonstrationRequest {
+        part: Some(Part::Header(v1::DemonstrationHeader {
+            name: name.into(),
+            dof_names: dofs.iter().map(|s| s.to_string()).collect(),
+            ..Default::default()
+        })),
+    };
+    let chunk = |times: Vec<f64>, values: Vec<f64>| v1::UploadDemonstrationRequest {
+        part: Some(Part::Chunk(v1::SampleChunk { times, values })),
+    };
+    let cases: Vec<(Vec<v1::UploadDemonstrationRequest>, Code, &str)> = vec![
+        (
+            vec![chunk(vec![0.0], vec![0.0])],
+            Code::InvalidArgument,
+            "first message must be the header",
+        ),
+        (
+            vec![header("bad name", &["a"])],
+            Code::InvalidArgument,
+            "header.name",
+        ),
+        (
+            vec![header("x", &[])],
+            Code::InvalidArgument,
+            "at least one DOF",
+        ),
+        (
+            vec![header("x", &["a", "a"])],
+            Code::InvalidArgument,
+            "appears twice",
+        ),
+        (
+            vec![
+                header("x", &["a", "b"]),
+                chunk(vec![0.0, 0.1], vec![1.0, 2.0, 3.0]),
+            ],
+            Code::InvalidArgument,
+            "chunk.values",
+        ),
+        (
+            vec![
+                header("x", &["a"]),
+                chunk(vec![0.0, 0.1, 0.3, 0.2, 0.4], vec![0.0; 5]),
+                complete(5),
+            ],
+            Code::InvalidArgument,
+            "does not strictly increase",
+        ),
+        (
+            vec![
+                header("x", &["a"]),
+                chunk(
+                    vec![0.0, 0.1, 0.2, 0.3, 0.4],
+                    vec![0.0, 1.0, f64::NAN, 0.0, 1.0],
+                ),
+                complete(5),
+            ],
+            Code::InvalidArgument,
+            "non-finite",
+        ),
+        (
+            vec![
+                header("x", &["a"]),
+                chunk(vec![0.0, 0.1, 0.2, 0.3, 0.4], vec![0.0; 5]),
+            ],
+            Code::InvalidArgument,
+            "without its completion",
+        ),
+        (
+            vec![
+                header("x", &["a"]),
+                chunk(vec![0.0, 0.1, 0.2, 0.3, 0.4], vec![0.0; 5]),
+                complete(6),
+            ],
+            Code::InvalidArgument,
+            "6 announced, 5 received",
+        ),
+    ];
+    for (msgs, code, needle) in cases {
+        let e = upload(&d, msgs).await.unwrap_err();
+        assert_eq!(e.code(), code, "{needle}: {e:?}");
+        assert!(e.message().contains(needle), "{needle}: {}", e.message());
+    }
+    upload(&d, upload_messages("short", &["a"], 300, 1e-3, 300, fig2))
+        .await
+        .expect("upload");
+    upload(&d, upload_messages("dup", &["a"], 100, 1e-2, 100, fig2))
+        .await
+        .expect("upload");
+    let e = upload(&d, upload_messages("dup", &["a"], 100, 1e-2, 100, fig2))
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::AlreadyExists);
+
+    // Fit errors.
+    let mut pc = d.patterns().await;
+    let e = fit(&d, "nope", "p", v1::FitMethod::Batch)
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound);
+    let req = v1::FitPatternRequest {
+        demonstration: "dup".into(),
+        library: "p".into(),
+        parameters: Some(v1::FitParameters {
+            method: 42,
+            ..Default::default()
+        }),
+    };
+    let e = pc.fit_pattern(req).await.unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(e.message().contains("parameters.method"), "{}", e.message());
+    let req = v1::FitPatternRequest {
+        demonstration: "short".into(),
+        library: "p".into(),
+        parameters: Some(v1::FitParameters {
+            frequency_hz: Some(1.0),
+            ..Default::default()
+        }),
+    };
+    let mut s = pc.fit_pattern(req).await.expect("stream").into_inner();
+    let mut last = None;
+    while let Some(m) = s.next().await {
+        last = Some(m);
+    }
+    let e = last.expect("a message").unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(
+        e.message().contains("at least one full period"),
+        "{}",
+        e.message()
+    );
+    let e = pc
+        .import_pattern(v1::ImportPatternRequest {
+            library: "p".into(),
+            pattern_json: "{}".into(),
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    let e = pc
+        .get_pattern(v1::GetPatternRequest { pattern: None })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    d.stop().await;
+}
+
+#[tokio::test]
+async fn limits_answer_resource_exhausted() {
+    let (_dir, db) = temp_db();
+    let mut config = motion_server::Config::with_database(db.clone());
+    config.max_samples = 1000;
+    config.max_dofs = 2;
+    let d = Daemon::start_with(config).await;
+    let e = upload(&d, upload_messages("big", &["a"], 2000, 1e-3, 500, fig2))
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::ResourceExhausted);
+    let e = upload(
+        &d,
+        upload_messages("wide", &["a", "b", "c"], 10, 1e-3, 10, fig2),
+    )
+    .await
+    .unwrap_err();
+    assert_eq!(e.code(), Code::ResourceExhausted);
+    d.stop().await;
+}
+
+#[tokio::test]
+async fn health_reports_serving() {
+    let (_dir, db) = temp_db();
+    let d = Daemon::start(&db).await;
+    let mut h = tonic_health::pb::health_client::HealthClient::new(d.channel().await);
+    let r = h
+        .check(tonic_health::pb::HealthCheckRequest {
+            service: "motion.v1.PatternService".into(),
+        })
+        .await
+        .expect("health")
+        .into_inner();
+    assert_eq!(
+        r.status,
+        tonic_health::pb::health_check_response::ServingStatus::Serving as i32
+    );
+    d.stop().await;
+}

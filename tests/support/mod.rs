@@ -1,0 +1,136 @@
+//! Helpers for the integration tests: start a real daemon on an ephemeral
+//! port with its own SQLite file, and stop it cleanly.
+#![allow(missing_docs, clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+
+use motion_proto::v1;
+use motion_proto::v1::demonstration_service_client::DemonstrationServiceClient;
+use motion_proto::v1::pattern_service_client::PatternServiceClient;
+use motion_server::Config;
+use tokio::sync::oneshot;
+use tokio::task::JoinHandle;
+use tonic::transport::Channel;
+
+/// A running daemon.
+pub struct Daemon {
+    pub url: String,
+    stop: Option<oneshot::Sender<()>>,
+    task: Option<JoinHandle<()>>,
+}
+
+impl Daemon {
+    /// Starts motiond on 127.0.0.1:0 with the database at `db`.
+    pub async fn start(db: &Path) -> Self {
+        Self::start_with(Config::with_database(db.to_path_buf())).await
+    }
+
+    pub async fn start_with(config: Config) -> Self {
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let url = format!("http://{}", listener.local_addr().unwrap());
+        let (tx, rx) = oneshot::channel();
+        let task = tokio::spawn(async move {
+            motion_server::serve(config, listener, async {
+                let _ = rx.await;
+            })
+            .await
+            .unwrap();
+        });
+        Self {
+            url,
+            stop: Some(tx),
+            task: Some(task),
+        }
+    }
+
+    pub async fn channel(&self) -> Channel {
+        for _ in 0..100 {
+            if let Ok(c) = Channel::from_shared(self.url.clone())
+                .unwrap()
+                .connect()
+                .await
+            {
+                return c;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+        }
+        panic!("daemon at {} did not accept connections", self.url);
+    }
+
+    pub async fn demos(&self) -> DemonstrationServiceClient<Channel> {
+        DemonstrationServiceClient::new(self.channel().await)
+    }
+
+    pub async fn patterns(&self) -> PatternServiceClient<Channel> {
+        PatternServiceClient::new(self.channel().await)
+    }
+
+    /// Stops the daemon and waits until it has closed the database.
+    pub async fn stop(mut self) {
+        if let Some(s) = self.stop.take() {
+            let _ = s.send(());
+        }
+        if let Some(t) = self.task.take() {
+            t.await.unwrap();
+        }
+    }
+}
+
+/// A temp directory and a database path inside it.
+pub fn temp_db() -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("motiond.db");
+    (dir, db)
+}
+
+/// Upload messages for `dofs` DOFs of `f(t)` sampled at `dt` for `n` samples.
+pub fn upload_messages(
+    name: &str,
+    dofs: &[&str],
+    n: usize,
+    dt: f64,
+    chunk: usize,
+    f: impl Fn(f64, usize) -> f64,
+) -> Vec<v1::UploadDemonstrationRequest> {
+    use v1::upload_demonstration_request::Part;
+    let mut out = vec![v1::UploadDemonstrationRequest {
+        part: Some(Part::Header(v1::DemonstrationHeader {
+            name: name.into(),
+            dof_names: dofs.iter().map(|s| s.to_string()).collect(),
+            units: vec![],
+            tags: vec!["test".into()],
+            source: "synthetic".into(),
+        })),
+    }];
+    let mut start = 0;
+    while start < n {
+        let end = (start + chunk).min(n);
+        let times: Vec<f64> = (start..end).map(|i| i as f64 * dt).collect();
+        let values = times
+            .iter()
+            .flat_map(|&t| (0..dofs.len()).map(move |j| (t, j)))
+            .map(|(t, j)| f(t, j))
+            .collect();
+        out.push(v1::UploadDemonstrationRequest {
+            part: Some(Part::Chunk(v1::SampleChunk { times, values })),
+        });
+        start = end;
+    }
+    out.push(complete(n as u64));
+    out
+}
+
+/// The completion message of an upload.
+pub fn complete(total_samples: u64) -> v1::UploadDemonstrationRequest {
+    v1::UploadDemonstrationRequest {
+        part: Some(v1::upload_demonstration_request::Part::Complete(
+            v1::UploadComplete { total_samples },
+        )),
+    }
+}
+
+/// The paper's Fig 2 signal on DOF 0, a phase-shifted copy on others.
+pub fn fig2(t: f64, j: usize) -> f64 {
+    let o = j as f64 * 0.7;
+    (std::f64::consts::TAU * t + o).sin() + (3.0 * std::f64::consts::TAU * t + o).cos()
+}
