@@ -1,12 +1,14 @@
 //! `motionctl`: the command-line client of the motion service.
 //!
 //! Offline verbs (`fit`, `rollout`, `plot`, `figures`) use the policy
-//! library directly and need no server.
+//! library directly and need no server; `demo`, `pattern` and `health`
+//! talk to `motiond` (`--server`, env `MOTION_SERVER`).
 
 mod csv;
 mod figures;
 mod offline;
 mod plot;
+mod remote;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -17,6 +19,8 @@ use clap::{Parser, Subcommand};
 #[derive(Debug, Parser)]
 #[command(name = "motionctl", version, about)]
 struct Cli {
+    #[command(flatten)]
+    remote: remote::Remote,
     #[command(subcommand)]
     command: Command,
 }
@@ -36,15 +40,34 @@ enum Command {
         #[arg(long, default_value = "docs/figures")]
         out: PathBuf,
     },
+    /// Demonstrations stored on the server.
+    #[command(subcommand)]
+    Demo(remote::DemoCmd),
+    /// The server's pattern library.
+    #[command(subcommand)]
+    Pattern(remote::PatternCmd),
+    /// Check that the server is up.
+    Health,
+}
+
+fn block_on(f: impl std::future::Future<Output = anyhow::Result<()>>) -> anyhow::Result<()> {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| anyhow::anyhow!("cannot start the async runtime: {e}"))?
+        .block_on(f)
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
-        Command::Fit(a) => offline::cmd_fit(a),
+        Command::Fit(a) => offline::cmd_fit(a, cli.remote.json),
         Command::Rollout(a) => offline::cmd_rollout(a),
         Command::Plot(p) => offline::cmd_plot(p),
         Command::Figures { out } => figures::cmd_figures(out),
+        Command::Demo(c) => block_on(remote::cmd_demo(&cli.remote, c)),
+        Command::Pattern(c) => block_on(remote::cmd_pattern(&cli.remote, c)),
+        Command::Health => block_on(remote::cmd_health(&cli.remote)),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -74,9 +74,6 @@ pub(crate) struct FitArgs {
     /// Resample onto this step (seconds); default the median step.
     #[arg(long)]
     pub(crate) resample: Option<f64>,
-    /// Print the report as JSON instead of a table.
-    #[arg(long)]
-    pub(crate) json: bool,
 }
 
 impl FitArgs {
@@ -100,12 +97,12 @@ impl FitArgs {
     }
 }
 
-pub(crate) fn cmd_fit(a: &FitArgs) -> Result<()> {
+pub(crate) fn cmd_fit(a: &FitArgs, json: bool) -> Result<()> {
     let demo = read_demo(&a.demo)?;
     let fitted =
         fit(&demo, &a.options()).with_context(|| format!("{}: fit failed", a.demo.display()))?;
     write_new(&a.output, &fitted.pattern.to_json())?;
-    if a.json {
+    if json {
         println!("{}", serde_json::to_string_pretty(&fitted.report)?);
     } else {
         print_report(&fitted.report);

@@ -1,0 +1,185 @@
+//! The server verbs of `motionctl` against a real daemon on 127.0.0.1:0.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+/// Runs motiond (in-process, on its own runtime thread) until dropped.
+struct Daemon {
+    url: String,
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Daemon {
+    fn start(db: &Path) -> Self {
+        let config = motion_server::Config::with_database(db.to_path_buf());
+        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+        let (addr_tx, addr_rx) = std::sync::mpsc::channel();
+        let thread = std::thread::spawn(move || {
+            let rt = tokio::runtime::Runtime::new().expect("runtime");
+            rt.block_on(async move {
+                let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+                    .await
+                    .expect("bind");
+                addr_tx
+                    .send(listener.local_addr().expect("addr"))
+                    .expect("send addr");
+                motion_server::serve(config, listener, async {
+                    let _ = rx.await;
+                })
+                .await
+                .expect("serve");
+            });
+        });
+        let addr = addr_rx.recv().expect("daemon started");
+        Self {
+            url: format!("http://{addr}"),
+            stop: Some(tx),
+            thread: Some(thread),
+        }
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        if let Some(s) = self.stop.take() {
+            let _ = s.send(());
+        }
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+fn motionctl(server: &str, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_motionctl"))
+        .arg("--server")
+        .arg(server)
+        .args(args)
+        .output()
+        .expect("motionctl runs")
+}
+
+fn ok(o: &Output) -> String {
+    assert!(
+        o.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+#[test]
+fn upload_fit_show_export_import_download_through_the_cli() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = Daemon::start(&dir.path().join("m.db"));
+    let s = d.url.as_str();
+    let walking = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples/walking.csv");
+
+    assert!(ok(&motionctl(s, &["health"])).contains("SERVING"));
+    let out = ok(&motionctl(
+        s,
+        &[
+            "demo", "upload", walking, "--name", "walk", "--tag", "gait", "--json",
+        ],
+    ));
+    let info: serde_json::Value = serde_json::from_str(&out).expect("json");
+    assert_eq!(info["samples"], 3998);
+    assert_eq!(info["tags"][0], "gait");
+
+    let out = ok(&motionctl(
+        s,
+        &[
+            "pattern",
+            "fit",
+            "walk",
+            "--name",
+            "gait",
+            "--smoothing",
+            "0.02",
+            "--json",
+        ],
+    ));
+    let p: serde_json::Value = serde_json::from_str(&out).expect("json");
+    assert_eq!(p["version"], 1);
+    assert!((p["frequency_hz"].as_f64().expect("hz") - 0.9).abs() < 0.005);
+    for dof in p["report"]["dofs"].as_array().expect("dofs") {
+        assert!(dof["trajectory_nrmse"].as_f64().expect("nrmse") < 0.01);
+    }
+
+    let exported = dir.path().join("gait.json");
+    ok(&motionctl(
+        s,
+        &[
+            "pattern",
+            "export",
+            "gait@1",
+            "-o",
+            exported.to_str().expect("utf8"),
+        ],
+    ));
+    // The exported file is the offline format: it plays offline.
+    let csv = dir.path().join("r.csv");
+    let o = Command::new(env!("CARGO_BIN_EXE_motionctl"))
+        .args([
+            "rollout",
+            exported.to_str().expect("utf8"),
+            "-o",
+            csv.to_str().expect("utf8"),
+            "--duration",
+            "2",
+        ])
+        .output()
+        .expect("runs");
+    ok(&o);
+    let out = ok(&motionctl(
+        s,
+        &[
+            "pattern",
+            "import",
+            exported.to_str().expect("utf8"),
+            "--name",
+            "gait",
+            "--json",
+        ],
+    ));
+    let p: serde_json::Value = serde_json::from_str(&out).expect("json");
+    assert_eq!(p["version"], 2);
+    let listed = ok(&motionctl(s, &["pattern", "list"]));
+    assert_eq!(listed.lines().count(), 2, "{listed}");
+
+    let back = dir.path().join("back.csv");
+    ok(&motionctl(
+        s,
+        &[
+            "demo",
+            "download",
+            "walk",
+            "-o",
+            back.to_str().expect("utf8"),
+        ],
+    ));
+    let original = std::fs::read_to_string(walking).expect("read");
+    let downloaded = std::fs::read_to_string(&back).expect("read");
+    let parse = |t: &str| -> Vec<Vec<f64>> {
+        t.lines()
+            .skip(1)
+            .map(|l| l.split(',').map(|v| v.parse().expect("number")).collect())
+            .collect()
+    };
+    assert_eq!(parse(&original), parse(&downloaded));
+
+    // Errors: one line with the gRPC code, non-zero exit.
+    let o = motionctl(s, &["demo", "upload", walking, "--name", "walk"]);
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("AlreadyExists"), "{e}");
+    let o = motionctl(s, &["pattern", "show", "missing"]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("NotFound"));
+    let o = motionctl("http://127.0.0.1:9", &["health"]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("cannot reach motiond"));
+
+    ok(&motionctl(s, &["pattern", "rm", "gait", "--all"]));
+    ok(&motionctl(s, &["demo", "rm", "walk"]));
+    assert_eq!(ok(&motionctl(s, &["demo", "list"])).trim(), "");
+}
