@@ -497,3 +497,54 @@ async fn health_reports_serving() {
     );
     d.stop().await;
 }
+
+/// The API from another language: the Python client in `client/python`,
+/// generated from our `.proto` files with grpcio-tools, against a real
+/// daemon. Needs `pip install -r client/python/requirements.txt` (done by
+/// `.ci/run`); without grpcio the test says so and fails when
+/// `MOTION_REQUIRE_PYTHON=1` (as in CI), else it reports a skip.
+#[tokio::test]
+async fn python_client_uploads_fits_and_reads_back() {
+    let have_grpc = std::process::Command::new("python3")
+        .args(["-c", "import grpc, grpc_tools"])
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false);
+    if !have_grpc {
+        assert!(
+            std::env::var("MOTION_REQUIRE_PYTHON").as_deref() != Ok("1"),
+            "grpcio / grpcio-tools are not installed (pip install -r client/python/requirements.txt)"
+        );
+        eprintln!("SKIPPED python_client_uploads_fits_and_reads_back: grpcio not installed");
+        return;
+    }
+    let (_dir, db) = temp_db();
+    let d = Daemon::start(&db).await;
+    let _ = d.channel().await;
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../client/python/roundtrip.py");
+    let addr = d.url.trim_start_matches("http://").to_string();
+    let out = tokio::process::Command::new("python3")
+        .args([script, "--server", &addr])
+        .output()
+        .await
+        .expect("python3 runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "stdout: {stdout}\nstderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("\"version\": 1"), "{stdout}");
+    assert!(stdout.contains("regression"), "{stdout}");
+    // And the pattern is visible to Rust clients too.
+    let mut pc = d.patterns().await;
+    let p = pc
+        .get_pattern(v1::GetPatternRequest {
+            pattern: pref("python-demo", 0),
+        })
+        .await
+        .expect("get")
+        .into_inner();
+    assert_eq!(p.pattern.expect("info").dof_names, ["shoulder", "elbow"]);
+    d.stop().await;
+}

@@ -1,13 +1,18 @@
-//! Daemon configuration: defaults, `MOTION_*` environment variables and
-//! command-line flags (flags win). `motiond --help` lists every option.
+//! Daemon configuration, layered: defaults, then an optional TOML file
+//! (`--config`, env `MOTION_CONFIG`), then `MOTION_*` environment
+//! variables, then command-line flags. `motiond --help` lists every option;
+//! the file takes the same names with underscores (`max_samples = 100000`).
 
 use std::net::SocketAddr;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-use clap::{Parser, ValueEnum};
+use clap::parser::ValueSource;
+use clap::{CommandFactory, FromArgMatches, Parser, ValueEnum};
+use serde::Deserialize;
 
 /// Log output format.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum LogFormat {
     /// Human-readable lines.
     Human,
@@ -20,6 +25,10 @@ pub enum LogFormat {
 #[derive(Debug, Clone, Parser)]
 #[command(name = "motiond", version, about)]
 pub struct Config {
+    /// Optional TOML file with any of the options below (flags and
+    /// environment variables override it).
+    #[arg(long, env = "MOTION_CONFIG")]
+    pub config: Option<PathBuf>,
     /// Address to listen on.
     #[arg(long, env = "MOTION_LISTEN", default_value = "127.0.0.1:50051")]
     pub listen: SocketAddr,
@@ -46,11 +55,102 @@ pub struct Config {
     pub max_concurrent_fits: usize,
 }
 
+/// The options a config file may set.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileConfig {
+    listen: Option<SocketAddr>,
+    database: Option<PathBuf>,
+    log_format: Option<LogFormat>,
+    max_message_bytes: Option<usize>,
+    max_samples: Option<u64>,
+    max_dofs: Option<usize>,
+    max_values: Option<u64>,
+    max_concurrent_fits: Option<usize>,
+}
+
 impl Config {
+    /// Parses flags and environment, then fills what they left at its
+    /// default from the config file, if one is named.
+    pub fn load<I, T>(args: I) -> Result<Self, String>
+    where
+        I: IntoIterator<Item = T>,
+        T: Into<std::ffi::OsString> + Clone,
+    {
+        let matches = Self::command()
+            .try_get_matches_from(args)
+            .map_err(|e| e.to_string())?;
+        let mut config = Self::from_arg_matches(&matches).map_err(|e| e.to_string())?;
+        let Some(path) = config.config.clone() else {
+            return Ok(config);
+        };
+        let file = read_file(&path)?;
+        let defaulted = |id: &str| matches.value_source(id) == Some(ValueSource::DefaultValue);
+        macro_rules! layer {
+            ($($field:ident),*) => {$(
+                if let Some(v) = file.$field {
+                    if defaulted(stringify!($field)) {
+                        config.$field = v;
+                    }
+                }
+            )*};
+        }
+        layer!(
+            listen,
+            database,
+            log_format,
+            max_message_bytes,
+            max_samples,
+            max_dofs,
+            max_values,
+            max_concurrent_fits
+        );
+        Ok(config)
+    }
+
     /// The defaults with a given database path (for tests and embedding).
     pub fn with_database(database: PathBuf) -> Self {
         let mut c = Self::parse_from(["motiond"]);
         c.database = database;
         c
+    }
+}
+
+fn read_file(path: &Path) -> Result<FileConfig, String> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("config file {}: {e}", path.display()))?;
+    toml::from_str(&text).map_err(|e| format!("config file {}: {e}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn file_fills_defaults_and_flags_win() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("motiond.toml");
+        std::fs::write(
+            &path,
+            "max_samples = 1234\nmax_dofs = 7\nlisten = \"127.0.0.1:6000\"\n",
+        )
+        .expect("write");
+        let p = path.to_str().expect("utf8");
+        let c = Config::load(["motiond", "--config", p, "--max-dofs", "9"]).expect("loads");
+        assert_eq!(c.max_samples, 1234);
+        assert_eq!(c.max_dofs, 9, "the flag wins over the file");
+        assert_eq!(c.listen.port(), 6000);
+        assert_eq!(c.max_concurrent_fits, 2, "untouched default");
+    }
+
+    #[test]
+    fn bad_files_are_reported() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("bad.toml");
+        std::fs::write(&path, "max_sampels = 3\n").expect("write");
+        let e = Config::load(["motiond", "--config", path.to_str().expect("utf8")]).unwrap_err();
+        assert!(e.contains("unknown field"), "{e}");
+        let e = Config::load(["motiond", "--config", "/nonexistent.toml"]).unwrap_err();
+        assert!(e.contains("/nonexistent.toml"), "{e}");
     }
 }

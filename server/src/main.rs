@@ -1,13 +1,19 @@
 //! `motiond`: the motion service daemon.
 
-use clap::Parser;
 use motion_server::Config;
 use motion_server::config::LogFormat;
 use tracing_subscriber::EnvFilter;
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    let config = Config::parse();
+    let config = match Config::load(std::env::args_os()) {
+        Ok(c) => c,
+        Err(e) => {
+            // clap's own --help/--version output arrives here too.
+            eprint!("{e}");
+            std::process::exit(if e.starts_with("error") { 2 } else { 0 });
+        }
+    };
     let filter = EnvFilter::try_from_env("MOTION_LOG").unwrap_or_else(|_| EnvFilter::new("info"));
     match config.log_format {
         LogFormat::Human => tracing_subscriber::fmt().with_env_filter(filter).init(),
