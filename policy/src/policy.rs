@@ -496,6 +496,11 @@ impl Policy {
         Ok(())
     }
 
+    /// Current (ramped) midpoint `y_m` per DOF.
+    pub fn midpoint(&self) -> &[f64] {
+        &self.ym
+    }
+
     /// Restarts at cycle phase `theta` (on the current limit cycle) and
     /// position `y0`; time and tick count go back to zero.
     pub fn reset(&mut self, theta: f64, y0: &[f64]) -> Result<()> {

@@ -22,6 +22,7 @@ use motion_proto::v1::demonstration_service_server::DemonstrationServiceServer;
 use motion_proto::v1::pattern_service_server::PatternServiceServer;
 use thiserror::Error;
 use tokio::net::TcpListener;
+use tokio_stream::StreamExt;
 use tokio_stream::wrappers::TcpListenerStream;
 
 pub use config::Config;
@@ -92,6 +93,15 @@ pub async fn serve(
     if let Ok(addr) = listener.local_addr() {
         tracing::info!(%addr, database = %config.database.display(), "motiond listening");
     }
+    // Accepted sockets get TCP_NODELAY: without it, responses larger than
+    // a segment wait ~40 ms for the peer's delayed ACK (measured: list and
+    // get-pattern at 44 ms median, 0.4 ms for small replies).
+    let incoming = TcpListenerStream::new(listener).map(|s| {
+        if let Ok(s) = &s {
+            let _ = s.set_nodelay(true);
+        }
+        s
+    });
     let flag = shutting_down.clone();
     let result = tonic::transport::Server::builder()
         .trace_fn(|req| tracing::info_span!("rpc", method = %req.uri().path()))
@@ -99,7 +109,7 @@ pub async fn serve(
         .add_service(reflection)
         .add_service(demos)
         .add_service(patterns)
-        .serve_with_incoming_shutdown(TcpListenerStream::new(listener), async move {
+        .serve_with_incoming_shutdown(incoming, async move {
             shutdown.await;
             flag.store(true, Ordering::Relaxed);
             tracing::info!("shutting down: no new requests");

@@ -1,0 +1,78 @@
+//! Robot backends: where setpoints go and measured positions come from.
+//!
+//! A backend is owned by the session's RT thread; its methods are called
+//! once per tick and must not block, allocate or lock (a remote robot's
+//! backend reads and writes lock-free queues filled by the async side).
+
+use crate::safety::JointLimits;
+
+/// One robot as the RT loop sees it.
+pub trait Backend: Send + 'static {
+    /// Joint names and limits, in the backend's joint order.
+    fn joints(&self) -> &[JointLimits];
+    /// Fills `measured` with the latest joint positions (rad) at time `t`
+    /// (seconds since the session start); returns false when no fresh
+    /// measurement arrived since the previous tick (a stale link).
+    fn read(&mut self, t: f64, measured: &mut [f64]) -> bool;
+    /// Sends setpoints (rad) and their velocities (rad/s) for time `t`.
+    fn write(&mut self, t: f64, positions: &[f64], velocities: &[f64]);
+}
+
+/// A kinematic robot (a test double and the simplest simulator): each joint
+/// reaches its setpoint exactly, unless it is blocked, in which case it
+/// stays where it was when the block began (the paper's Fig 3).
+#[derive(Debug, Clone)]
+pub struct KinematicRobot {
+    joints: Vec<JointLimits>,
+    position: Vec<f64>,
+    blocked: Vec<bool>,
+    /// `(start, end, joint mask)` windows in seconds since session start.
+    blocks: Vec<(f64, f64, Vec<bool>)>,
+}
+
+impl KinematicRobot {
+    /// A robot at `initial` positions.
+    pub fn new(joints: Vec<JointLimits>, initial: Vec<f64>) -> Self {
+        let n = joints.len();
+        Self {
+            joints,
+            position: initial,
+            blocked: vec![false; n],
+            blocks: Vec::new(),
+        }
+    }
+
+    /// Blocks the joints in `mask` between `start` and `end` seconds.
+    pub fn block(&mut self, start: f64, end: f64, mask: Vec<bool>) {
+        self.blocks.push((start, end, mask));
+    }
+}
+
+impl Backend for KinematicRobot {
+    fn joints(&self) -> &[JointLimits] {
+        &self.joints
+    }
+
+    fn read(&mut self, t: f64, measured: &mut [f64]) -> bool {
+        for b in &mut self.blocked {
+            *b = false;
+        }
+        for (start, end, mask) in &self.blocks {
+            if t >= *start && t < *end {
+                for (b, &m) in self.blocked.iter_mut().zip(mask) {
+                    *b |= m;
+                }
+            }
+        }
+        measured.copy_from_slice(&self.position);
+        true
+    }
+
+    fn write(&mut self, _t: f64, positions: &[f64], _velocities: &[f64]) {
+        for ((p, &s), &b) in self.position.iter_mut().zip(positions).zip(&self.blocked) {
+            if !b {
+                *p = s;
+            }
+        }
+    }
+}

@@ -1,0 +1,23 @@
+//! # motion-engine
+//!
+//! The real-time half of a session: a named OS thread per session that
+//! ticks a [`Policy`](motion_policy::Policy) against a robot [`Backend`] at
+//! absolute deadlines of an injected [`Clock`], with soft start, watchdog
+//! hold, smooth stops and per-joint safety limits. No async runtime, no
+//! storage, no logging inside a tick; the async side talks to it through
+//! lock-free queues ([`SessionHandle`]).
+
+mod backend;
+mod clock;
+mod safety;
+mod session;
+mod stats;
+
+pub use backend::{Backend, KinematicRobot};
+pub use clock::{Clock, MonotonicClock, SimulatedClock};
+pub use safety::{JointLimits, SafetyFilter};
+pub use session::{
+    Command, EngineError, Frame, SessionConfig, SessionHandle, SessionState, SessionStats,
+    StopMode, spawn,
+};
+pub use stats::{Histogram, Summary};

@@ -1,0 +1,380 @@
+//! Sessions on a real OS thread, in simulated time unless stated.
+
+use std::f64::consts::TAU;
+
+use motion_engine::*;
+use motion_policy::{
+    Demonstration, FitOptions, Frequency, Modulation, Pattern, Policy, PolicyConfig, fit,
+};
+
+/// A 2-DOF 1 Hz pattern (DOF 1 is the paper's Fig 2 signal).
+fn pattern() -> Pattern {
+    let times: Vec<f64> = (0..=8000).map(|i| i as f64 * 1e-3).collect();
+    let rows = times
+        .iter()
+        .map(|&t| {
+            vec![
+                0.5 * (TAU * t).sin(),
+                0.3 * ((TAU * t).sin() + (3.0 * TAU * t).cos()),
+            ]
+        })
+        .collect();
+    let demo = Demonstration::new(vec!["a".into(), "b".into()], times, rows).expect("demo");
+    let opts = FitOptions {
+        frequency_hz: Some(1.0),
+        ..FitOptions::default()
+    };
+    fit(&demo, &opts).expect("fit").pattern
+}
+
+fn joints(m: usize, vmax: f64) -> Vec<JointLimits> {
+    (0..m)
+        .map(|i| JointLimits {
+            name: format!("j{i}"),
+            lower: -1.2,
+            upper: 1.2,
+            max_velocity: vmax,
+        })
+        .collect()
+}
+
+fn policy(p: &Pattern, alpha_u: f64, alpha_y: f64) -> Policy {
+    Policy::new(
+        p,
+        &PolicyConfig {
+            alpha_u,
+            alpha_y,
+            ..PolicyConfig::default()
+        },
+    )
+    .expect("policy")
+}
+
+fn run(handle: SessionHandle) -> (Vec<Frame>, SessionStats) {
+    let mut handle = handle;
+    let mut frames = Vec::new();
+    while !handle.is_finished() {
+        handle.drain_frames(&mut frames);
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    handle.drain_frames(&mut frames);
+    let stats = handle.stats();
+    handle.join();
+    (frames, stats)
+}
+
+fn config(ticks: u64) -> SessionConfig {
+    SessionConfig {
+        mapping: vec![0, 2],
+        soft_start: 0.0,
+        frame_every: 1,
+        frame_capacity: 20_000,
+        max_ticks: Some(ticks),
+        ..SessionConfig::default()
+    }
+}
+
+#[test]
+fn same_pattern_and_commands_give_bit_identical_sessions() {
+    let p = pattern();
+    let go = || {
+        let p0 = policy(&p, 0.0, 0.0);
+        let mut targets = p0.targets();
+        targets.k *= 1.5;
+        targets.e0 *= 1.44;
+        let mut c = config(6000);
+        c.soft_start = 0.5;
+        c.schedule = vec![
+            (2000, Command::SetTargets { targets, ramp: 0.3 }),
+            (5000, Command::Stop(StopMode::Hold)),
+        ];
+        let robot = KinematicRobot::new(joints(3, 50.0), vec![0.3, 0.0, -0.2]);
+        run(spawn(p0, robot, SimulatedClock::new(), c).expect("spawn"))
+    };
+    let (a, sa) = go();
+    let (b, sb) = go();
+    assert_eq!(a.len(), b.len());
+    assert!(a.len() > 5000);
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x.tick, y.tick);
+        for (u, v) in x.setpoint.iter().zip(&y.setpoint) {
+            assert_eq!(u.to_bits(), v.to_bits());
+        }
+    }
+    assert_eq!(sa.ticks, sb.ticks);
+    assert_eq!(sa.missed, 0, "simulated time never misses");
+}
+
+#[test]
+fn fig3_blocked_joints_pause_the_phase_through_the_engine() {
+    // The paper's Fig 2 pattern at its own scale (the coupling α_u (ỹ−y)²
+    // is not scale-invariant, so the paper's gains go with its amplitudes).
+    let times: Vec<f64> = (0..=8000).map(|i| i as f64 * 1e-3).collect();
+    let rows = times
+        .iter()
+        .map(|&t| vec![(TAU * t).sin() + (3.0 * TAU * t).cos()])
+        .collect();
+    let demo = Demonstration::new(vec!["y".into()], times, rows).expect("demo");
+    let opts = FitOptions {
+        frequency_hz: Some(1.0),
+        midpoint: Some(vec![-1.0]),
+        ..FitOptions::default()
+    };
+    let p = fit(&demo, &opts).expect("fit").pattern;
+    let wide = vec![JointLimits {
+        name: "y".into(),
+        lower: -5.0,
+        upper: 5.0,
+        max_velocity: 100.0,
+    }];
+    let mut robot = KinematicRobot::new(wide, vec![p.initial_position[0]]);
+    robot.block(1.5, 3.0, vec![true]);
+    let mut c = config(8000);
+    c.mapping = vec![0];
+    let (frames, _) =
+        run(spawn(policy(&p, 200.0, 50.0), robot, SimulatedClock::new(), c).expect("spawn"));
+    let advance = |a: usize, b: usize| {
+        let mut total = 0.0;
+        for w in frames[a..b].windows(2) {
+            let mut d = w[1].phase - w[0].phase;
+            if d < -std::f64::consts::PI {
+                d += TAU;
+            }
+            total += d;
+        }
+        total / (TAU * (b - a) as f64 * 1e-3)
+    };
+    assert!(advance(500, 1400) > 0.98, "{}", advance(500, 1400));
+    let during = advance(1700, 2700);
+    assert!(during < 0.15, "phase must stall while blocked: {during}");
+    assert!(advance(3500, 7900) > 0.98);
+    // The measured position really was held.
+    let held = frames[1600].measured.clone();
+    assert!(frames[1600..2990].iter().all(|f| f.measured == held));
+}
+
+#[test]
+fn soft_start_leaves_the_current_pose_smoothly() {
+    let p = pattern();
+    // Above the pattern's peak speed (≈ 7.5 rad/s on DOF b).
+    let vmax = 10.0;
+    let robot = KinematicRobot::new(joints(3, vmax), vec![1.0, 0.0, -1.0]);
+    let mut c = config(3000);
+    c.soft_start = 1.0;
+    let (frames, stats) =
+        run(spawn(policy(&p, 0.0, 0.0), robot, SimulatedClock::new(), c).expect("spawn"));
+    assert!(
+        (frames[0].setpoint[0] - 1.0).abs() < 0.01,
+        "{:?}",
+        frames[0].setpoint
+    );
+    assert!((frames[0].setpoint[1] + 1.0).abs() < 0.01);
+    for w in frames.windows(2) {
+        for (a, b) in w[0].setpoint.iter().zip(&w[1].setpoint) {
+            assert!((b - a).abs() <= vmax * 1e-3 + 1e-12);
+        }
+    }
+    let last = frames.last().expect("frames");
+    assert_eq!(last.state, SessionState::Running);
+    for (s, y) in last.setpoint.iter().zip(&last.y) {
+        assert!((s - y).abs() < 1e-9, "on the pattern after the soft start");
+    }
+    assert_eq!(stats.clamped, 0, "the blend itself respects the limits");
+}
+
+#[test]
+fn every_stop_mode_ends_smoothly() {
+    let p = pattern();
+    for mode in [
+        StopMode::Hold,
+        StopMode::EndOfCycle,
+        StopMode::Decay { seconds: 1.0 },
+    ] {
+        let vmax = 10.0;
+        let robot = KinematicRobot::new(joints(3, vmax), vec![0.0; 3]);
+        let mut c = config(20_000);
+        c.schedule = vec![(1500, Command::Stop(mode))];
+        let (frames, _) =
+            run(spawn(policy(&p, 0.0, 0.0), robot, SimulatedClock::new(), c).expect("spawn"));
+        let last = frames.last().expect("frames");
+        assert_eq!(last.state, SessionState::Stopped, "{mode:?}");
+        assert!(last.tick < 19_000, "{mode:?} must end the session");
+        let mut max_dv: f64 = 0.0;
+        for w in frames.windows(2) {
+            for (a, b) in w[0].setpoint.iter().zip(&w[1].setpoint) {
+                assert!((b - a).abs() <= vmax * 1e-3 + 1e-12, "{mode:?}");
+                max_dv = max_dv.max((b - a).abs());
+            }
+        }
+        let stopped_at = last.tick as f64 * 1e-3;
+        match mode {
+            // The cycle ends at 2 s; the deceleration (τ = 50 ms) takes ~0.5 s more.
+            StopMode::EndOfCycle => assert!((2.0..2.7).contains(&stopped_at), "{stopped_at}"),
+            StopMode::Decay { .. } => {
+                assert!(stopped_at >= 2.5, "{stopped_at}");
+                let near_end = &frames[frames.len() - 10];
+                for (s, m) in near_end.setpoint.iter().zip(&p.midpoint) {
+                    assert!((s - m).abs() < 0.01, "decayed to the midpoint: {s} vs {m}");
+                }
+            }
+            StopMode::Hold => assert!(stopped_at < 2.2, "{stopped_at}"),
+        }
+    }
+}
+
+/// A fake robot whose link goes silent between 1 and 2 s (fault injection).
+struct FakeFlakyRobot {
+    inner: KinematicRobot,
+}
+
+impl Backend for FakeFlakyRobot {
+    fn joints(&self) -> &[JointLimits] {
+        self.inner.joints()
+    }
+    fn read(&mut self, t: f64, measured: &mut [f64]) -> bool {
+        let fresh = self.inner.read(t, measured);
+        fresh && !(1.0..2.0).contains(&t)
+    }
+    fn write(&mut self, t: f64, positions: &[f64], velocities: &[f64]) {
+        self.inner.write(t, positions, velocities);
+    }
+}
+
+#[test]
+fn a_silent_robot_trips_the_watchdog_to_hold_and_resumes_without_a_jump() {
+    let p = pattern();
+    let vmax = 5.0;
+    let robot = FakeFlakyRobot {
+        inner: KinematicRobot::new(joints(3, vmax), vec![0.0; 3]),
+    };
+    let (frames, stats) = run(spawn(
+        policy(&p, 0.0, 0.0),
+        robot,
+        SimulatedClock::new(),
+        config(4000),
+    )
+    .expect("spawn"));
+    assert_eq!(
+        frames[1050].state,
+        SessionState::Running,
+        "within the 100 ms watchdog"
+    );
+    assert_eq!(frames[1500].state, SessionState::Holding);
+    let phase_held = frames[1200].phase;
+    assert!(
+        frames[1200..1990].iter().all(|f| f.phase == phase_held),
+        "the phase pauses"
+    );
+    assert!(
+        frames[1200..1990]
+            .iter()
+            .all(|f| f.setpoint == frames[1200].setpoint),
+        "the setpoint holds"
+    );
+    assert_eq!(frames[3000].state, SessionState::Running, "resumed");
+    for w in frames.windows(2) {
+        for (a, b) in w[0].setpoint.iter().zip(&w[1].setpoint) {
+            assert!((b - a).abs() <= vmax * 1e-3 + 1e-12);
+        }
+    }
+    assert!(stats.stale_ticks >= 999);
+}
+
+#[test]
+fn runs_on_a_named_thread_with_the_real_clock() {
+    struct FakeNameProbe {
+        inner: KinematicRobot,
+        name: std::sync::Arc<std::sync::Mutex<String>>,
+    }
+    impl Backend for FakeNameProbe {
+        fn joints(&self) -> &[JointLimits] {
+            self.inner.joints()
+        }
+        fn read(&mut self, t: f64, m: &mut [f64]) -> bool {
+            if t == 0.0 {
+                // Test probe only (a lock in a backend is not allowed in production).
+                if let Ok(mut n) = self.name.lock() {
+                    *n = std::thread::current().name().unwrap_or("").to_string();
+                }
+            }
+            self.inner.read(t, m)
+        }
+        fn write(&mut self, t: f64, p: &[f64], v: &[f64]) {
+            self.inner.write(t, p, v);
+        }
+    }
+    let p = pattern();
+    let name = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+    let robot = FakeNameProbe {
+        inner: KinematicRobot::new(joints(3, 50.0), vec![0.0; 3]),
+        name: name.clone(),
+    };
+    let mut c = config(200);
+    c.name = "probe".into();
+    let (frames, stats) =
+        run(spawn(policy(&p, 0.0, 0.0), robot, MonotonicClock::new(), c).expect("spawn"));
+    assert_eq!(
+        name.lock().map(|n| n.clone()).unwrap_or_default(),
+        "motion-rt-probe"
+    );
+    assert_eq!(stats.ticks + stats.missed, 200);
+    assert!(!frames.is_empty());
+    assert!(stats.lateness.count > 0 && stats.compute.count > 0);
+}
+
+#[test]
+fn bad_configurations_are_refused_before_the_thread_starts() {
+    let p = pattern();
+    let robot = || KinematicRobot::new(joints(3, 5.0), vec![0.0; 3]);
+    let mut c = config(10);
+    c.mapping = vec![0];
+    assert!(spawn(policy(&p, 0.0, 0.0), robot(), SimulatedClock::new(), c).is_err());
+    let mut c = config(10);
+    c.mapping = vec![0, 3];
+    assert!(spawn(policy(&p, 0.0, 0.0), robot(), SimulatedClock::new(), c).is_err());
+    let mut c = config(10);
+    c.mapping = vec![1, 1];
+    assert!(spawn(policy(&p, 0.0, 0.0), robot(), SimulatedClock::new(), c).is_err());
+}
+
+mod limits {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 12, ..ProptestConfig::default() })]
+        #[test]
+        fn limits_hold_under_random_modulations(
+            mods in proptest::collection::vec((0.2f64..3.0, 0.3f64..4.0, -1.0f64..1.0, 0.0f64..0.5), 1..5),
+        ) {
+            let p = pattern();
+            let mut base = policy(&p, 0.0, 0.0);
+            let vmax = 4.0;
+            let mut schedule = Vec::new();
+            for (i, (amp, freq, mid, ramp)) in mods.iter().enumerate() {
+                let m = Modulation {
+                    amplitude_scale: Some(*amp),
+                    frequency: Some(Frequency::Scale(*freq)),
+                    midpoint_offset: Some(vec![*mid, -*mid]),
+                    ramp: *ramp,
+                    ..Modulation::default()
+                };
+                let targets = base.resolve(&m).expect("valid modulation");
+                base.set_targets(&targets, 0.0).expect("set");
+                schedule.push((500 * i as u64 + 100, Command::SetTargets { targets, ramp: *ramp }));
+            }
+            let robot = KinematicRobot::new(joints(3, vmax), vec![0.0; 3]);
+            let mut c = config(3000);
+            c.schedule = schedule;
+            let (frames, _) = run(spawn(policy(&p, 0.0, 0.0), robot, SimulatedClock::new(), c).expect("spawn"));
+            prop_assert!(frames.len() > 2900);
+            for w in frames.windows(2) {
+                for (a, b) in w[0].setpoint.iter().zip(&w[1].setpoint) {
+                    prop_assert!(b.is_finite());
+                    prop_assert!((-1.2..=1.2).contains(b));
+                    prop_assert!((b - a).abs() <= vmax * 1e-3 + 1e-12);
+                }
+            }
+        }
+    }
+}
