@@ -128,10 +128,23 @@ pub(crate) fn print_report(r: &motion_policy::FitReport) {
             .map(|p| format!("  periodicity {p:.3}"))
             .unwrap_or_default()
     );
-    let w = r
-        .dofs
-        .iter()
-        .map(|d| d.name.len())
+    print_quality(
+        r.dofs
+            .iter()
+            .map(|d| (d.name.as_str(), d.forcing_nrmse, d.trajectory_nrmse)),
+        &r.warnings,
+    );
+}
+
+/// The per-DOF fit-quality table and the warnings, as printed by `fit`,
+/// `pattern fit` and `pattern show`.
+pub(crate) fn print_quality<'a>(
+    rows: impl Iterator<Item = (&'a str, f64, f64)> + Clone,
+    warnings: &[String],
+) {
+    let w = rows
+        .clone()
+        .map(|(name, _, _)| name.len())
         .max()
         .unwrap_or(3)
         .max(3);
@@ -139,15 +152,14 @@ pub(crate) fn print_report(r: &motion_policy::FitReport) {
         "{:<w$}  {:>14}  {:>17}",
         "dof", "forcing NRMSE", "trajectory NRMSE"
     );
-    for d in &r.dofs {
+    for (name, forcing, trajectory) in rows {
         println!(
-            "{:<w$}  {:>13.4}%  {:>16.4}%",
-            d.name,
-            100.0 * d.forcing_nrmse,
-            100.0 * d.trajectory_nrmse
+            "{name:<w$}  {:>13.4}%  {:>16.4}%",
+            100.0 * forcing,
+            100.0 * trajectory
         );
     }
-    for warning in &r.warnings {
+    for warning in warnings {
         println!("warning: {warning}");
     }
 }

@@ -13,7 +13,7 @@ use tokio_stream::StreamExt;
 use tonic::transport::Channel;
 
 use crate::csv::read_demo;
-use crate::offline::{MethodArg, write_new};
+use crate::offline::{MethodArg, print_quality, write_new};
 
 /// Largest message the CLI sends or accepts, bytes.
 const MAX_MESSAGE: usize = 64 * 1024 * 1024;
@@ -473,28 +473,12 @@ fn pattern_json(p: &v1::PatternInfo) -> serde_json::Value {
 fn print_pattern(p: &v1::PatternInfo) {
     println!("{}", pattern_row(p));
     if let Some(r) = &p.report {
-        let w = r
-            .dofs
-            .iter()
-            .map(|d| d.name.len())
-            .max()
-            .unwrap_or(3)
-            .max(3);
-        println!(
-            "{:<w$}  {:>14}  {:>17}",
-            "dof", "forcing NRMSE", "trajectory NRMSE"
+        print_quality(
+            r.dofs
+                .iter()
+                .map(|d| (d.name.as_str(), d.forcing_nrmse, d.trajectory_nrmse)),
+            &r.warnings,
         );
-        for d in &r.dofs {
-            println!(
-                "{:<w$}  {:>13.4}%  {:>16.4}%",
-                d.name,
-                100.0 * d.forcing_nrmse,
-                100.0 * d.trajectory_nrmse
-            );
-        }
-        for warning in &r.warnings {
-            println!("warning: {warning}");
-        }
     }
 }
 

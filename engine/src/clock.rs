@@ -10,10 +10,14 @@ pub trait Clock: Send + 'static {
     fn now(&self) -> Duration;
     /// Blocks until `deadline` (since the origin); returns at once if past.
     fn sleep_until(&mut self, deadline: Duration);
+    /// Told once at thread start whether real-time scheduling was granted
+    /// (a clock may then rely on precise OS wake-ups instead of spinning).
+    fn realtime_granted(&mut self, _granted: bool) {}
 }
 
 /// Wall-clock time (`Instant`), sleeping with the OS and spinning the last
-/// `spin` of each wait for precision.
+/// `spin` of each wait for precision (50 µs, or 5 µs under real-time
+/// scheduling).
 #[derive(Debug, Clone)]
 pub struct MonotonicClock {
     origin: Instant,
@@ -39,6 +43,14 @@ impl Default for MonotonicClock {
 impl Clock for MonotonicClock {
     fn now(&self) -> Duration {
         self.origin.elapsed()
+    }
+
+    /// Under `SCHED_FIFO` timer wake-ups have no slack: spin only 5 µs, so
+    /// many sessions do not burn a core between them.
+    fn realtime_granted(&mut self, granted: bool) {
+        if granted {
+            self.spin = Duration::from_micros(5);
+        }
     }
 
     fn sleep_until(&mut self, deadline: Duration) {

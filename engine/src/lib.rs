@@ -17,7 +17,7 @@ pub use backend::{Backend, KinematicRobot};
 pub use clock::{Clock, MonotonicClock, SimulatedClock};
 pub use safety::{JointLimits, SafetyFilter};
 pub use session::{
-    Command, EngineError, Frame, SessionConfig, SessionHandle, SessionState, SessionStats,
-    StopMode, spawn,
+    Command, EngineError, Frame, RT_PRIORITY, SessionConfig, SessionHandle, SessionState,
+    SessionStats, StopMode, spawn,
 };
 pub use stats::{Histogram, Summary};

@@ -136,7 +136,16 @@ pub struct SessionConfig {
     pub max_ticks: Option<u64>,
     /// Commands applied at exact ticks (deterministic replays and tests).
     pub schedule: Vec<(u64, Command)>,
+    /// Ask the OS for real-time scheduling (Linux `SCHED_FIFO`, priority
+    /// [`RT_PRIORITY`]) when the thread starts; whether it was granted is in
+    /// [`SessionStats::realtime`]. Off by default: a simulated-time session
+    /// runs flat out and must not hold a real-time priority.
+    pub realtime: bool,
 }
+
+/// `SCHED_FIFO` priority requested for RT threads (1–99): above ordinary
+/// threads, below the kernel's own real-time work.
+pub const RT_PRIORITY: u8 = 40;
 
 impl Default for SessionConfig {
     fn default() -> Self {
@@ -150,6 +159,7 @@ impl Default for SessionConfig {
             frame_capacity: 4096,
             max_ticks: None,
             schedule: Vec::new(),
+            realtime: false,
         }
     }
 }
@@ -196,6 +206,8 @@ pub struct SessionStats {
     pub compute: Summary,
     /// Phase at the last tick, rad.
     pub phase: f64,
+    /// The RT thread runs with real-time scheduling.
+    pub realtime: bool,
 }
 
 #[derive(Debug, Default)]
@@ -210,6 +222,7 @@ struct Shared {
     lateness: Histogram,
     compute: Histogram,
     abort: AtomicBool,
+    realtime: AtomicBool,
 }
 
 /// The async side's handle on a session.
@@ -274,6 +287,7 @@ impl SessionHandle {
             lateness: s.lateness.summary(),
             compute: s.compute.summary(),
             phase: f64::from_bits(s.phase.load(Ordering::Relaxed)),
+            realtime: s.realtime.load(Ordering::Relaxed),
         }
     }
 
@@ -401,8 +415,36 @@ fn smoothstep(x: f64) -> f64 {
     x * x * (3.0 - 2.0 * x)
 }
 
+/// Tries `SCHED_FIFO` for the calling thread; true when granted.
+#[cfg(target_os = "linux")]
+fn request_realtime() -> bool {
+    use thread_priority::{
+        RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy,
+        set_thread_priority_and_policy, thread_native_id,
+    };
+    let Ok(value) = ThreadPriorityValue::try_from(RT_PRIORITY) else {
+        return false;
+    };
+    set_thread_priority_and_policy(
+        thread_native_id(),
+        ThreadPriority::Crossplatform(value),
+        ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+    )
+    .is_ok()
+}
+
+#[cfg(not(target_os = "linux"))]
+fn request_realtime() -> bool {
+    false
+}
+
 impl<B: Backend, C: Clock> RtLoop<B, C> {
     fn run(mut self) {
+        if self.config.realtime {
+            let granted = request_realtime();
+            self.shared.realtime.store(granted, Ordering::Relaxed);
+            self.clock.realtime_granted(granted);
+        }
         let dt = self.policy.dt();
         let dt_ns = (dt * 1e9).round() as u64;
         let n = self.policy.dofs();

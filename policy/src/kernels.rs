@@ -246,43 +246,64 @@ impl KernelEval {
             return 0.0;
         };
         let n = self.bank.len();
-        let x = (phi - g.c0).rem_euclid(TAU) / g.spacing;
+        // φ from atan2 lies in (−π, π], so φ − c0 is usually in [0, 2π]
+        // already; rem_euclid (an fmod) only for other inputs.
+        let offset = phi - g.c0;
+        let offset = if (0.0..=TAU).contains(&offset) {
+            offset
+        } else {
+            offset.rem_euclid(TAU)
+        };
+        let x = offset / g.spacing;
         let mut i0 = x.round() as usize;
         let delta = (x - i0 as f64) * g.spacing;
-        if i0 >= n {
+        while i0 >= n {
             i0 -= n;
         }
         let floor = FLOOR;
-        // Upwards: kernels i0, i0+1, … at distances δ, δ−Δ, … (each kernel
-        // but i0 is met once each way, i.e. at its two nearest images).
-        let mut value = 1.0;
-        let mut ratio = (g.h * g.spacing * delta - 0.5 * g.h * g.spacing * g.spacing).exp();
-        let mut i = i0;
+        // Kernels i0, i0+1, … (upwards, distances δ, δ−Δ, …) and i0−1,
+        // i0−2, … (downwards, δ+Δ, δ+2Δ, …), advanced together so the two
+        // multiplication chains overlap. Each kernel but i0 is met once
+        // each way, i.e. at its two nearest images.
+        let hd = g.h * g.spacing;
+        let up_ratio0 = (hd * delta - 0.5 * hd * g.spacing).exp();
+        // e^{−hΔδ − hΔ²/2} = q / e^{hΔδ − hΔ²/2}
+        let down_ratio0 = if up_ratio0 > 1e-150 {
+            g.q / up_ratio0
+        } else {
+            (-hd * delta - 0.5 * hd * g.spacing).exp()
+        };
+        let (mut up_value, mut up_ratio, mut up_i) = (1.0, up_ratio0, i0);
+        let (mut down_value, mut down_ratio) = (down_ratio0, down_ratio0 * g.q);
+        let mut down_i = if i0 == 0 { n - 1 } else { i0 - 1 };
         let mut sum = 0.0;
-        for _ in 0..n {
-            if value < floor {
+        let (mut up_live, mut down_live) = (true, true);
+        for step in 0..n {
+            if up_live {
+                if up_value < floor {
+                    up_live = false;
+                } else {
+                    f(ctx, up_i, up_value);
+                    sum += up_value;
+                    up_value *= up_ratio;
+                    up_ratio *= g.q;
+                    up_i = if up_i + 1 == n { 0 } else { up_i + 1 };
+                }
+            }
+            if down_live && step + 1 < n {
+                if down_value < floor {
+                    down_live = false;
+                } else {
+                    f(ctx, down_i, down_value);
+                    sum += down_value;
+                    down_value *= down_ratio;
+                    down_ratio *= g.q;
+                    down_i = if down_i == 0 { n - 1 } else { down_i - 1 };
+                }
+            }
+            if !up_live && !down_live {
                 break;
             }
-            f(ctx, i, value);
-            sum += value;
-            value *= ratio;
-            ratio *= g.q;
-            i = if i + 1 == n { 0 } else { i + 1 };
-        }
-        // Downwards: kernels i0−1, i0−2, … at distances δ+Δ, δ+2Δ, …
-        let mut ratio = (-g.h * g.spacing * delta - 0.5 * g.h * g.spacing * g.spacing).exp();
-        let mut value = ratio;
-        ratio *= g.q;
-        let mut i = if i0 == 0 { n - 1 } else { i0 - 1 };
-        for _ in 1..n {
-            if value < floor {
-                break;
-            }
-            f(ctx, i, value);
-            sum += value;
-            value *= ratio;
-            ratio *= g.q;
-            i = if i == 0 { n - 1 } else { i - 1 };
         }
         // The nearest kernel's second image, on the far side of the circle
         // (relative value e^{−h((2π−|δ|)² − δ²)/2} = e^{−2πh(π−|δ|)}).

@@ -216,7 +216,11 @@ pub struct Policy {
     tempo: TempoMode,
     phase_coupling: PhaseCoupling,
     bank: KernelEval,
-    /// `w_z` weights, kernel-major: `wz[i * n + j]`.
+    /// DOF count rounded up to a multiple of 16: the weight rows and forcing
+    /// buffers are padded with zeros so the forcing loop runs only full
+    /// 16-wide blocks (four independent vector accumulators).
+    stride: usize,
+    /// `w_z` weights, kernel-major: `wz[i * stride + j]`.
     wz: Vec<f64>,
     /// Bias weights, kernel-major.
     wb: Vec<f64>,
@@ -268,12 +272,13 @@ impl Policy {
                 reason: "mu * dt must be <= 2.5 for a stable oscillator step",
             });
         }
-        let mut wz = vec![0.0; nk * n];
-        let mut wb = vec![0.0; nk * n];
+        let stride = n.div_ceil(16) * 16;
+        let mut wz = vec![0.0; nk * stride];
+        let mut wb = vec![0.0; nk * stride];
         for (j, w) in pattern.weights.iter().enumerate() {
             for (i, pair) in w.iter().enumerate() {
-                wz[i * n + j] = pair[0];
-                wb[i * n + j] = pair[1];
+                wz[i * stride + j] = pair[0];
+                wb[i * stride + j] = pair[1];
             }
         }
         let theta = config.initial_phase.unwrap_or(pattern.initial_phase);
@@ -302,6 +307,7 @@ impl Policy {
             tempo: config.tempo,
             phase_coupling: config.phase_coupling,
             bank: KernelEval::new(&pattern.kernels),
+            stride,
             wz,
             wb,
             midpoint_fit: pattern.midpoint.clone(),
@@ -317,9 +323,9 @@ impl Policy {
             alpha_y: Ramp::new(config.alpha_y),
             psi: vec![0.0; nk],
             active: vec![0; nk],
-            f_start: vec![0.0; n],
-            f_mid: vec![0.0; n],
-            f_end: vec![0.0; n],
+            f_start: vec![0.0; stride],
+            f_mid: vec![0.0; stride],
+            f_end: vec![0.0; stride],
             f_end_at: None,
             etd: EtdWeights::new(pattern.beta, config.dt),
             avx2: has_avx2(),
@@ -332,7 +338,7 @@ impl Policy {
 
     fn velocity_at_rest(&mut self) -> Vec<f64> {
         let (k, e0) = (self.k.value(), self.e0.value());
-        let mut f = vec![0.0; self.n];
+        let mut f = vec![0.0; self.stride];
         self.forcing(self.osc, k, e0, &mut f);
         let s = self.tempo_factor(k);
         (0..self.n)
