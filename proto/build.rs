@@ -7,7 +7,11 @@ use prost::Message;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!("cargo:rerun-if-changed=motion");
-    let files = ["motion/v1/demonstration.proto", "motion/v1/pattern.proto"];
+    let files = [
+        "motion/v1/demonstration.proto",
+        "motion/v1/pattern.proto",
+        "motion/v1/session.proto",
+    ];
     let fds = protox::compile(files, ["."])?;
     let out = PathBuf::from(std::env::var("OUT_DIR")?);
     std::fs::write(out.join("motion_descriptor.bin"), fds.encode_to_vec())?;

@@ -16,7 +16,16 @@ pub trait Backend: Send + 'static {
     fn read(&mut self, t: f64, measured: &mut [f64]) -> bool;
     /// Sends setpoints (rad) and their velocities (rad/s) for time `t`.
     fn write(&mut self, t: f64, positions: &[f64], velocities: &[f64]);
+    /// Blocks the joints in `mask` from `start` to `end` seconds (simulated
+    /// robots only). Returns the mask back when refused, so the caller can
+    /// free it off the RT thread. Default: refused.
+    fn block(&mut self, _start: f64, _end: f64, mask: Vec<bool>) -> Result<(), Vec<bool>> {
+        Err(mask)
+    }
 }
+
+/// Most block windows a [`KinematicRobot`] keeps.
+pub const MAX_BLOCKS: usize = 16;
 
 /// A kinematic robot (a test double and the simplest simulator): each joint
 /// reaches its setpoint exactly, unless it is blocked, in which case it
@@ -38,13 +47,8 @@ impl KinematicRobot {
             joints,
             position: initial,
             blocked: vec![false; n],
-            blocks: Vec::new(),
+            blocks: Vec::with_capacity(MAX_BLOCKS),
         }
-    }
-
-    /// Blocks the joints in `mask` between `start` and `end` seconds.
-    pub fn block(&mut self, start: f64, end: f64, mask: Vec<bool>) {
-        self.blocks.push((start, end, mask));
     }
 }
 
@@ -74,5 +78,15 @@ impl Backend for KinematicRobot {
                 *p = s;
             }
         }
+    }
+
+    /// Keeps up to [`MAX_BLOCKS`] windows (no allocation: the capacity is
+    /// reserved at construction and the mask is moved in).
+    fn block(&mut self, start: f64, end: f64, mask: Vec<bool>) -> Result<(), Vec<bool>> {
+        if self.blocks.len() >= MAX_BLOCKS || mask.len() != self.joints.len() {
+            return Err(mask);
+        }
+        self.blocks.push((start, end, mask));
+        Ok(())
     }
 }

@@ -13,7 +13,7 @@ mod safety;
 mod session;
 mod stats;
 
-pub use backend::{Backend, KinematicRobot};
+pub use backend::{Backend, KinematicRobot, MAX_BLOCKS};
 pub use clock::{Clock, MonotonicClock, SimulatedClock};
 pub use safety::{JointLimits, SafetyFilter};
 pub use session::{

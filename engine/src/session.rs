@@ -82,6 +82,16 @@ pub enum Command {
     },
     /// Stop.
     Stop(StopMode),
+    /// Block robot joints (mask over the backend's joints) from `start_in`
+    /// to `start_in + duration` seconds after the tick that receives it.
+    Block {
+        /// Delay, seconds.
+        start_in: f64,
+        /// Duration, seconds.
+        duration: f64,
+        /// One flag per backend joint.
+        mask: Vec<bool>,
+    },
 }
 
 /// Session lifecycle state.
@@ -491,13 +501,13 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
 
             // Commands: scheduled ones at their tick, then queued ones.
             while schedule.peek().is_some_and(|(at, _)| *at <= k) {
-                if let Some((_, c)) = schedule.next() {
-                    self.apply(&c, &mut stopping, t);
+                if let Some((_, mut c)) = schedule.next() {
+                    self.apply(&mut c, &mut stopping, t);
                     let _ = self.garbage.push(c);
                 }
             }
-            while let Ok(c) = self.commands.pop() {
-                self.apply(&c, &mut stopping, t);
+            while let Ok(mut c) = self.commands.pop() {
+                self.apply(&mut c, &mut stopping, t);
                 // Freed by the handle, not here.
                 let _ = self.garbage.push(c);
             }
@@ -635,8 +645,22 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
             .store(SessionState::Stopped as u8, Ordering::Relaxed);
     }
 
-    fn apply(&mut self, c: &Command, stopping: &mut Stopping, t: f64) {
+    fn apply(&mut self, c: &mut Command, stopping: &mut Stopping, t: f64) {
         match c {
+            Command::Block {
+                start_in,
+                duration,
+                mask,
+            } => {
+                let taken = std::mem::take(mask);
+                if let Err(back) =
+                    self.backend
+                        .block(t + *start_in, t + *start_in + *duration, taken)
+                {
+                    // Refused: hand the mask back so it is freed off-thread.
+                    *mask = back;
+                }
+            }
             Command::SetTargets { targets, ramp } => {
                 // Rejected targets were validated off-thread; a failure
                 // here leaves the parameters as they were.

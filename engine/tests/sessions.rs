@@ -127,10 +127,17 @@ fn fig3_blocked_joints_pause_the_phase_through_the_engine() {
         upper: 5.0,
         max_velocity: 100.0,
     }];
-    let mut robot = KinematicRobot::new(wide, vec![p.initial_position[0]]);
-    robot.block(1.5, 3.0, vec![true]);
+    let robot = KinematicRobot::new(wide, vec![p.initial_position[0]]);
     let mut c = config(8000);
     c.mapping = vec![0];
+    c.schedule = vec![(
+        0,
+        Command::Block {
+            start_in: 1.5,
+            duration: 1.5,
+            mask: vec![true],
+        },
+    )];
     let (frames, _) =
         run(spawn(policy(&p, 200.0, 50.0), robot, SimulatedClock::new(), c).expect("spawn"));
     let advance = |a: usize, b: usize| {

@@ -20,7 +20,7 @@ pub enum ServiceError {
     /// The named object does not exist.
     #[error("{kind} `{name}` not found")]
     NotFound {
-        /// `demonstration` or `pattern`.
+        /// `demonstration`, `pattern`, `session` or `robot`.
         kind: &'static str,
         /// Its name.
         name: String,
@@ -33,6 +33,10 @@ pub enum ServiceError {
         /// Its name.
         name: String,
     },
+    /// The request is valid but the current state forbids it (e.g. a
+    /// modulation that would drive a joint past its limits).
+    #[error("{0}")]
+    FailedPrecondition(String),
     /// A configured limit was hit.
     #[error("limit exceeded: {0}")]
     ResourceExhausted(String),
@@ -82,6 +86,7 @@ impl From<ServiceError> for Status {
             ServiceError::NotFound { .. } => Status::not_found(e.to_string()),
             ServiceError::AlreadyExists { .. } => Status::already_exists(e.to_string()),
             ServiceError::ResourceExhausted(_) => Status::resource_exhausted(e.to_string()),
+            ServiceError::FailedPrecondition(_) => Status::failed_precondition(e.to_string()),
             ServiceError::Policy(p) => Status::new(policy_code(p), p.to_string()),
             ServiceError::Cancelled => Status::cancelled("cancelled"),
             ServiceError::Storage(s) => {

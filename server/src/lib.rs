@@ -10,6 +10,8 @@ pub mod convert;
 pub mod demonstration_api;
 pub mod error;
 pub mod pattern_api;
+pub mod session_api;
+pub mod sim;
 pub mod state;
 pub mod storage;
 pub mod validate;
@@ -20,6 +22,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use motion_proto::v1::demonstration_service_server::DemonstrationServiceServer;
 use motion_proto::v1::pattern_service_server::PatternServiceServer;
+use motion_proto::v1::session_service_server::SessionServiceServer;
 use thiserror::Error;
 use tokio::net::TcpListener;
 use tokio_stream::StreamExt;
@@ -70,6 +73,7 @@ pub async fn serve(
         )),
         config: Arc::new(config.clone()),
         shutting_down: shutting_down.clone(),
+        sessions: Arc::new(session_api::Sessions::default()),
     };
     let max = config.max_message_bytes;
     let demos =
@@ -79,7 +83,11 @@ pub async fn serve(
     let patterns = PatternServiceServer::new(pattern_api::PatternApi::new(state.clone()))
         .max_decoding_message_size(max)
         .max_encoding_message_size(max);
+    let sessions = SessionServiceServer::new(session_api::SessionApi::new(state.clone()));
     let (health_reporter, health) = tonic_health::server::health_reporter();
+    health_reporter
+        .set_serving::<SessionServiceServer<session_api::SessionApi>>()
+        .await;
     health_reporter
         .set_serving::<DemonstrationServiceServer<demonstration_api::DemonstrationApi>>()
         .await;
@@ -103,16 +111,23 @@ pub async fn serve(
         s
     });
     let flag = shutting_down.clone();
+    let stopping_sessions = state.sessions.clone();
     let result = tonic::transport::Server::builder()
         .trace_fn(|req| tracing::info_span!("rpc", method = %req.uri().path()))
         .add_service(health)
         .add_service(reflection)
         .add_service(demos)
         .add_service(patterns)
+        .add_service(sessions)
         .serve_with_incoming_shutdown(incoming, async move {
             shutdown.await;
             flag.store(true, Ordering::Relaxed);
-            tracing::info!("shutting down: no new requests");
+            tracing::info!("shutting down: stopping sessions, no new requests");
+            // Sessions first: their watch streams end with them, so the
+            // transport can then drain every connection.
+            stopping_sessions
+                .shutdown(std::time::Duration::from_secs(2))
+                .await;
         })
         .await;
     shutting_down.store(true, Ordering::Relaxed);

@@ -6,6 +6,7 @@ use std::sync::atomic::AtomicBool;
 use tokio::sync::Semaphore;
 
 use crate::config::Config;
+use crate::session_api::Sessions;
 use crate::storage::Storage;
 
 /// What every handler can reach.
@@ -19,4 +20,6 @@ pub struct AppState {
     pub fits: Arc<Semaphore>,
     /// Set when the daemon is stopping: long work aborts cleanly.
     pub shutting_down: Arc<AtomicBool>,
+    /// Running and ended sessions.
+    pub sessions: Arc<Sessions>,
 }

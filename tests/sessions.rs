@@ -1,0 +1,325 @@
+//! Real-time sessions through the gRPC API on the built-in `sim` robot (a
+//! kinematic humanoid): real daemon, real RT threads, wall-clock time.
+
+use std::f64::consts::TAU;
+use std::time::Duration;
+
+use motion_proto::v1;
+use motion_proto::v1::session_service_client::SessionServiceClient;
+use motion_tests::*;
+use tokio_stream::StreamExt;
+use tonic::Code;
+use tonic::transport::Channel;
+
+/// Uploads `f` on the named joints at 1 kHz for 8 s and fits it as `library`.
+async fn fitted(d: &Daemon, library: &str, dofs: &[&str], f: fn(f64, usize) -> f64) {
+    let mut dc = d.demos().await;
+    dc.upload_demonstration(tokio_stream::iter(upload_messages(
+        library, dofs, 8001, 1e-3, 4000, f,
+    )))
+    .await
+    .expect("upload");
+    let mut pc = d.patterns().await;
+    let req = v1::FitPatternRequest {
+        demonstration: library.into(),
+        library: library.into(),
+        parameters: Some(v1::FitParameters {
+            frequency_hz: Some(1.0),
+            ..Default::default()
+        }),
+    };
+    let mut s = pc.fit_pattern(req).await.expect("fit").into_inner();
+    while let Some(m) = s.next().await {
+        m.expect("fit event");
+    }
+}
+
+/// The Fig 2 signal scaled to 0.35 so its peak speed (≈ 8.8 rad/s) fits the
+/// sim's 10 rad/s joints.
+fn small_fig2(t: f64, _j: usize) -> f64 {
+    0.35 * ((TAU * t).sin() + (3.0 * TAU * t).cos())
+}
+
+fn gait(t: f64, j: usize) -> f64 {
+    0.3 * (TAU * t + j as f64 * 1.1).sin() + 0.5
+}
+
+async fn sessions(d: &Daemon) -> SessionServiceClient<Channel> {
+    SessionServiceClient::new(d.channel().await)
+}
+
+fn start_req(library: &str, m: v1::Modulation) -> v1::StartSessionRequest {
+    v1::StartSessionRequest {
+        robot: "sim".into(),
+        pattern: Some(v1::PatternRef {
+            library: library.into(),
+            version: 0,
+        }),
+        mapping: vec![],
+        tick_hz: 1000.0,
+        soft_start_s: Some(0.3),
+        modulation: Some(m),
+    }
+}
+
+async fn collect(
+    sc: &mut SessionServiceClient<Channel>,
+    id: &str,
+    seconds: f64,
+) -> Vec<v1::WatchSessionResponse> {
+    let mut s = sc
+        .watch_session(v1::WatchSessionRequest {
+            id: id.into(),
+            rate_hz: 250.0,
+        })
+        .await
+        .expect("watch")
+        .into_inner();
+    let mut out = Vec::new();
+    let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(seconds);
+    while let Ok(Some(m)) = tokio::time::timeout_at(deadline, s.next()).await {
+        out.push(m.expect("sample"));
+    }
+    out
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_sim_session_tracks_modulates_and_stops() {
+    let (_dir, db) = temp_db();
+    let d = Daemon::start(&db).await;
+    fitted(&d, "gait", &["l_knee", "r_knee"], gait).await;
+    let mut sc = sessions(&d).await;
+    let info = sc
+        .start_session(start_req("gait", v1::Modulation::default()))
+        .await
+        .expect("start")
+        .into_inner()
+        .session
+        .expect("info");
+    assert_eq!(info.joints, ["l_knee", "r_knee"]);
+    let before = collect(&mut sc, &info.id, 1.5).await;
+    assert!(before.len() > 100, "{} samples", before.len());
+    // After the soft start the setpoint is the policy's output and the
+    // kinematic robot tracks it exactly.
+    let late = &before[before.len() - 20..];
+    for s in late {
+        assert_eq!(s.state, v1::SessionState::Running as i32);
+        for j in 0..2 {
+            assert!((s.setpoint[j] - s.y[j]).abs() < 1e-6, "{s:?}");
+        }
+    }
+    let span = |v: &[v1::WatchSessionResponse], j: usize| {
+        let (lo, hi) = v
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), s| {
+                (l.min(s.setpoint[j]), h.max(s.setpoint[j]))
+            });
+        hi - lo
+    };
+    let base = span(&before[before.len() - 200..], 0);
+
+    // ×2 amplitude and ×2 frequency with a 0.3 s ramp.
+    let m = v1::Modulation {
+        amplitude_scale: Some(2.0),
+        frequency_scale: Some(2.0),
+        ramp_s: 0.3,
+        ..Default::default()
+    };
+    let r = sc
+        .modulate_session(v1::ModulateSessionRequest {
+            id: info.id.clone(),
+            modulation: Some(m),
+            allow_clamping: false,
+        })
+        .await
+        .expect("modulate")
+        .into_inner();
+    let p = r.parameters.expect("params");
+    assert!((p.frequency_hz - 2.0).abs() < 1e-6);
+    let after = collect(&mut sc, &info.id, 1.5).await;
+    let settled = &after[after.len() - 200..];
+    let ratio = span(settled, 0) / base;
+    assert!((ratio - 2.0).abs() < 0.1, "amplitude ratio {ratio}");
+    let crossings = settled
+        .windows(2)
+        .filter(|w| w[0].phase > w[1].phase + 3.0)
+        .count();
+    assert!(crossings >= 1, "faster phase");
+
+    // Limits: ×3 more would leave the knee's range.
+    let m = v1::Modulation {
+        amplitude_scale: Some(6.0),
+        ..Default::default()
+    };
+    let e = sc
+        .modulate_session(v1::ModulateSessionRequest {
+            id: info.id.clone(),
+            modulation: Some(m.clone()),
+            allow_clamping: false,
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::FailedPrecondition);
+    assert!(e.message().contains("joint `l_knee`"), "{}", e.message());
+
+    sc.stop_session(v1::StopSessionRequest {
+        id: info.id.clone(),
+        mode: v1::StopMode::Hold as i32,
+        decay_s: 0.0,
+    })
+    .await
+    .expect("stop");
+    let mut state = 0;
+    for _ in 0..200 {
+        let got = sc
+            .get_session(v1::GetSessionRequest {
+                id: info.id.clone(),
+            })
+            .await
+            .expect("get")
+            .into_inner();
+        state = got.session.expect("info").state;
+        if state == v1::SessionState::Stopped as i32 {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert_eq!(state, v1::SessionState::Stopped as i32);
+    let list = sc
+        .list_sessions(v1::ListSessionsRequest {})
+        .await
+        .expect("list")
+        .into_inner();
+    let stats = list.sessions[0].stats.expect("stats");
+    assert!(stats.ticks > 2500);
+    assert_eq!(stats.clamped, 0, "the pattern stayed inside the limits");
+    d.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn fig3_through_the_service_blocked_joint_pauses_the_phase() {
+    let (_dir, db) = temp_db();
+    let d = Daemon::start(&db).await;
+    fitted(&d, "fig2", &["l_shoulder_pitch"], small_fig2).await;
+    let mut sc = sessions(&d).await;
+    // The paper's gains (α_u = 200, α_y = 50) for its amplitudes; α_u (ỹ−y)²
+    // is scale-dependent, so α_u goes with 1/0.35².
+    let m = v1::Modulation {
+        alpha_u: Some(200.0 / (0.35 * 0.35)),
+        alpha_y: Some(50.0),
+        ..Default::default()
+    };
+    let mut req = start_req("fig2", m);
+    req.soft_start_s = Some(0.0);
+    let info = sc
+        .start_session(req)
+        .await
+        .expect("start")
+        .into_inner()
+        .session
+        .expect("info");
+    let mut watch = sc
+        .watch_session(v1::WatchSessionRequest {
+            id: info.id.clone(),
+            rate_hz: 250.0,
+        })
+        .await
+        .expect("watch")
+        .into_inner();
+    let mut samples = Vec::new();
+    // Run 1 s, then block the joint 1.5 s from now for 1.5 s.
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(1);
+    while let Ok(Some(m)) = tokio::time::timeout_at(deadline, watch.next()).await {
+        samples.push(m.expect("sample"));
+    }
+    let t0 = samples.last().expect("samples").t;
+    sc.perturb_session(v1::PerturbSessionRequest {
+        id: info.id.clone(),
+        joints: vec!["l_shoulder_pitch".into()],
+        start_in_s: 1.5,
+        duration_s: 1.5,
+    })
+    .await
+    .expect("perturb");
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
+    while let Ok(Some(m)) = tokio::time::timeout_at(deadline, watch.next()).await {
+        samples.push(m.expect("sample"));
+    }
+    let rate = |a: f64, b: f64| {
+        let w: Vec<&v1::WatchSessionResponse> = samples
+            .iter()
+            .filter(|s| s.t >= t0 + a && s.t <= t0 + b)
+            .collect();
+        let mut total = 0.0;
+        for p in w.windows(2) {
+            let mut d = p[1].phase - p[0].phase;
+            if d < -std::f64::consts::PI {
+                d += TAU;
+            }
+            total += d;
+        }
+        total / (TAU * (w[w.len() - 1].t - w[0].t))
+    };
+    assert!(rate(0.2, 1.4) > 0.95, "before: {}", rate(0.2, 1.4));
+    let during = rate(1.8, 2.8);
+    assert!(
+        during < 0.15,
+        "the phase must stall while the joint is blocked: {during}"
+    );
+    assert!(rate(3.5, 4.8) > 0.95, "after: {}", rate(3.5, 4.8));
+    // The measured position was held during the block.
+    let held: Vec<f64> = samples
+        .iter()
+        .filter(|s| s.t >= t0 + 1.6 && s.t <= t0 + 2.9)
+        .map(|s| s.measured[0])
+        .collect();
+    assert!(held.windows(2).all(|w| w[0] == w[1]), "measured held");
+    d.stop().await;
+}
+
+#[tokio::test]
+async fn bad_session_requests_get_precise_codes() {
+    let (_dir, db) = temp_db();
+    let d = Daemon::start(&db).await;
+    fitted(&d, "gait", &["l_knee", "r_knee"], gait).await;
+    fitted(&d, "other", &["elbow", "wrist"], gait).await;
+    let mut sc = sessions(&d).await;
+    let mut r = start_req("gait", v1::Modulation::default());
+    r.robot = "atlas".into();
+    assert_eq!(
+        sc.start_session(r).await.unwrap_err().code(),
+        Code::NotFound
+    );
+    let mut r = start_req("gait", v1::Modulation::default());
+    r.tick_hz = 50.0;
+    let e = sc.start_session(r).await.unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(e.message().contains("tick_hz"));
+    let e = sc
+        .start_session(start_req("other", v1::Modulation::default()))
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(
+        e.message().contains("no joint named `elbow`"),
+        "{}",
+        e.message()
+    );
+    let e = sc
+        .start_session(start_req(
+            "gait",
+            v1::Modulation {
+                amplitude_scale: Some(10.0),
+                ..Default::default()
+            },
+        ))
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::FailedPrecondition);
+    let e = sc
+        .get_session(v1::GetSessionRequest { id: "s99".into() })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound);
+    d.stop().await;
+}
