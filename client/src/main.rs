@@ -9,6 +9,7 @@ mod figures;
 mod offline;
 mod plot;
 mod remote;
+mod session_cmd;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -46,6 +47,9 @@ enum Command {
     /// The server's pattern library.
     #[command(subcommand)]
     Pattern(remote::PatternCmd),
+    /// Real-time sessions: play a pattern on a robot, watch, modulate, stop.
+    #[command(subcommand)]
+    Session(session_cmd::SessionCmd),
     /// Check that the server is up.
     Health,
 }
@@ -67,6 +71,7 @@ fn main() -> ExitCode {
         Command::Figures { out } => figures::cmd_figures(out),
         Command::Demo(c) => block_on(remote::cmd_demo(&cli.remote, c)),
         Command::Pattern(c) => block_on(remote::cmd_pattern(&cli.remote, c)),
+        Command::Session(c) => block_on(session_cmd::cmd_session(&cli.remote, c)),
         Command::Health => block_on(remote::cmd_health(&cli.remote)),
     };
     match result {

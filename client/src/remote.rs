@@ -38,7 +38,7 @@ pub(crate) struct Remote {
 }
 
 impl Remote {
-    async fn channel(&self) -> Result<Channel> {
+    pub(crate) async fn channel(&self) -> Result<Channel> {
         Channel::from_shared(self.server.clone())
             .with_context(|| format!("--server `{}` is not a URL", self.server))?
             .connect_timeout(Duration::from_secs(5))
@@ -59,7 +59,7 @@ impl Remote {
 }
 
 /// One line from a gRPC status: `CODE: message`.
-fn status(e: tonic::Status) -> anyhow::Error {
+pub(crate) fn status(e: tonic::Status) -> anyhow::Error {
     anyhow::anyhow!("{:?}: {}", e.code(), e.message())
 }
 
@@ -408,7 +408,7 @@ pub(crate) struct RemoteFitArgs {
     pub(crate) smoothing: Option<f64>,
 }
 
-fn parse_ref(s: &str) -> Result<v1::PatternRef> {
+pub(crate) fn parse_ref(s: &str) -> Result<v1::PatternRef> {
     match s.rsplit_once('@') {
         Some((lib, v)) => {
             let version: u32 = v

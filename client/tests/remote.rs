@@ -183,3 +183,91 @@ fn upload_fit_show_export_import_download_through_the_cli() {
     ok(&motionctl(s, &["demo", "rm", "walk"]));
     assert_eq!(ok(&motionctl(s, &["demo", "list"])).trim(), "");
 }
+
+#[test]
+fn session_verbs_start_watch_modulate_and_stop() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = Daemon::start(&dir.path().join("m.db"));
+    let s = d.url.as_str();
+    let demo = dir.path().join("knees.csv");
+    let mut csv = String::from("t,l_knee,r_knee\n");
+    for i in 0..=6000 {
+        let t = i as f64 * 1e-3;
+        let w = std::f64::consts::TAU * t;
+        csv.push_str(&format!(
+            "{t},{},{}\n",
+            0.6 + 0.4 * w.sin(),
+            0.6 - 0.4 * w.sin()
+        ));
+    }
+    std::fs::write(&demo, csv).expect("write");
+    ok(&motionctl(
+        s,
+        &[
+            "demo",
+            "upload",
+            demo.to_str().expect("utf8"),
+            "--name",
+            "knees",
+        ],
+    ));
+    ok(&motionctl(
+        s,
+        &["pattern", "fit", "knees", "--name", "knees"],
+    ));
+    let started: serde_json::Value = serde_json::from_str(&ok(&motionctl(
+        s,
+        &["session", "start", "knees", "--soft-start", "0.2", "--json"],
+    )))
+    .expect("json");
+    let id = started["id"].as_str().expect("id").to_string();
+    assert_eq!(started["joints"], serde_json::json!(["l_knee", "r_knee"]));
+    let out = dir.path().join("watch.csv");
+    ok(&motionctl(
+        s,
+        &[
+            "session",
+            "watch",
+            &id,
+            "--rate",
+            "100",
+            "--duration",
+            "1",
+            "-o",
+            out.to_str().expect("utf8"),
+        ],
+    ));
+    let text = std::fs::read_to_string(&out).expect("csv");
+    assert!(text.starts_with("t,phase,energy,l_knee,r_knee\n"), "{text}");
+    assert!(text.lines().count() > 50);
+    let m: serde_json::Value = serde_json::from_str(&ok(&motionctl(
+        s,
+        &[
+            "session",
+            "modulate",
+            &id,
+            "--frequency",
+            "1.5",
+            "--ramp",
+            "0.2",
+            "--json",
+        ],
+    )))
+    .expect("json");
+    assert!((m["frequency_hz"].as_f64().expect("hz") - 1.5).abs() < 1e-9);
+    let o = motionctl(s, &["session", "modulate", &id, "--amplitude-scale", "5"]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("FailedPrecondition"));
+    ok(&motionctl(s, &["session", "stop", &id, "--mode", "hold"]));
+    let mut stopped = false;
+    for _ in 0..100 {
+        let shown: serde_json::Value =
+            serde_json::from_str(&ok(&motionctl(s, &["session", "show", &id, "--json"])))
+                .expect("json");
+        if shown["state"] == "stopped" {
+            stopped = true;
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    assert!(stopped);
+}
