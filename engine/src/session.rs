@@ -512,7 +512,15 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
                 let _ = self.garbage.push(c);
             }
 
-            let fresh = self.backend.read(t, &mut joint_meas);
+            let mut fresh = self.backend.read(t, &mut joint_meas);
+            // A non-finite measurement never reaches the policy: the tick
+            // counts as stale and the last safe setpoint stands in for it.
+            for (m, &q) in joint_meas.iter_mut().zip(safety.last()) {
+                if !m.is_finite() {
+                    *m = q;
+                    fresh = false;
+                }
+            }
             if fresh {
                 last_fresh = t;
             } else {

@@ -385,3 +385,47 @@ mod limits {
         }
     }
 }
+
+/// A fake robot that reports NaN for one joint between 1 and 1.05 s.
+struct FakeNanRobot {
+    inner: KinematicRobot,
+}
+
+impl Backend for FakeNanRobot {
+    fn joints(&self) -> &[JointLimits] {
+        self.inner.joints()
+    }
+    fn read(&mut self, t: f64, measured: &mut [f64]) -> bool {
+        let fresh = self.inner.read(t, measured);
+        if (1.0..1.05).contains(&t) {
+            measured[0] = f64::NAN;
+        }
+        fresh
+    }
+    fn write(&mut self, t: f64, positions: &[f64], velocities: &[f64]) {
+        self.inner.write(t, positions, velocities);
+    }
+}
+
+#[test]
+fn non_finite_measurements_never_reach_the_policy() {
+    let p = pattern();
+    let robot = FakeNanRobot {
+        inner: KinematicRobot::new(joints(3, 50.0), vec![0.0; 3]),
+    };
+    let (frames, stats) = run(spawn(
+        policy(&p, 200.0, 50.0),
+        robot,
+        SimulatedClock::new(),
+        config(3000),
+    )
+    .expect("spawn"));
+    assert!(frames.iter().all(|f| {
+        f.y.iter()
+            .chain(&f.setpoint)
+            .chain(&f.measured)
+            .all(|v| v.is_finite())
+    }));
+    assert!(stats.stale_ticks >= 50, "{}", stats.stale_ticks);
+    assert_eq!(frames.last().expect("frames").state, SessionState::Running);
+}
