@@ -245,6 +245,19 @@ fn params_to_wire(p: &EffectiveParams) -> v1::Parameters {
 }
 
 impl SessionEntry {
+    /// Sends a control message built around a reply channel and waits for
+    /// the actor's answer; a session that has ended answers
+    /// FAILED_PRECONDITION.
+    async fn request<T>(
+        &self,
+        make: impl FnOnce(oneshot::Sender<ServiceResult<T>>) -> Control,
+    ) -> ServiceResult<T> {
+        let ended = || ServiceError::FailedPrecondition(format!("session `{}` has ended", self.id));
+        let (tx, rx) = oneshot::channel();
+        self.control.send(make(tx)).await.map_err(|_| ended())?;
+        rx.await.map_err(|_| ended())?
+    }
+
     fn info(&self) -> v1::SessionInfo {
         let snap = match self.snapshot.lock() {
             Ok(s) => s.clone(),
@@ -601,16 +614,7 @@ impl SessionService for SessionApi {
                 .into());
             }
         };
-        let (tx, rx) = oneshot::channel();
-        entry
-            .control
-            .send(Control::Stop { mode, reply: tx })
-            .await
-            .map_err(|_| {
-                ServiceError::FailedPrecondition(format!("session `{}` has ended", req.id))
-            })?;
-        rx.await
-            .map_err(|_| ServiceError::FailedPrecondition("session ended".into()))??;
+        entry.request(|reply| Control::Stop { mode, reply }).await?;
         Ok(Response::new(v1::StopSessionResponse {
             session: Some(entry.info()),
         }))
@@ -719,21 +723,14 @@ impl SessionService for SessionApi {
         let req = request.into_inner();
         let entry = self.state.sessions.get(&req.id)?;
         let modulation = modulation_from_wire(&req.modulation.unwrap_or_default())?;
-        let (tx, rx) = oneshot::channel();
-        entry
-            .control
-            .send(Control::Modulate {
+        let allow_clamping = req.allow_clamping;
+        let targets = entry
+            .request(|reply| Control::Modulate {
                 modulation,
-                allow_clamping: req.allow_clamping,
-                reply: tx,
+                allow_clamping,
+                reply,
             })
-            .await
-            .map_err(|_| {
-                ServiceError::FailedPrecondition(format!("session `{}` has ended", req.id))
-            })?;
-        let targets = rx
-            .await
-            .map_err(|_| ServiceError::FailedPrecondition("session ended".into()))??;
+            .await?;
         Ok(Response::new(v1::ModulateSessionResponse {
             parameters: Some(params_to_wire(&targets)),
         }))
@@ -765,21 +762,15 @@ impl SessionService for SessionApi {
             })?;
             mask[i] = true;
         }
-        let (tx, rx) = oneshot::channel();
+        let (start_in, duration) = (req.start_in_s, req.duration_s);
         entry
-            .control
-            .send(Control::Block {
+            .request(|reply| Control::Block {
                 mask,
-                start_in: req.start_in_s,
-                duration: req.duration_s,
-                reply: tx,
+                start_in,
+                duration,
+                reply,
             })
-            .await
-            .map_err(|_| {
-                ServiceError::FailedPrecondition(format!("session `{}` has ended", req.id))
-            })?;
-        rx.await
-            .map_err(|_| ServiceError::FailedPrecondition("session ended".into()))??;
+            .await?;
         Ok(Response::new(v1::PerturbSessionResponse {}))
     }
 }
