@@ -10,6 +10,7 @@ pub mod convert;
 pub mod demonstration_api;
 pub mod error;
 pub mod pattern_api;
+pub mod rpc_log;
 pub mod session_api;
 pub mod sim;
 pub mod state;
@@ -114,6 +115,7 @@ pub async fn serve(
     let stopping_sessions = state.sessions.clone();
     let result = tonic::transport::Server::builder()
         .trace_fn(|req| tracing::info_span!("rpc", method = %req.uri().path()))
+        .layer(tower::layer::layer_fn(rpc_log::layer))
         .add_service(health)
         .add_service(reflection)
         .add_service(demos)
