@@ -8,6 +8,7 @@ use clap::{Args, Subcommand, ValueEnum};
 use motion_proto::v1;
 use motion_proto::v1::session_service_client::SessionServiceClient;
 use tokio_stream::StreamExt;
+use tonic::transport::Channel;
 
 use crate::offline::write_new;
 use crate::remote::{Remote, status};
@@ -193,6 +194,16 @@ fn json(s: &v1::SessionInfo) -> serde_json::Value {
     })
 }
 
+/// One session's metadata.
+async fn get_info(c: &mut SessionServiceClient<Channel>, id: &str) -> Result<v1::SessionInfo> {
+    c.get_session(v1::GetSessionRequest { id: id.into() })
+        .await
+        .map_err(status)?
+        .into_inner()
+        .session
+        .context("the server sent no session")
+}
+
 pub(crate) async fn cmd_session(r: &Remote, cmd: &SessionCmd) -> Result<()> {
     let mut c = SessionServiceClient::new(r.channel().await?);
     let print = |s: &v1::SessionInfo| {
@@ -284,13 +295,7 @@ pub(crate) async fn cmd_session(r: &Remote, cmd: &SessionCmd) -> Result<()> {
             }
         }
         SessionCmd::Show { id } => {
-            let s = c
-                .get_session(v1::GetSessionRequest { id: id.clone() })
-                .await
-                .map_err(status)?
-                .into_inner()
-                .session
-                .context("no session")?;
+            let s = get_info(&mut c, id).await?;
             print(&s);
             if !r.json {
                 let p = s.parameters.unwrap_or_default();
@@ -309,13 +314,7 @@ pub(crate) async fn cmd_session(r: &Remote, cmd: &SessionCmd) -> Result<()> {
             duration,
             output,
         } => {
-            let info = c
-                .get_session(v1::GetSessionRequest { id: id.clone() })
-                .await
-                .map_err(status)?
-                .into_inner()
-                .session
-                .context("no session")?;
+            let info = get_info(&mut c, id).await?;
             let mut stream = c
                 .watch_session(v1::WatchSessionRequest {
                     id: id.clone(),
@@ -367,13 +366,7 @@ pub(crate) async fn cmd_session(r: &Remote, cmd: &SessionCmd) -> Result<()> {
             knobs,
             allow_clamping,
         } => {
-            let info = c
-                .get_session(v1::GetSessionRequest { id: id.clone() })
-                .await
-                .map_err(status)?
-                .into_inner()
-                .session
-                .context("no session")?;
+            let info = get_info(&mut c, id).await?;
             let req = v1::ModulateSessionRequest {
                 id: id.clone(),
                 modulation: Some(knobs.wire(info.dof_names.len())),
