@@ -22,6 +22,30 @@ pub trait Backend: Send + 'static {
     fn block(&mut self, _start: f64, _end: f64, mask: Vec<bool>) -> Result<(), Vec<bool>> {
         Err(mask)
     }
+    /// Pushes link `link` with `force` (N, world frame) from `start` to
+    /// `end` seconds (simulated robots only); false when refused. Default:
+    /// refused.
+    fn push(&mut self, _start: f64, _end: f64, _link: usize, _force: [f64; 3]) -> bool {
+        false
+    }
+}
+
+impl Backend for Box<dyn Backend> {
+    fn joints(&self) -> &[JointLimits] {
+        (**self).joints()
+    }
+    fn read(&mut self, t: f64, measured: &mut [f64]) -> bool {
+        (**self).read(t, measured)
+    }
+    fn write(&mut self, t: f64, positions: &[f64], velocities: &[f64]) {
+        (**self).write(t, positions, velocities);
+    }
+    fn block(&mut self, start: f64, end: f64, mask: Vec<bool>) -> Result<(), Vec<bool>> {
+        (**self).block(start, end, mask)
+    }
+    fn push(&mut self, start: f64, end: f64, link: usize, force: [f64; 3]) -> bool {
+        (**self).push(start, end, link, force)
+    }
 }
 
 /// Most block windows a [`KinematicRobot`] keeps.

@@ -92,6 +92,19 @@ pub enum Command {
         /// One flag per backend joint.
         mask: Vec<bool>,
     },
+    /// Push a robot link with a constant external force (N, world frame)
+    /// from `start_in` to `start_in + duration` seconds after the tick that
+    /// receives it (simulated robots only).
+    Push {
+        /// Delay, seconds.
+        start_in: f64,
+        /// Duration, seconds.
+        duration: f64,
+        /// Backend link index.
+        link: usize,
+        /// Force, newtons.
+        force: [f64; 3],
+    },
 }
 
 /// Session lifecycle state.
@@ -668,6 +681,15 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
                     // Refused: hand the mask back so it is freed off-thread.
                     *mask = back;
                 }
+            }
+            Command::Push {
+                start_in,
+                duration,
+                link,
+                force,
+            } => {
+                let start = t + *start_in;
+                let _ = self.backend.push(start, start + *duration, *link, *force);
             }
             Command::SetTargets { targets, ramp } => {
                 // Rejected targets were validated off-thread; a failure
