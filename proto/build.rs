@@ -10,6 +10,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let files = [
         "motion/v1/demonstration.proto",
         "motion/v1/pattern.proto",
+        "motion/v1/robot.proto",
         "motion/v1/session.proto",
     ];
     let fds = protox::compile(files, ["."])?;

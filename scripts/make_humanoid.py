@@ -87,14 +87,14 @@ link("head", 3.0, (0.015, 0.015, 0.015), '<sphere radius="0.1"/>')
 
 # Arms: shoulder pitch -> roll -> yaw, elbow, wrist yaw -> pitch -> roll.
 for side, s in (("l", 1), ("r", -1)):
-    joint(f"{side}_shoulder_pitch", "torso", f"{side}_shoulder_pitch_link", (0, s * 0.22, 0.38), Y, -3.0, 3.0, 80)
+    joint(f"{side}_shoulder_pitch", "torso", f"{side}_shoulder_pitch_link", (0, s * 0.22, 0.38), Y, -3.0, 3.0, 150)
     small(f"{side}_shoulder_pitch_link")
     joint(f"{side}_shoulder_roll", f"{side}_shoulder_pitch_link", f"{side}_shoulder_roll_link", (0, 0, 0), X,
-          -1.5 if s > 0 else -3.0, 3.0 if s > 0 else 1.5, 80)
+          -1.5 if s > 0 else -3.0, 3.0 if s > 0 else 1.5, 150)
     small(f"{side}_shoulder_roll_link")
-    joint(f"{side}_shoulder_yaw", f"{side}_shoulder_roll_link", f"{side}_upper_arm", (0, 0, 0), Z, -2.5, 2.5, 60)
+    joint(f"{side}_shoulder_yaw", f"{side}_shoulder_roll_link", f"{side}_upper_arm", (0, 0, 0), Z, -2.5, 2.5, 100)
     link(f"{side}_upper_arm", 2.0, cyl_inertia(2.0, 0.04, 0.28), '<cylinder radius="0.04" length="0.26"/>', (0, 0, -0.14))
-    joint(f"{side}_elbow", f"{side}_upper_arm", f"{side}_forearm", (0, 0, -0.28), Y, -0.1, 2.6, 60)
+    joint(f"{side}_elbow", f"{side}_upper_arm", f"{side}_forearm", (0, 0, -0.28), Y, -0.1, 2.6, 100)
     link(f"{side}_forearm", 1.5, cyl_inertia(1.5, 0.035, 0.25), '<cylinder radius="0.035" length="0.23"/>', (0, 0, -0.125))
     joint(f"{side}_wrist_yaw", f"{side}_forearm", f"{side}_wrist_yaw_link", (0, 0, -0.25), Z, -1.5, 1.5, 20)
     small(f"{side}_wrist_yaw_link")

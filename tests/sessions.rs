@@ -202,10 +202,14 @@ async fn fig3_through_the_service_blocked_joint_pauses_the_phase() {
     let d = Daemon::start(&db).await;
     fitted(&d, "fig2", &["l_shoulder_pitch"], small_fig2).await;
     let mut sc = sessions(&d).await;
-    // The paper's gains (α_u = 200, α_y = 50) for its amplitudes; α_u (ỹ−y)²
-    // is scale-dependent, so α_u goes with 1/0.35².
+    // The paper's α_y = 50; α_u = 800 (the paper's 200 is for its larger
+    // amplitudes; α_u (ỹ−y)² is scale-dependent). The robot is the rapier
+    // humanoid, so ỹ also differs from y by the servo's tracking error
+    // (~0.01 rad RMS on this pattern), which slows the phase a little even
+    // without a block; measured here: rate 0.94 before, 0.04 during, 0.94
+    // after.
     let m = v1::Modulation {
-        alpha_u: Some(200.0 / (0.35 * 0.35)),
+        alpha_u: Some(800.0),
         alpha_y: Some(50.0),
         ..Default::default()
     };
@@ -238,6 +242,7 @@ async fn fig3_through_the_service_blocked_joint_pauses_the_phase() {
         joints: vec!["l_shoulder_pitch".into()],
         start_in_s: 1.5,
         duration_s: 1.5,
+        ..Default::default()
     })
     .await
     .expect("perturb");
@@ -260,20 +265,42 @@ async fn fig3_through_the_service_blocked_joint_pauses_the_phase() {
         }
         total / (TAU * (w[w.len() - 1].t - w[0].t))
     };
-    assert!(rate(0.2, 1.4) > 0.95, "before: {}", rate(0.2, 1.4));
+    // Unperturbed, the phase runs at ~0.94 of its rate, not 1: this
+    // pattern's 3 Hz harmonic (up to 6.6 rad/s, 124 rad/s²) leaves ~0.01
+    // rad between ỹ (the physics, one tick behind) and y, and eq 7 slows
+    // the phase by 1/(1 + α_u (ỹ−y)²).
+    eprintln!("phase rate before {} during {} after {}", rate(0.2, 1.4), rate(1.8, 2.8), rate(3.5, 4.8));
+    assert!(rate(0.2, 1.4) > 0.85, "before: {}", rate(0.2, 1.4));
     let during = rate(1.8, 2.8);
     assert!(
         during < 0.15,
         "the phase must stall while the joint is blocked: {during}"
     );
-    assert!(rate(3.5, 4.8) > 0.95, "after: {}", rate(3.5, 4.8));
-    // The measured position was held during the block.
+    assert!(rate(3.5, 4.8) > 0.85, "after: {}", rate(3.5, 4.8));
+    // The measured position was held during the block (by the simulated
+    // joint's motor: within a few mrad, not bit for bit).
     let held: Vec<f64> = samples
         .iter()
         .filter(|s| s.t >= t0 + 1.6 && s.t <= t0 + 2.9)
         .map(|s| s.measured[0])
         .collect();
-    assert!(held.windows(2).all(|w| w[0] == w[1]), "measured held");
+    let span = held.iter().cloned().fold(f64::MIN, f64::max)
+        - held.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(span < 0.01, "measured held during the block: span {span} rad");
+    // And the session reports its tracking error from the physics.
+    let info = sc
+        .get_session(v1::GetSessionRequest { id: info.id.clone() })
+        .await
+        .expect("get")
+        .into_inner()
+        .session
+        .expect("info");
+    let stats = info.stats.expect("stats");
+    assert!(
+        stats.tracking_error_max_rad > 0.05,
+        "the block shows as tracking error: {}",
+        stats.tracking_error_max_rad
+    );
     d.stop().await;
 }
 

@@ -132,13 +132,20 @@ pub(crate) enum SessionCmd {
         #[arg(long)]
         allow_clamping: bool,
     },
-    /// Block joints of the simulated robot for a time window (paper Fig 3).
+    /// Perturb a simulated robot: block joints for a time window (paper
+    /// Fig 3), or push a link with a force.
     Perturb {
         /// Session id.
         id: String,
         /// Joints to block (repeatable).
-        #[arg(long = "joint", required = true)]
+        #[arg(long = "joint", required_unless_present = "push")]
         joints: Vec<String>,
+        /// Link to push instead (URDF link name, e.g. l_hand).
+        #[arg(long, conflicts_with = "joints", requires = "force")]
+        push: Option<String>,
+        /// Force for --push: x,y,z in newtons, world frame (z up).
+        #[arg(long, value_delimiter = ',', num_args = 3, allow_hyphen_values = true)]
+        force: Vec<f64>,
         /// Start, seconds from now.
         #[arg(long, default_value_t = 0.0)]
         start_in: f64,
@@ -394,6 +401,8 @@ pub(crate) async fn cmd_session(r: &Remote, cmd: &SessionCmd) -> Result<()> {
         SessionCmd::Perturb {
             id,
             joints,
+            push,
+            force,
             start_in,
             duration,
         } => {
@@ -405,14 +414,26 @@ pub(crate) async fn cmd_session(r: &Remote, cmd: &SessionCmd) -> Result<()> {
                 joints: joints.clone(),
                 start_in_s: *start_in,
                 duration_s: *duration,
+                push_link: push.clone().unwrap_or_default(),
+                force_n: force.clone(),
             })
             .await
             .map_err(status)?;
             if !r.json {
-                println!(
-                    "blocking {} in {start_in} s for {duration} s",
-                    joints.join(", ")
-                );
+                match push {
+                    Some(link) => println!(
+                        "pushing {link} with ({}) N in {start_in} s for {duration} s",
+                        force
+                            .iter()
+                            .map(|f| format!("{f}"))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                    None => println!(
+                        "blocking {} in {start_in} s for {duration} s",
+                        joints.join(", ")
+                    ),
+                }
             }
         }
     }

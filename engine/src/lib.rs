@@ -9,12 +9,17 @@
 
 mod backend;
 mod clock;
+mod remote;
 mod safety;
 mod session;
 mod stats;
 
 pub use backend::{Backend, KinematicRobot, MAX_BLOCKS};
 pub use clock::{Clock, MonotonicClock, SimulatedClock};
+pub use remote::{
+    MEASUREMENT_SLOTS, RemoteBackend, RemoteCounters, RemoteLinkEnds, SETPOINT_SLOTS, Setpoint,
+    remote_backend,
+};
 pub use safety::{JointLimits, SafetyFilter};
 pub use session::{
     Command, EngineError, Frame, RT_PRIORITY, SessionConfig, SessionHandle, SessionState,

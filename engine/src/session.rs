@@ -231,10 +231,17 @@ pub struct SessionStats {
     pub phase: f64,
     /// The RT thread runs with real-time scheduling.
     pub realtime: bool,
+    /// Largest |measured − previous setpoint| over the driven joints, on
+    /// fresh measurements, rad.
+    pub tracking_max: f64,
+    /// Root mean square of that error over the session, rad.
+    pub tracking_rms: f64,
 }
 
 #[derive(Debug, Default)]
 struct Shared {
+    tracking_max: AtomicU64,
+    tracking_rms: AtomicU64,
     state: AtomicU8,
     ticks: AtomicU64,
     missed: AtomicU64,
@@ -307,6 +314,8 @@ impl SessionHandle {
             clamped: s.clamped.load(Ordering::Relaxed),
             dropped_frames: s.dropped.load(Ordering::Relaxed),
             stale_ticks: s.stale.load(Ordering::Relaxed),
+            tracking_max: f64::from_bits(s.tracking_max.load(Ordering::Relaxed)),
+            tracking_rms: f64::from_bits(s.tracking_rms.load(Ordering::Relaxed)),
             lateness: s.lateness.summary(),
             compute: s.compute.summary(),
             phase: f64::from_bits(s.phase.load(Ordering::Relaxed)),
@@ -497,6 +506,7 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
             .peekable();
         let mapping = self.config.mapping.clone();
         let mut k: u64 = 0;
+        let (mut track_max, mut track_sq, mut track_n) = (0.0f64, 0.0f64, 0u64);
         self.shared.state.store(state as u8, Ordering::Relaxed);
 
         loop {
@@ -536,6 +546,12 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
             }
             if fresh {
                 last_fresh = t;
+                for &j in &mapping {
+                    let e = joint_meas[j] - safety.last()[j];
+                    track_max = track_max.max(e.abs());
+                    track_sq += e * e;
+                }
+                track_n += mapping.len() as u64;
             } else {
                 self.shared.stale.fetch_add(1, Ordering::Relaxed);
             }
@@ -650,6 +666,15 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
                 .store(self.policy.phase().to_bits(), Ordering::Relaxed);
             self.shared.state.store(state as u8, Ordering::Relaxed);
             self.shared.ticks.fetch_add(1, Ordering::Relaxed);
+            self.shared
+                .tracking_max
+                .store(track_max.to_bits(), Ordering::Relaxed);
+            if track_n > 0 {
+                let rms = (track_sq / track_n as f64).sqrt();
+                self.shared
+                    .tracking_rms
+                    .store(rms.to_bits(), Ordering::Relaxed);
+            }
             let spent = self.clock.now().saturating_sub(started).as_nanos() as u64;
             self.shared.compute.record(spent);
 

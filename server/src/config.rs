@@ -53,6 +53,17 @@ pub struct Config {
     /// Fits allowed to run at once; more are refused with RESOURCE_EXHAUSTED.
     #[arg(long, env = "MOTION_MAX_CONCURRENT_FITS", default_value_t = 2)]
     pub max_concurrent_fits: usize,
+    /// Name of the built-in simulated humanoid (empty: none).
+    #[arg(long, env = "MOTION_SIM_ROBOT", default_value = "sim")]
+    pub sim_robot: String,
+    /// URDF for the built-in simulated robot (default: the shipped 29-joint
+    /// humanoid, `sim/assets/motion_humanoid.urdf`).
+    #[arg(long, env = "MOTION_SIM_URDF")]
+    pub sim_urdf: Option<PathBuf>,
+    /// A session holds a remote robot when no joint state arrived for this
+    /// long, seconds.
+    #[arg(long, env = "MOTION_LINK_WATCHDOG_S", default_value_t = 0.1)]
+    pub link_watchdog_s: f64,
 }
 
 /// The options a config file may set.
@@ -67,6 +78,9 @@ struct FileConfig {
     max_dofs: Option<usize>,
     max_values: Option<u64>,
     max_concurrent_fits: Option<usize>,
+    sim_robot: Option<String>,
+    sim_urdf: Option<PathBuf>,
+    link_watchdog_s: Option<f64>,
 }
 
 impl Config {
@@ -103,8 +117,13 @@ impl Config {
             max_samples,
             max_dofs,
             max_values,
-            max_concurrent_fits
+            max_concurrent_fits,
+            sim_robot,
+            link_watchdog_s
         );
+        if config.sim_urdf.is_none() {
+            config.sim_urdf = file.sim_urdf;
+        }
         Ok(config)
     }
 

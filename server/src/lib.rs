@@ -1,18 +1,21 @@
 //! # motion-server
 //!
-//! `motiond`, the motion service daemon: demonstrations and pattern
-//! libraries in SQLite behind the `motion.v1` gRPC API, with health and
-//! reflection. Layers: [`storage`] (all SQL) ← services
-//! ([`demonstration_api`], [`pattern_api`]) ← [`serve`] ← `main.rs`.
+//! `motiond`, the motion service daemon: demonstrations, pattern
+//! libraries and robots in SQLite behind the `motion.v1` gRPC API, real-time
+//! sessions on simulated and remote robots, with health and reflection.
+//! Layers: [`storage`] (all SQL) and [`robots`] ← services
+//! ([`demonstration_api`], [`pattern_api`], [`robot_api`], [`session_api`])
+//! ← [`serve`] ← `main.rs`.
 
 pub mod config;
 pub mod convert;
 pub mod demonstration_api;
 pub mod error;
 pub mod pattern_api;
+pub mod robot_api;
+pub mod robots;
 pub mod rpc_log;
 pub mod session_api;
-pub mod sim;
 pub mod state;
 pub mod storage;
 pub mod validate;
@@ -23,6 +26,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use motion_proto::v1::demonstration_service_server::DemonstrationServiceServer;
 use motion_proto::v1::pattern_service_server::PatternServiceServer;
+use motion_proto::v1::robot_service_server::RobotServiceServer;
 use motion_proto::v1::session_service_server::SessionServiceServer;
 use thiserror::Error;
 use tokio::net::TcpListener;
@@ -47,6 +51,14 @@ pub enum ServeError {
     /// The gRPC transport failed.
     #[error("transport: {0}")]
     Transport(#[from] tonic::transport::Error),
+    /// The built-in simulated robot's URDF is unusable.
+    #[error("simulated robot `{name}`: {reason}")]
+    SimRobot {
+        /// Configured name.
+        name: String,
+        /// What is wrong.
+        reason: String,
+    },
     /// Reflection could not be built (a bug).
     #[error("reflection: {0}")]
     Reflection(#[from] tonic_reflection::server::Error),
@@ -60,6 +72,7 @@ pub async fn serve(
     listener: TcpListener,
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), ServeError> {
+    let builtin = builtin_robot(&config)?;
     let storage = Storage::open(&config.database)
         .await
         .map_err(|source| ServeError::Storage {
@@ -75,6 +88,7 @@ pub async fn serve(
         config: Arc::new(config.clone()),
         shutting_down: shutting_down.clone(),
         sessions: Arc::new(session_api::Sessions::default()),
+        robots: Arc::new(robots::Robots::new(builtin)),
     };
     let max = config.max_message_bytes;
     let demos =
@@ -85,6 +99,9 @@ pub async fn serve(
         .max_decoding_message_size(max)
         .max_encoding_message_size(max);
     let sessions = SessionServiceServer::new(session_api::SessionApi::new(state.clone()));
+    let robots = RobotServiceServer::new(robot_api::RobotApi::new(state.clone()))
+        .max_decoding_message_size(max)
+        .max_encoding_message_size(max);
     let (health_reporter, health) = tonic_health::server::health_reporter();
     health_reporter
         .set_serving::<SessionServiceServer<session_api::SessionApi>>()
@@ -94,6 +111,9 @@ pub async fn serve(
         .await;
     health_reporter
         .set_serving::<PatternServiceServer<pattern_api::PatternApi>>()
+        .await;
+    health_reporter
+        .set_serving::<RobotServiceServer<robot_api::RobotApi>>()
         .await;
     let reflection = tonic_reflection::server::Builder::configure()
         .register_encoded_file_descriptor_set(motion_proto::FILE_DESCRIPTOR_SET)
@@ -121,6 +141,7 @@ pub async fn serve(
         .add_service(demos)
         .add_service(patterns)
         .add_service(sessions)
+        .add_service(robots)
         .serve_with_incoming_shutdown(incoming, async move {
             shutdown.await;
             flag.store(true, Ordering::Relaxed);
@@ -136,4 +157,38 @@ pub async fn serve(
     storage.close().await;
     tracing::info!("database closed");
     result.map_err(Into::into)
+}
+
+/// The configured built-in simulated robot: the shipped humanoid, or the
+/// URDF named by `--sim-urdf`; none when `--sim-robot` is empty.
+fn builtin_robot(config: &Config) -> Result<Option<(String, motion_sim::HumanoidModel)>, ServeError> {
+    let name = config.sim_robot.clone();
+    if name.is_empty() {
+        return Ok(None);
+    }
+    let fail = |reason: String| ServeError::SimRobot {
+        name: name.clone(),
+        reason,
+    };
+    validate::name("sim_robot", &name).map_err(|e| fail(e.to_string()))?;
+    if !(config.link_watchdog_s.is_finite() && config.link_watchdog_s > 0.0) {
+        return Err(fail(format!(
+            "link_watchdog_s = {} must be > 0",
+            config.link_watchdog_s
+        )));
+    }
+    let model = match &config.sim_urdf {
+        None => motion_sim::HumanoidModel::default_humanoid(),
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| fail(format!("{}: {e}", path.display())))?;
+            motion_sim::HumanoidModel::from_urdf(&text)
+                .map_err(|e| fail(format!("{}: {e}", path.display())))?
+        }
+    };
+    for w in model.warnings() {
+        tracing::warn!(robot = %name, "{w}");
+    }
+    tracing::info!(robot = %name, model = model.name(), joints = model.joints().len(), "built-in simulated robot");
+    Ok(Some((name, model)))
 }

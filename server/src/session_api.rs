@@ -1,21 +1,26 @@
-//! `motion.v1.SessionService`: sessions on the built-in simulated robot.
+//! `motion.v1.SessionService`: sessions on simulated and remote robots.
 //!
 //! Each session is an engine RT thread plus one async actor task that owns
 //! its [`SessionHandle`]: it forwards commands, drains state frames into a
 //! broadcast channel for watchers (a lagging watcher loses samples, never
-//! slows the RT thread), and keeps a snapshot for Get/List. Modulations are
-//! resolved here, off the RT thread, and checked against the joint limits
-//! on the new limit cycle before they are sent.
+//! slows the RT thread), keeps a snapshot for Get/List, and records the
+//! session's events in SQLite through a writer task (never on the RT
+//! thread). Modulations are resolved here, off the RT thread, and checked
+//! against the joint limits on the new limit cycle before they are sent.
+//!
+//! Backends: a simulated robot gets its own rapier world per session
+//! ([`HumanoidSim`], stepped inside the RT thread); a remote robot must be
+//! linked ([`crate::robot_api`]) and is driven by one session at a time.
 
 use std::collections::BTreeMap;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use motion_engine::{
-    Command, Frame, JointLimits, KinematicRobot, MonotonicClock, SessionConfig, SessionHandle,
-    SessionState, SessionStats, StopMode, spawn,
+    Backend, Command, Frame, JointLimits, MonotonicClock, SessionConfig, SessionHandle,
+    SessionState, SessionStats, StopMode, remote_backend, spawn,
 };
+use motion_sim::{HumanoidSim, SimOptions};
 use motion_policy::{
     EffectiveParams, Frequency, Modulation, Pattern, Policy, PolicyConfig, rollout,
 };
@@ -25,9 +30,13 @@ use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status};
 
 use crate::error::{ServiceError, ServiceResult};
-use crate::sim::{SIM_ROBOT, sim_joints};
+use crate::robots::{Driven, RemoteSlot, RobotKind};
 use crate::state::AppState;
+use crate::storage::{EventRecord, Storage, unix_ms};
 use crate::validate;
+
+/// Largest push accepted, newtons.
+const MAX_PUSH_N: f64 = 10_000.0;
 
 /// Engine frames per second published to watchers (the RT thread's rate).
 const FRAME_HZ: f64 = 250.0;
@@ -50,6 +59,13 @@ pub struct SessionEntry {
     tick_hz: f64,
     dof_names: Vec<String>,
     joints: Vec<String>,
+    /// Every joint of the robot, in backend order (for perturbations).
+    robot_joints: Vec<String>,
+    /// Links of a simulated robot (for pushes); empty for remote robots.
+    links: Vec<String>,
+    simulated: bool,
+    /// Row id in `sessions`.
+    db_id: i64,
     control: mpsc::Sender<Control>,
     /// Taken (set to `None`) when the session ends, which ends every watch.
     samples: Mutex<Option<broadcast::Sender<Arc<Frame>>>>,
@@ -73,13 +89,19 @@ enum Control {
         duration: f64,
         reply: oneshot::Sender<ServiceResult<()>>,
     },
+    Push {
+        link: usize,
+        force: [f64; 3],
+        start_in: f64,
+        duration: f64,
+        reply: oneshot::Sender<ServiceResult<()>>,
+    },
 }
 
 /// All sessions of the daemon.
 #[derive(Debug, Default)]
 pub struct Sessions {
     map: Mutex<BTreeMap<String, Arc<SessionEntry>>>,
-    next: AtomicU64,
 }
 
 impl Sessions {
@@ -91,6 +113,14 @@ impl Sessions {
         map.get(id).cloned().ok_or(ServiceError::NotFound {
             kind: "session",
             name: id.into(),
+        })
+    }
+
+    /// Whether a session that has not ended drives `robot`.
+    pub fn running_on(&self, robot: &str) -> bool {
+        self.map.lock().is_ok_and(|m| {
+            m.values()
+                .any(|e| e.robot == robot && !e.control.is_closed())
         })
     }
 
@@ -283,11 +313,40 @@ impl SessionEntry {
                 lateness_max_us: s.lateness.max_ns as f64 / 1e3,
                 compute_p99_us: s.compute.p99_ns as f64 / 1e3,
                 realtime: s.realtime,
+                stale_ticks: s.stale_ticks,
+                tracking_error_max_rad: s.tracking_max,
+                tracking_error_rms_rad: s.tracking_rms,
             }),
             dof_names: self.dof_names.clone(),
             joints: self.joints.clone(),
         }
     }
+}
+
+/// Writes a session's events in order, batching what piled up.
+async fn write_events(storage: Storage, db_id: i64, mut rx: mpsc::UnboundedReceiver<EventRecord>) {
+    let mut batch = Vec::new();
+    while rx.recv_many(&mut batch, 64).await > 0 {
+        if let Err(e) = storage.insert_events(db_id, &batch).await {
+            tracing::warn!(session = db_id, error = %e, "session events not recorded");
+        }
+        batch.clear();
+    }
+}
+
+fn stats_json(s: &SessionStats) -> serde_json::Value {
+    serde_json::json!({
+        "ticks": s.ticks,
+        "missed": s.missed,
+        "clamped": s.clamped,
+        "dropped_frames": s.dropped_frames,
+        "stale_ticks": s.stale_ticks,
+        "lateness_p99_us": s.lateness.p99_ns as f64 / 1e3,
+        "lateness_max_us": s.lateness.max_ns as f64 / 1e3,
+        "tracking_error_max_rad": s.tracking_max,
+        "tracking_error_rms_rad": s.tracking_rms,
+        "realtime": s.realtime,
+    })
 }
 
 /// Everything the actor task owns.
@@ -300,13 +359,26 @@ struct Actor {
     limits: Vec<JointLimits>,
     mapping: Vec<usize>,
     controls: mpsc::Receiver<Control>,
+    events: mpsc::UnboundedSender<EventRecord>,
+    storage: Storage,
+    /// The remote robot's slot, released when the session ends.
+    remote: Option<Arc<RemoteSlot>>,
 }
 
 impl Actor {
+    fn event(&self, kind: &str, detail: serde_json::Value) {
+        let _ = self.events.send(EventRecord {
+            unix_ms: unix_ms(),
+            kind: kind.into(),
+            detail_json: detail.to_string(),
+        });
+    }
+
     async fn run(mut self) {
         let mut tick = tokio::time::interval(Duration::from_millis(5));
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         let mut frames = Vec::with_capacity(64);
+        let mut last_state = self.handle.state();
         loop {
             tokio::select! {
                 c = self.controls.recv() => {
@@ -327,12 +399,26 @@ impl Actor {
             }
             frames.clear();
             let finished = self.handle.is_finished();
+            let state = if finished {
+                SessionState::Stopped
+            } else {
+                self.handle.state()
+            };
+            if state != last_state {
+                let stats = self.handle.stats();
+                match (last_state, state) {
+                    (_, SessionState::Holding) => self.event(
+                        "holding",
+                        serde_json::json!({"reason": "no fresh measurement within the watchdog", "stale_ticks": stats.stale_ticks}),
+                    ),
+                    (SessionState::Holding, _) => self.event("resumed", serde_json::json!({})),
+                    (_, SessionState::Stopping) => self.event("stopping", serde_json::json!({})),
+                    _ => {}
+                }
+                last_state = state;
+            }
             if let Ok(mut s) = self.entry.snapshot.lock() {
-                s.state = if finished {
-                    SessionState::Stopped
-                } else {
-                    self.handle.state()
-                };
+                s.state = state;
                 s.stats = self.handle.stats();
             }
             if finished {
@@ -343,7 +429,22 @@ impl Actor {
         if let Ok(mut guard) = self.entry.samples.lock() {
             *guard = None;
         }
-        tracing::info!(session = %self.entry.id, ticks = self.handle.stats().ticks, "session ended");
+        if let Some(slot) = &self.remote
+            && let Ok(mut d) = slot.driven.lock()
+            && d.as_ref().is_some_and(|d| d.session_id == self.entry.id)
+        {
+            *d = None;
+        }
+        let stats = self.handle.stats();
+        self.event("stopped", stats_json(&stats));
+        if let Err(e) = self
+            .storage
+            .end_session(self.entry.db_id, "stopped", &stats_json(&stats).to_string())
+            .await
+        {
+            tracing::warn!(session = %self.entry.id, error = %e, "session end not recorded");
+        }
+        tracing::info!(session = %self.entry.id, ticks = stats.ticks, "session ended");
     }
 
     fn control(&mut self, c: Control) {
@@ -374,14 +475,54 @@ impl Actor {
                     if let Ok(mut s) = self.entry.snapshot.lock() {
                         s.targets = targets.clone();
                     }
+                    self.event(
+                        "modulated",
+                        serde_json::json!({
+                            "e0": targets.e0,
+                            "frequency_hz": targets.k / std::f64::consts::TAU,
+                            "midpoint": targets.midpoint,
+                            "alpha_u": targets.alpha_u,
+                            "alpha_y": targets.alpha_y,
+                            "ramp_s": modulation.ramp,
+                            "allow_clamping": allow_clamping,
+                        }),
+                    );
                     Ok(targets)
                 })();
                 let _ = reply.send(result);
             }
             Control::Stop { mode, reply } => {
+                self.event("stop_requested", serde_json::json!({"mode": format!("{mode:?}")}));
                 let r = self
                     .handle
                     .send(Command::Stop(mode))
+                    .map_err(|e| ServiceError::FailedPrecondition(e.to_string()));
+                let _ = reply.send(r);
+            }
+            Control::Push {
+                link,
+                force,
+                start_in,
+                duration,
+                reply,
+            } => {
+                self.event(
+                    "perturbed",
+                    serde_json::json!({
+                        "push_link": self.entry.links.get(link),
+                        "force_n": force,
+                        "start_in_s": start_in,
+                        "duration_s": duration,
+                    }),
+                );
+                let r = self
+                    .handle
+                    .send(Command::Push {
+                        start_in,
+                        duration,
+                        link,
+                        force,
+                    })
                     .map_err(|e| ServiceError::FailedPrecondition(e.to_string()));
                 let _ = reply.send(r);
             }
@@ -391,6 +532,18 @@ impl Actor {
                 duration,
                 reply,
             } => {
+                let joints: Vec<&String> = self
+                    .entry
+                    .robot_joints
+                    .iter()
+                    .zip(&mask)
+                    .filter(|(_, m)| **m)
+                    .map(|(j, _)| j)
+                    .collect();
+                self.event(
+                    "perturbed",
+                    serde_json::json!({"block_joints": joints, "start_in_s": start_in, "duration_s": duration}),
+                );
                 let r = self
                     .handle
                     .send(Command::Block {
@@ -418,12 +571,12 @@ impl SessionApi {
     }
 
     async fn start(&self, req: v1::StartSessionRequest) -> ServiceResult<v1::SessionInfo> {
-        if req.robot != SIM_ROBOT {
-            return Err(ServiceError::NotFound {
-                kind: "robot",
-                name: req.robot,
-            });
-        }
+        validate::name("robot", &req.robot)?;
+        let robot = self
+            .state
+            .robots
+            .resolve(&self.state.storage, &req.robot)
+            .await?;
         let r = req
             .pattern
             .ok_or_else(|| ServiceError::invalid("pattern", "missing"))?;
@@ -450,50 +603,8 @@ impl SessionApi {
                 format!("{tick_hz} Hz is outside [100, 2000]"),
             ));
         }
-        let limits = sim_joints();
-        let mapping: Vec<usize> = if req.mapping.is_empty() {
-            pattern
-                .dof_names
-                .iter()
-                .map(|d| {
-                    limits.iter().position(|l| &l.name == d).ok_or_else(|| {
-                        ServiceError::invalid(
-                            "mapping",
-                            format!("no joint named `{d}`; give an explicit mapping"),
-                        )
-                    })
-                })
-                .collect::<ServiceResult<_>>()?
-        } else {
-            if req.mapping.len() != pattern.dofs() {
-                return Err(ServiceError::invalid(
-                    "mapping",
-                    format!(
-                        "{} entries for {} pattern DOFs",
-                        req.mapping.len(),
-                        pattern.dofs()
-                    ),
-                ));
-            }
-            pattern
-                .dof_names
-                .iter()
-                .map(|d| {
-                    let m = req.mapping.iter().find(|m| &m.dof == d).ok_or_else(|| {
-                        ServiceError::invalid("mapping", format!("pattern DOF `{d}` is not mapped"))
-                    })?;
-                    limits
-                        .iter()
-                        .position(|l| l.name == m.joint)
-                        .ok_or_else(|| {
-                            ServiceError::invalid(
-                                "mapping",
-                                format!("robot `sim` has no joint `{}`", m.joint),
-                            )
-                        })
-                })
-                .collect::<ServiceResult<_>>()?
-        };
+        let limits = robot.limits();
+        let mapping = map_dofs(&pattern, &req.mapping, &limits, &robot.name)?;
         let soft_start = req.soft_start_s.unwrap_or(1.0);
         if !soft_start.is_finite() || !(0.0..=30.0).contains(&soft_start) {
             return Err(ServiceError::invalid(
@@ -514,41 +625,105 @@ impl SessionApi {
         shadow.set_targets(&targets, 0.0)?;
         policy.set_targets(&targets, 0.0)?;
 
-        let n = self.state.sessions.next.fetch_add(1, Ordering::Relaxed) + 1;
-        let id = format!("s{n}");
+        // The backend. A remote robot must be linked, have reported a pose
+        // (the soft start begins there) and be free.
+        let (backend, remote, links, simulated): (Box<dyn Backend>, _, Vec<String>, bool) =
+            match &robot.kind {
+                RobotKind::Simulated(model) => {
+                    let sim = HumanoidSim::new(model, &SimOptions::default(), 1.0 / tick_hz)
+                        .map_err(|e| ServiceError::Internal(format!("simulator: {e}")))?;
+                    (Box::new(sim), None, model.links().to_vec(), true)
+                }
+                RobotKind::Remote(slot) => {
+                    if !slot.connected() {
+                        return Err(ServiceError::FailedPrecondition(format!(
+                            "robot `{}` is not connected (no RobotService.Link open)",
+                            robot.name
+                        )));
+                    }
+                    if let Some(other) = slot.session_id() {
+                        return Err(ServiceError::FailedPrecondition(format!(
+                            "robot `{}` is driven by session `{other}`",
+                            robot.name
+                        )));
+                    }
+                    let pose = slot.pose().ok_or_else(|| {
+                        ServiceError::FailedPrecondition(format!(
+                            "robot `{}` has not reported a joint state yet",
+                            robot.name
+                        ))
+                    })?;
+                    let (be, ends) = remote_backend(limits.clone(), pose);
+                    (Box::new(be), Some((slot.clone(), ends)), Vec::new(), false)
+                }
+            };
+        let db_id = self
+            .state
+            .storage
+            .insert_session(&robot.name, &record.library, record.version, tick_hz)
+            .await?;
+        let id = format!("s{db_id}");
+        let remote = if let Some((slot, ends)) = remote {
+            let mut driven = slot.driven.lock().map_err(|_| {
+                ServiceError::Internal("robot slot poisoned".into())
+            })?;
+            if let Some(d) = driven.as_ref() {
+                return Err(ServiceError::FailedPrecondition(format!(
+                    "robot `{}` is driven by session `{}`",
+                    robot.name, d.session_id
+                )));
+            }
+            *driven = Some(Driven {
+                session_id: id.clone(),
+                ends,
+                fresh_link: true,
+            });
+            drop(driven);
+            Some(slot)
+        } else {
+            None
+        };
         let frame_every = (tick_hz / FRAME_HZ).round().max(1.0) as u32;
-        // The simulated robot starts with every joint at 0 rad (in range).
-        let home = limits
-            .iter()
-            .map(|l| 0.0f64.clamp(l.lower, l.upper))
-            .collect();
-        let robot = KinematicRobot::new(limits.clone(), home);
         let session_config = SessionConfig {
             name: id.clone(),
             mapping: mapping.clone(),
             soft_start,
             frame_every,
             realtime: true,
+            watchdog: self.state.config.link_watchdog_s,
             ..SessionConfig::default()
         };
-        let handle = spawn(policy, robot, MonotonicClock::new(), session_config)
-            .map_err(|e| ServiceError::Internal(e.to_string()))?;
+        let handle = match spawn(policy, backend, MonotonicClock::new(), session_config) {
+            Ok(h) => h,
+            Err(e) => {
+                if let Some(slot) = &remote
+                    && let Ok(mut d) = slot.driven.lock()
+                {
+                    *d = None;
+                }
+                return Err(ServiceError::Internal(e.to_string()));
+            }
+        };
         let (control, controls) = mpsc::channel(16);
         let (samples, _) = broadcast::channel(256);
         let entry = Arc::new(SessionEntry {
             id: id.clone(),
-            robot: SIM_ROBOT.into(),
+            robot: robot.name.clone(),
             library: record.library.clone(),
             version: record.version,
             tick_hz,
             dof_names: pattern.dof_names.clone(),
             joints: mapping.iter().map(|&j| limits[j].name.clone()).collect(),
+            robot_joints: limits.iter().map(|l| l.name.clone()).collect(),
+            links,
+            simulated,
+            db_id,
             control,
             samples: Mutex::new(Some(samples)),
             snapshot: Mutex::new(Snapshot {
                 state: handle.state(),
                 stats: handle.stats(),
-                targets,
+                targets: targets.clone(),
             }),
         });
         self.state
@@ -557,6 +732,8 @@ impl SessionApi {
             .lock()
             .map_err(|_| ServiceError::Internal("session map poisoned".into()))?
             .insert(id.clone(), entry.clone());
+        let (events, events_rx) = mpsc::unbounded_channel();
+        tokio::spawn(write_events(self.state.storage.clone(), db_id, events_rx));
         let actor = Actor {
             entry: entry.clone(),
             handle,
@@ -566,11 +743,87 @@ impl SessionApi {
             limits,
             mapping,
             controls,
+            events,
+            storage: self.state.storage.clone(),
+            remote,
         };
+        actor.event(
+            "started",
+            serde_json::json!({
+                "robot": robot.name,
+                "library": record.library,
+                "version": record.version,
+                "tick_hz": tick_hz,
+                "soft_start_s": soft_start,
+                "dofs": entry.dof_names,
+                "joints": entry.joints,
+                "e0": targets.e0,
+                "frequency_hz": targets.k / std::f64::consts::TAU,
+            }),
+        );
         tokio::spawn(actor.run());
-        tracing::info!(session = %id, library = %record.library, version = record.version, tick_hz, "session started");
+        tracing::info!(session = %id, robot = %robot.name, library = %record.library, version = record.version, tick_hz, "session started");
         Ok(entry.info())
     }
+}
+
+/// Maps pattern DOFs onto robot joints: explicitly, or by equal names.
+fn map_dofs(
+    pattern: &Pattern,
+    mapping: &[v1::DofMapping],
+    limits: &[JointLimits],
+    robot: &str,
+) -> ServiceResult<Vec<usize>> {
+    let joint = |name: &str| limits.iter().position(|l| l.name == name);
+    let out: Vec<usize> = if mapping.is_empty() {
+        pattern
+            .dof_names
+            .iter()
+            .map(|d| {
+                joint(d).ok_or_else(|| {
+                    ServiceError::invalid(
+                        "mapping",
+                        format!("robot `{robot}` has no joint named `{d}`; give an explicit mapping"),
+                    )
+                })
+            })
+            .collect::<ServiceResult<_>>()?
+    } else {
+        if mapping.len() != pattern.dofs() {
+            return Err(ServiceError::invalid(
+                "mapping",
+                format!(
+                    "{} entries for {} pattern DOFs",
+                    mapping.len(),
+                    pattern.dofs()
+                ),
+            ));
+        }
+        pattern
+            .dof_names
+            .iter()
+            .map(|d| {
+                let m = mapping.iter().find(|m| &m.dof == d).ok_or_else(|| {
+                    ServiceError::invalid("mapping", format!("pattern DOF `{d}` is not mapped"))
+                })?;
+                joint(&m.joint).ok_or_else(|| {
+                    ServiceError::invalid(
+                        "mapping",
+                        format!("robot `{robot}` has no joint `{}`", m.joint),
+                    )
+                })
+            })
+            .collect::<ServiceResult<_>>()?
+    };
+    let mut sorted = out.clone();
+    sorted.sort_unstable();
+    if let Some(w) = sorted.windows(2).find(|w| w[0] == w[1]) {
+        return Err(ServiceError::invalid(
+            "mapping",
+            format!("two DOFs drive joint `{}`", limits[w[0]].name),
+        ));
+    }
+    Ok(out)
 }
 
 type WatchStream = ReceiverStream<Result<v1::WatchSessionResponse, Status>>;
@@ -736,6 +989,40 @@ impl SessionService for SessionApi {
         }))
     }
 
+    async fn list_session_events(
+        &self,
+        request: Request<v1::ListSessionEventsRequest>,
+    ) -> Result<Response<v1::ListSessionEventsResponse>, Status> {
+        let id = request.into_inner().id;
+        let not_found = || ServiceError::NotFound {
+            kind: "session",
+            name: id.clone(),
+        };
+        let db_id: i64 = id
+            .strip_prefix('s')
+            .and_then(|n| n.parse().ok())
+            .ok_or_else(not_found)?;
+        if !self.state.storage.session_exists(db_id).await.map_err(ServiceError::from)? {
+            return Err(not_found().into());
+        }
+        let events = self
+            .state
+            .storage
+            .list_events(db_id)
+            .await
+            .map_err(ServiceError::from)?;
+        Ok(Response::new(v1::ListSessionEventsResponse {
+            events: events
+                .into_iter()
+                .map(|e| v1::SessionEvent {
+                    unix_ms: e.unix_ms,
+                    kind: e.kind,
+                    detail_json: e.detail_json,
+                })
+                .collect(),
+        }))
+    }
+
     #[tracing::instrument(skip_all, fields(id = %request.get_ref().id))]
     async fn perturb_session(
         &self,
@@ -751,18 +1038,80 @@ impl SessionService for SessionApi {
                 return Err(ServiceError::invalid(field, "must lie in [0, 600] s").into());
             }
         }
-        let joints = sim_joints();
-        let mut mask = vec![false; joints.len()];
-        if req.joints.is_empty() {
-            return Err(ServiceError::invalid("joints", "name at least one joint").into());
-        }
-        for name in &req.joints {
-            let i = joints.iter().position(|j| &j.name == name).ok_or_else(|| {
-                ServiceError::invalid("joints", format!("robot `sim` has no joint `{name}`"))
-            })?;
-            mask[i] = true;
+        if !entry.simulated {
+            return Err(ServiceError::FailedPrecondition(format!(
+                "session `{}` drives a remote robot; perturbations apply to simulated robots (a remote robot's own measurements already feed the policy)",
+                req.id
+            ))
+            .into());
         }
         let (start_in, duration) = (req.start_in_s, req.duration_s);
+        if !req.push_link.is_empty() {
+            if !req.joints.is_empty() {
+                return Err(ServiceError::invalid(
+                    "joints",
+                    "give either joints to block or a link to push, not both",
+                )
+                .into());
+            }
+            let link = entry
+                .links
+                .iter()
+                .position(|l| *l == req.push_link)
+                .ok_or_else(|| {
+                    ServiceError::invalid(
+                        "push_link",
+                        format!("robot `{}` has no link `{}`", entry.robot, req.push_link),
+                    )
+                })?;
+            let force: [f64; 3] = req.force_n.as_slice().try_into().map_err(|_| {
+                ServiceError::invalid(
+                    "force_n",
+                    format!("{} values; give x, y, z in newtons", req.force_n.len()),
+                )
+            })?;
+            if force.iter().any(|f| !f.is_finite() || f.abs() > MAX_PUSH_N) {
+                return Err(ServiceError::invalid(
+                    "force_n",
+                    format!("each component must be finite and within ±{MAX_PUSH_N} N"),
+                )
+                .into());
+            }
+            entry
+                .request(|reply| Control::Push {
+                    link,
+                    force,
+                    start_in,
+                    duration,
+                    reply,
+                })
+                .await?;
+            return Ok(Response::new(v1::PerturbSessionResponse {}));
+        }
+        if !req.force_n.is_empty() {
+            return Err(ServiceError::invalid("force_n", "only with push_link").into());
+        }
+        let mut mask = vec![false; entry.robot_joints.len()];
+        if req.joints.is_empty() {
+            return Err(ServiceError::invalid(
+                "joints",
+                "name at least one joint to block (or a push_link)",
+            )
+            .into());
+        }
+        for name in &req.joints {
+            let i = entry
+                .robot_joints
+                .iter()
+                .position(|j| j == name)
+                .ok_or_else(|| {
+                    ServiceError::invalid(
+                        "joints",
+                        format!("robot `{}` has no joint `{name}`", entry.robot),
+                    )
+                })?;
+            mask[i] = true;
+        }
         entry
             .request(|reply| Control::Block {
                 mask,

@@ -6,6 +6,7 @@ use std::sync::atomic::AtomicBool;
 use tokio::sync::Semaphore;
 
 use crate::config::Config;
+use crate::robots::Robots;
 use crate::session_api::Sessions;
 use crate::storage::Storage;
 
@@ -22,4 +23,6 @@ pub struct AppState {
     pub shutting_down: Arc<AtomicBool>,
     /// Running and ended sessions.
     pub sessions: Arc<Sessions>,
+    /// The built-in and stored robots and their links.
+    pub robots: Arc<Robots>,
 }

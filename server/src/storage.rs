@@ -450,3 +450,222 @@ fn pattern_record(r: &sqlx::sqlite::SqliteRow) -> Result<PatternRecord> {
         pattern,
     })
 }
+
+/// Where a stored robot's setpoints go.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RobotBackend {
+    /// A rapier humanoid built from the stored URDF.
+    Simulated,
+    /// A robot connecting over `RobotService.Link`.
+    Remote,
+}
+
+impl RobotBackend {
+    fn as_str(self) -> &'static str {
+        match self {
+            Self::Simulated => "simulated",
+            Self::Remote => "remote",
+        }
+    }
+}
+
+/// One joint as stored (radians, rad/s, N·m).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StoredJoint {
+    /// Name.
+    pub name: String,
+    /// Lower limit, rad.
+    pub lower: f64,
+    /// Upper limit, rad.
+    pub upper: f64,
+    /// Velocity limit, rad/s.
+    pub max_velocity: f64,
+    /// Effort limit, N·m (0 = not given).
+    pub max_effort: f64,
+}
+
+/// A stored robot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RobotRecord {
+    /// Unique name.
+    pub name: String,
+    /// Backend.
+    pub backend: RobotBackend,
+    /// URDF document, when given.
+    pub urdf: Option<String>,
+    /// Joints, in the backend's order.
+    pub joints: Vec<StoredJoint>,
+    /// Creation time, ms since the Unix epoch.
+    pub created_ms: i64,
+}
+
+/// One recorded session event.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EventRecord {
+    /// Wall-clock time, ms since the Unix epoch.
+    pub unix_ms: i64,
+    /// Kind (`started`, `modulated`, ...).
+    pub kind: String,
+    /// Details, a JSON object.
+    pub detail_json: String,
+}
+
+fn robot_record(r: &sqlx::sqlite::SqliteRow) -> Result<RobotRecord> {
+    let backend = match r.try_get::<String, _>("backend")?.as_str() {
+        "simulated" => RobotBackend::Simulated,
+        "remote" => RobotBackend::Remote,
+        other => return Err(StorageError::Corrupt(format!("robot backend `{other}`"))),
+    };
+    let joints: String = r.try_get("joints")?;
+    Ok(RobotRecord {
+        name: r.try_get("name")?,
+        backend,
+        urdf: r.try_get("urdf")?,
+        joints: serde_json::from_str(&joints)
+            .map_err(|e| StorageError::Corrupt(format!("robot joints: {e}")))?,
+        created_ms: r.try_get("created_ms")?,
+    })
+}
+
+impl Storage {
+    /// Stores a validated robot; `None` when the name is taken.
+    pub async fn insert_robot(
+        &self,
+        name: &str,
+        backend: RobotBackend,
+        urdf: Option<&str>,
+        joints: &[StoredJoint],
+    ) -> Result<Option<RobotRecord>> {
+        let created_ms = now_ms();
+        let joints_json = serde_json::to_string(joints)
+            .map_err(|e| StorageError::Corrupt(format!("robot joints: {e}")))?;
+        let r = sqlx::query(
+            "INSERT INTO robots (name, backend, urdf, joints, created_ms) VALUES (?, ?, ?, ?, ?)
+             ON CONFLICT(name) DO NOTHING",
+        )
+        .bind(name)
+        .bind(backend.as_str())
+        .bind(urdf)
+        .bind(joints_json)
+        .bind(created_ms)
+        .execute(&self.pool)
+        .await?;
+        Ok((r.rows_affected() > 0).then(|| RobotRecord {
+            name: name.into(),
+            backend,
+            urdf: urdf.map(str::to_owned),
+            joints: joints.to_vec(),
+            created_ms,
+        }))
+    }
+
+    /// One robot.
+    pub async fn get_robot(&self, name: &str) -> Result<Option<RobotRecord>> {
+        let row = sqlx::query("SELECT name, backend, urdf, joints, created_ms FROM robots WHERE name = ?")
+            .bind(name)
+            .fetch_optional(&self.pool)
+            .await?;
+        row.as_ref().map(robot_record).transpose()
+    }
+
+    /// Every stored robot, by name.
+    pub async fn list_robots(&self) -> Result<Vec<RobotRecord>> {
+        let rows = sqlx::query("SELECT name, backend, urdf, joints, created_ms FROM robots ORDER BY name")
+            .fetch_all(&self.pool)
+            .await?;
+        rows.iter().map(robot_record).collect()
+    }
+
+    /// Deletes a robot; false when it did not exist.
+    pub async fn delete_robot(&self, name: &str) -> Result<bool> {
+        let r = sqlx::query("DELETE FROM robots WHERE name = ?")
+            .bind(name)
+            .execute(&self.pool)
+            .await?;
+        Ok(r.rows_affected() > 0)
+    }
+
+    /// Records a session start; returns its numeric id.
+    pub async fn insert_session(
+        &self,
+        robot: &str,
+        library: &str,
+        version: u32,
+        tick_hz: f64,
+    ) -> Result<i64> {
+        let r = sqlx::query(
+            "INSERT INTO sessions (robot, library, version, tick_hz, started_ms) VALUES (?, ?, ?, ?, ?)",
+        )
+        .bind(robot)
+        .bind(library)
+        .bind(i64::from(version))
+        .bind(tick_hz)
+        .bind(now_ms())
+        .execute(&self.pool)
+        .await?;
+        Ok(r.last_insert_rowid())
+    }
+
+    /// Records how a session ended.
+    pub async fn end_session(&self, id: i64, final_state: &str, stats_json: &str) -> Result<()> {
+        sqlx::query("UPDATE sessions SET ended_ms = ?, final_state = ?, stats_json = ? WHERE id = ?")
+            .bind(now_ms())
+            .bind(final_state)
+            .bind(stats_json)
+            .bind(id)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    /// Whether a session row exists.
+    pub async fn session_exists(&self, id: i64) -> Result<bool> {
+        let row = sqlx::query("SELECT 1 FROM sessions WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(row.is_some())
+    }
+
+    /// Appends events to a session, in one transaction.
+    pub async fn insert_events(&self, session: i64, events: &[EventRecord]) -> Result<()> {
+        let mut tx = self.pool.begin().await?;
+        for e in events {
+            sqlx::query(
+                "INSERT INTO session_events (session_id, unix_ms, kind, detail_json) VALUES (?, ?, ?, ?)",
+            )
+            .bind(session)
+            .bind(e.unix_ms)
+            .bind(&e.kind)
+            .bind(&e.detail_json)
+            .execute(&mut *tx)
+            .await?;
+        }
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// A session's events, oldest first.
+    pub async fn list_events(&self, session: i64) -> Result<Vec<EventRecord>> {
+        let rows = sqlx::query(
+            "SELECT unix_ms, kind, detail_json FROM session_events WHERE session_id = ? ORDER BY id",
+        )
+        .bind(session)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                Ok(EventRecord {
+                    unix_ms: r.try_get("unix_ms")?,
+                    kind: r.try_get("kind")?,
+                    detail_json: r.try_get("detail_json")?,
+                })
+            })
+            .collect()
+    }
+}
+
+/// Milliseconds since the Unix epoch, now.
+pub fn unix_ms() -> i64 {
+    now_ms()
+}

@@ -181,7 +181,7 @@
     <parent link="torso"/><child link="l_shoulder_pitch_link"/>
     <origin xyz="0 0.22 0.38" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit lower="-3.0" upper="3.0" effort="80" velocity="10.0"/>
+    <limit lower="-3.0" upper="3.0" effort="150" velocity="10.0"/>
   </joint>
   <link name="l_shoulder_pitch_link">
     <inertial><origin xyz="0 0 0"/><mass value="0.3"/><inertia ixx="0.0004" ixy="0" ixz="0" iyy="0.0004" iyz="0" izz="0.0004"/></inertial>
@@ -192,7 +192,7 @@
     <parent link="l_shoulder_pitch_link"/><child link="l_shoulder_roll_link"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
-    <limit lower="-1.5" upper="3.0" effort="80" velocity="10.0"/>
+    <limit lower="-1.5" upper="3.0" effort="150" velocity="10.0"/>
   </joint>
   <link name="l_shoulder_roll_link">
     <inertial><origin xyz="0 0 0"/><mass value="0.3"/><inertia ixx="0.0004" ixy="0" ixz="0" iyy="0.0004" iyz="0" izz="0.0004"/></inertial>
@@ -203,7 +203,7 @@
     <parent link="l_shoulder_roll_link"/><child link="l_upper_arm"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-2.5" upper="2.5" effort="60" velocity="10.0"/>
+    <limit lower="-2.5" upper="2.5" effort="100" velocity="10.0"/>
   </joint>
   <link name="l_upper_arm">
     <inertial><origin xyz="0 0 -0.14"/><mass value="2"/><inertia ixx="0.0138667" ixy="0" ixz="0" iyy="0.0138667" iyz="0" izz="0.0016"/></inertial>
@@ -214,7 +214,7 @@
     <parent link="l_upper_arm"/><child link="l_forearm"/>
     <origin xyz="0 0 -0.28" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit lower="-0.1" upper="2.6" effort="60" velocity="10.0"/>
+    <limit lower="-0.1" upper="2.6" effort="100" velocity="10.0"/>
   </joint>
   <link name="l_forearm">
     <inertial><origin xyz="0 0 -0.125"/><mass value="1.5"/><inertia ixx="0.00827187" ixy="0" ixz="0" iyy="0.00827187" iyz="0" izz="0.00091875"/></inertial>
@@ -258,7 +258,7 @@
     <parent link="torso"/><child link="r_shoulder_pitch_link"/>
     <origin xyz="0 -0.22 0.38" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit lower="-3.0" upper="3.0" effort="80" velocity="10.0"/>
+    <limit lower="-3.0" upper="3.0" effort="150" velocity="10.0"/>
   </joint>
   <link name="r_shoulder_pitch_link">
     <inertial><origin xyz="0 0 0"/><mass value="0.3"/><inertia ixx="0.0004" ixy="0" ixz="0" iyy="0.0004" iyz="0" izz="0.0004"/></inertial>
@@ -269,7 +269,7 @@
     <parent link="r_shoulder_pitch_link"/><child link="r_shoulder_roll_link"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
-    <limit lower="-3.0" upper="1.5" effort="80" velocity="10.0"/>
+    <limit lower="-3.0" upper="1.5" effort="150" velocity="10.0"/>
   </joint>
   <link name="r_shoulder_roll_link">
     <inertial><origin xyz="0 0 0"/><mass value="0.3"/><inertia ixx="0.0004" ixy="0" ixz="0" iyy="0.0004" iyz="0" izz="0.0004"/></inertial>
@@ -280,7 +280,7 @@
     <parent link="r_shoulder_roll_link"/><child link="r_upper_arm"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-2.5" upper="2.5" effort="60" velocity="10.0"/>
+    <limit lower="-2.5" upper="2.5" effort="100" velocity="10.0"/>
   </joint>
   <link name="r_upper_arm">
     <inertial><origin xyz="0 0 -0.14"/><mass value="2"/><inertia ixx="0.0138667" ixy="0" ixz="0" iyy="0.0138667" iyz="0" izz="0.0016"/></inertial>
@@ -291,7 +291,7 @@
     <parent link="r_upper_arm"/><child link="r_forearm"/>
     <origin xyz="0 0 -0.28" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit lower="-0.1" upper="2.6" effort="60" velocity="10.0"/>
+    <limit lower="-0.1" upper="2.6" effort="100" velocity="10.0"/>
   </joint>
   <link name="r_forearm">
     <inertial><origin xyz="0 0 -0.125"/><mass value="1.5"/><inertia ixx="0.00827187" ixy="0" ixz="0" iyy="0.00827187" iyz="0" izz="0.00091875"/></inertial>

@@ -220,12 +220,14 @@ impl HumanoidModel {
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimOptions {
     /// Motor stiffness, 1/s² (rapier's acceleration-based model: the gain
-    /// is scaled by each joint's effective inertia). Default 4e4
-    /// (ω = 200 rad/s): with all 29 joints of the default humanoid on
-    /// 0.3 rad, 1 Hz sines the worst error is ~0.013 rad; 1e4 leaves
-    /// ~0.07 rad from the coupling between joints (benches/step.rs).
+    /// is scaled by each joint's effective inertia). Default 1e5
+    /// (ω ≈ 316 rad/s, stable at 1 kHz): the servo lag feeds the phase
+    /// coupling (eq 7), so it must be small. Measured on the default
+    /// humanoid: 1e4 leaves ~0.07 rad worst-case with all joints moving,
+    /// 4e4 ~0.013 rad; on a 1 Hz + 3 Hz shoulder pattern (124 rad/s²) 4e4
+    /// leaves 0.024 rad RMS and 1e5 0.010 rad.
     pub stiffness: f64,
-    /// Motor damping, 1/s. Default 400 (critical for the default stiffness).
+    /// Motor damping, 1/s. Default 632 (critical: 2√stiffness).
     pub damping: f64,
     /// Physics steps per session tick. Default 1 (1 ms at 1 kHz).
     pub substeps: u32,
@@ -244,8 +246,8 @@ pub struct SimOptions {
 impl Default for SimOptions {
     fn default() -> Self {
         Self {
-            stiffness: 4e4,
-            damping: 400.0,
+            stiffness: 1e5,
+            damping: 632.0,
             substeps: 1,
             gravity: 9.81,
             effort_limits: true,

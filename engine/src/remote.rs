@@ -1,0 +1,284 @@
+//! A remote robot as a backend: two lock-free queues between the RT thread
+//! and the async task that serves the robot's network link.
+//!
+//! Measurements come in through one single-producer queue, setpoints go out
+//! through another; the RT side ([`RemoteBackend`]) never blocks: it takes
+//! the newest complete measurement (older ones are skipped) and drops a
+//! setpoint when the link side is not draining (counted). The link side
+//! ([`RemoteLinkEnds`]) is owned by whichever network connection currently
+//! serves the robot: on a reconnect the new connection takes the same ends,
+//! so the session survives a dropped link (the engine's watchdog holds the
+//! robot meanwhile).
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use rtrb::{Consumer, Producer, RingBuffer};
+
+use crate::backend::Backend;
+use crate::safety::JointLimits;
+
+/// Measurements the queue holds (at 1 kHz: 64 ms of backlog).
+pub const MEASUREMENT_SLOTS: usize = 64;
+/// Setpoints the queue holds.
+pub const SETPOINT_SLOTS: usize = 256;
+
+/// Counters shared by both ends.
+#[derive(Debug, Default)]
+pub struct RemoteCounters {
+    /// Measurements taken by the RT thread.
+    pub measurements: AtomicU64,
+    /// Measurements dropped because the queue was full.
+    pub dropped_measurements: AtomicU64,
+    /// Setpoints dropped because the link did not drain them.
+    pub dropped_setpoints: AtomicU64,
+}
+
+/// The RT thread's side.
+#[derive(Debug)]
+pub struct RemoteBackend {
+    joints: Vec<JointLimits>,
+    measurements: Consumer<f64>,
+    setpoints: Producer<f64>,
+    latest: Vec<f64>,
+    /// Sequence number of the newest measurement taken (0 = none yet).
+    seq: u64,
+    tick: u64,
+    counters: Arc<RemoteCounters>,
+}
+
+/// One setpoint as the link side reads it.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Setpoint {
+    /// Tick index.
+    pub tick: u64,
+    /// Session time, seconds.
+    pub t: f64,
+    /// Sequence number of the newest measurement the tick had used.
+    pub measurement_seq: u64,
+    /// Positions, rad.
+    pub position: Vec<f64>,
+    /// Velocities, rad/s.
+    pub velocity: Vec<f64>,
+}
+
+/// The network side: owned by the task serving the robot's current link.
+#[derive(Debug)]
+pub struct RemoteLinkEnds {
+    joints: usize,
+    measurements: Producer<f64>,
+    setpoints: Consumer<f64>,
+    counters: Arc<RemoteCounters>,
+}
+
+/// Both sides of a remote robot whose last known pose is `initial` (rad;
+/// the soft start begins there).
+pub fn remote_backend(
+    joints: Vec<JointLimits>,
+    initial: Vec<f64>,
+) -> (RemoteBackend, RemoteLinkEnds) {
+    let m = joints.len();
+    let (mp, mc) = RingBuffer::new((1 + m) * MEASUREMENT_SLOTS);
+    let (sp, sc) = RingBuffer::new((3 + 2 * m) * SETPOINT_SLOTS);
+    let counters = Arc::new(RemoteCounters::default());
+    let mut latest = initial;
+    latest.resize(m, 0.0);
+    (
+        RemoteBackend {
+            joints,
+            measurements: mc,
+            setpoints: sp,
+            latest,
+            seq: 0,
+            tick: 0,
+            counters: counters.clone(),
+        },
+        RemoteLinkEnds {
+            joints: m,
+            measurements: mp,
+            setpoints: sc,
+            counters,
+        },
+    )
+}
+
+impl Backend for RemoteBackend {
+    fn joints(&self) -> &[JointLimits] {
+        &self.joints
+    }
+
+    fn read(&mut self, _t: f64, measured: &mut [f64]) -> bool {
+        let stride = 1 + self.joints.len();
+        let mut fresh = false;
+        while self.measurements.slots() >= stride {
+            let Ok(chunk) = self.measurements.read_chunk(stride) else {
+                break;
+            };
+            let (a, b) = chunk.as_slices();
+            let seq = if a.is_empty() { b[0] } else { a[0] } as u64;
+            for (i, v) in a.iter().chain(b).skip(1).enumerate() {
+                self.latest[i] = *v;
+            }
+            chunk.commit_all();
+            self.seq = seq;
+            fresh = true;
+            self.counters.measurements.fetch_add(1, Ordering::Relaxed);
+        }
+        measured.copy_from_slice(&self.latest);
+        fresh
+    }
+
+    fn write(&mut self, t: f64, positions: &[f64], velocities: &[f64]) {
+        let stride = 3 + 2 * self.joints.len();
+        let tick = self.tick;
+        self.tick += 1;
+        let Ok(mut chunk) = self.setpoints.write_chunk(stride) else {
+            self.counters
+                .dropped_setpoints
+                .fetch_add(1, Ordering::Relaxed);
+            return;
+        };
+        let (a, b) = chunk.as_mut_slices();
+        let head = [tick as f64, t, self.seq as f64];
+        let values = head.iter().chain(positions).chain(velocities);
+        for (slot, v) in a.iter_mut().chain(b.iter_mut()).zip(values) {
+            *slot = *v;
+        }
+        chunk.commit_all();
+    }
+}
+
+impl RemoteLinkEnds {
+    /// Joints per record.
+    pub fn joints(&self) -> usize {
+        self.joints
+    }
+
+    /// Queues one measurement (`positions.len()` must equal the joint
+    /// count; the caller validates). False when the queue is full (the RT
+    /// thread is not taking them; counted).
+    pub fn push_measurement(&mut self, seq: u64, positions: &[f64]) -> bool {
+        let stride = 1 + self.joints;
+        if positions.len() != self.joints {
+            return false;
+        }
+        let Ok(mut chunk) = self.measurements.write_chunk(stride) else {
+            self.counters
+                .dropped_measurements
+                .fetch_add(1, Ordering::Relaxed);
+            return false;
+        };
+        let (a, b) = chunk.as_mut_slices();
+        let head = [seq as f64];
+        for (slot, v) in a.iter_mut().chain(b.iter_mut()).zip(head.iter().chain(positions)) {
+            *slot = *v;
+        }
+        chunk.commit_all();
+        true
+    }
+
+    /// Takes the oldest queued setpoint into `out`; false when none.
+    pub fn pop_setpoint(&mut self, out: &mut Setpoint) -> bool {
+        let m = self.joints;
+        let stride = 3 + 2 * m;
+        let Ok(chunk) = self.setpoints.read_chunk(stride) else {
+            return false;
+        };
+        let (a, b) = chunk.as_slices();
+        let mut it = a.iter().chain(b).copied();
+        let mut next = || it.next().unwrap_or(f64::NAN);
+        out.tick = next() as u64;
+        out.t = next();
+        out.measurement_seq = next() as u64;
+        out.position.clear();
+        out.velocity.clear();
+        for _ in 0..m {
+            out.position.push(next());
+        }
+        for _ in 0..m {
+            out.velocity.push(next());
+        }
+        chunk.commit_all();
+        true
+    }
+
+    /// Drops every queued setpoint (a new link must not replay old ones);
+    /// returns how many.
+    pub fn discard_setpoints(&mut self) -> usize {
+        let stride = 3 + 2 * self.joints;
+        let n = self.setpoints.slots() / stride;
+        if let Ok(chunk) = self.setpoints.read_chunk(n * stride) {
+            chunk.commit_all();
+        }
+        n
+    }
+
+    /// The shared counters.
+    pub fn counters(&self) -> &RemoteCounters {
+        &self.counters
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn limits(n: usize) -> Vec<JointLimits> {
+        (0..n)
+            .map(|i| JointLimits {
+                name: format!("j{i}"),
+                lower: -1.0,
+                upper: 1.0,
+                max_velocity: 5.0,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn newest_measurement_wins_and_staleness_is_reported() {
+        let (mut be, mut link) = remote_backend(limits(2), vec![0.1, 0.2]);
+        let mut m = [0.0; 2];
+        assert!(!be.read(0.0, &mut m));
+        assert_eq!(m, [0.1, 0.2], "the initial pose until a measurement");
+        assert!(link.push_measurement(1, &[0.3, 0.4]));
+        assert!(link.push_measurement(2, &[0.5, 0.6]));
+        assert!(be.read(0.001, &mut m));
+        assert_eq!(m, [0.5, 0.6]);
+        assert!(!be.read(0.002, &mut m), "nothing new");
+        assert_eq!(m, [0.5, 0.6]);
+        assert!(!link.push_measurement(3, &[1.0]), "wrong length refused");
+    }
+
+    #[test]
+    fn setpoints_carry_tick_time_and_the_measurement_used() {
+        let (mut be, mut link) = remote_backend(limits(2), vec![0.0; 2]);
+        link.push_measurement(7, &[0.0, 0.0]);
+        let mut m = [0.0; 2];
+        be.read(0.0, &mut m);
+        be.write(0.0, &[0.1, 0.2], &[1.0, 2.0]);
+        be.write(0.001, &[0.3, 0.4], &[3.0, 4.0]);
+        let mut s = Setpoint::default();
+        assert!(link.pop_setpoint(&mut s));
+        assert_eq!((s.tick, s.t, s.measurement_seq), (0, 0.0, 7));
+        assert_eq!((s.position.as_slice(), s.velocity.as_slice()), (&[0.1, 0.2][..], &[1.0, 2.0][..]));
+        assert!(link.pop_setpoint(&mut s));
+        assert_eq!(s.tick, 1);
+        assert!(!link.pop_setpoint(&mut s));
+    }
+
+    #[test]
+    fn a_full_queue_drops_and_counts_instead_of_blocking() {
+        let (mut be, mut link) = remote_backend(limits(3), vec![0.0; 3]);
+        for k in 0..SETPOINT_SLOTS + 10 {
+            be.write(k as f64, &[0.0; 3], &[0.0; 3]);
+        }
+        assert_eq!(link.counters().dropped_setpoints.load(Ordering::Relaxed), 10);
+        assert_eq!(link.discard_setpoints(), SETPOINT_SLOTS);
+        let mut s = Setpoint::default();
+        assert!(!link.pop_setpoint(&mut s));
+        for k in 0..MEASUREMENT_SLOTS + 3 {
+            link.push_measurement(k as u64, &[0.0; 3]);
+        }
+        assert_eq!(link.counters().dropped_measurements.load(Ordering::Relaxed), 3);
+    }
+}
