@@ -269,7 +269,12 @@ async fn fig3_through_the_service_blocked_joint_pauses_the_phase() {
     // pattern's 3 Hz harmonic (up to 6.6 rad/s, 124 rad/s²) leaves ~0.01
     // rad between ỹ (the physics, one tick behind) and y, and eq 7 slows
     // the phase by 1/(1 + α_u (ỹ−y)²).
-    eprintln!("phase rate before {} during {} after {}", rate(0.2, 1.4), rate(1.8, 2.8), rate(3.5, 4.8));
+    eprintln!(
+        "phase rate before {} during {} after {}",
+        rate(0.2, 1.4),
+        rate(1.8, 2.8),
+        rate(3.5, 4.8)
+    );
     assert!(rate(0.2, 1.4) > 0.85, "before: {}", rate(0.2, 1.4));
     let during = rate(1.8, 2.8);
     assert!(
@@ -286,10 +291,15 @@ async fn fig3_through_the_service_blocked_joint_pauses_the_phase() {
         .collect();
     let span = held.iter().cloned().fold(f64::MIN, f64::max)
         - held.iter().cloned().fold(f64::MAX, f64::min);
-    assert!(span < 0.01, "measured held during the block: span {span} rad");
+    assert!(
+        span < 0.01,
+        "measured held during the block: span {span} rad"
+    );
     // And the session reports its tracking error from the physics.
     let info = sc
-        .get_session(v1::GetSessionRequest { id: info.id.clone() })
+        .get_session(v1::GetSessionRequest {
+            id: info.id.clone(),
+        })
         .await
         .expect("get")
         .into_inner()

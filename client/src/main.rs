@@ -1,14 +1,17 @@
 //! `motionctl`: the command-line client of the motion service.
 //!
 //! Offline verbs (`fit`, `rollout`, `plot`, `figures`) use the policy
-//! library directly and need no server; `demo`, `pattern` and `health`
-//! talk to `motiond` (`--server`, env `MOTION_SERVER`).
+//! library directly and need no server; `demo`, `pattern`, `robot`,
+//! `session` and `health` talk to `motiond` (`--server`, env
+//! `MOTION_SERVER`). The robot side of a remote link is the separate
+//! example program `motion-robot`.
 
 mod csv;
 mod figures;
 mod offline;
 mod plot;
 mod remote;
+mod robot_cmd;
 mod session_cmd;
 
 use std::path::PathBuf;
@@ -47,6 +50,9 @@ enum Command {
     /// The server's pattern library.
     #[command(subcommand)]
     Pattern(remote::PatternCmd),
+    /// Robots: the built-in simulated humanoid, stored simulated and remote robots.
+    #[command(subcommand)]
+    Robot(robot_cmd::RobotCmd),
     /// Real-time sessions: play a pattern on a robot, watch, modulate, stop.
     #[command(subcommand)]
     Session(session_cmd::SessionCmd),
@@ -71,6 +77,7 @@ fn main() -> ExitCode {
         Command::Figures { out } => figures::cmd_figures(out),
         Command::Demo(c) => block_on(remote::cmd_demo(&cli.remote, c)),
         Command::Pattern(c) => block_on(remote::cmd_pattern(&cli.remote, c)),
+        Command::Robot(c) => block_on(robot_cmd::cmd_robot(&cli.remote, c)),
         Command::Session(c) => block_on(session_cmd::cmd_session(&cli.remote, c)),
         Command::Health => block_on(remote::cmd_health(&cli.remote)),
     };

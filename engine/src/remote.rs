@@ -170,7 +170,11 @@ impl RemoteLinkEnds {
         };
         let (a, b) = chunk.as_mut_slices();
         let head = [seq as f64];
-        for (slot, v) in a.iter_mut().chain(b.iter_mut()).zip(head.iter().chain(positions)) {
+        for (slot, v) in a
+            .iter_mut()
+            .chain(b.iter_mut())
+            .zip(head.iter().chain(positions))
+        {
             *slot = *v;
         }
         chunk.commit_all();
@@ -260,7 +264,10 @@ mod tests {
         let mut s = Setpoint::default();
         assert!(link.pop_setpoint(&mut s));
         assert_eq!((s.tick, s.t, s.measurement_seq), (0, 0.0, 7));
-        assert_eq!((s.position.as_slice(), s.velocity.as_slice()), (&[0.1, 0.2][..], &[1.0, 2.0][..]));
+        assert_eq!(
+            (s.position.as_slice(), s.velocity.as_slice()),
+            (&[0.1, 0.2][..], &[1.0, 2.0][..])
+        );
         assert!(link.pop_setpoint(&mut s));
         assert_eq!(s.tick, 1);
         assert!(!link.pop_setpoint(&mut s));
@@ -272,13 +279,19 @@ mod tests {
         for k in 0..SETPOINT_SLOTS + 10 {
             be.write(k as f64, &[0.0; 3], &[0.0; 3]);
         }
-        assert_eq!(link.counters().dropped_setpoints.load(Ordering::Relaxed), 10);
+        assert_eq!(
+            link.counters().dropped_setpoints.load(Ordering::Relaxed),
+            10
+        );
         assert_eq!(link.discard_setpoints(), SETPOINT_SLOTS);
         let mut s = Setpoint::default();
         assert!(!link.pop_setpoint(&mut s));
         for k in 0..MEASUREMENT_SLOTS + 3 {
             link.push_measurement(k as u64, &[0.0; 3]);
         }
-        assert_eq!(link.counters().dropped_measurements.load(Ordering::Relaxed), 3);
+        assert_eq!(
+            link.counters().dropped_measurements.load(Ordering::Relaxed),
+            3
+        );
     }
 }

@@ -161,7 +161,9 @@ pub async fn serve(
 
 /// The configured built-in simulated robot: the shipped humanoid, or the
 /// URDF named by `--sim-urdf`; none when `--sim-robot` is empty.
-fn builtin_robot(config: &Config) -> Result<Option<(String, motion_sim::HumanoidModel)>, ServeError> {
+fn builtin_robot(
+    config: &Config,
+) -> Result<Option<(String, motion_sim::HumanoidModel)>, ServeError> {
     let name = config.sim_robot.clone();
     if name.is_empty() {
         return Ok(None);

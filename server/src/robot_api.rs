@@ -64,7 +64,12 @@ impl RobotApi {
             )));
         };
         let expected: Vec<&str> = def.joints.iter().map(|j| j.name.as_str()).collect();
-        if hello.joints.iter().map(String::as_str).ne(expected.iter().copied()) {
+        if hello
+            .joints
+            .iter()
+            .map(String::as_str)
+            .ne(expected.iter().copied())
+        {
             return Err(ServiceError::invalid(
                 "hello.joints",
                 format!(
@@ -230,7 +235,11 @@ impl RobotService for RobotApi {
         request: Request<v1::GetRobotRequest>,
     ) -> Result<Response<v1::GetRobotResponse>, Status> {
         let name = request.into_inner().name;
-        let def = self.state.robots.resolve(&self.state.storage, &name).await?;
+        let def = self
+            .state
+            .robots
+            .resolve(&self.state.storage, &name)
+            .await?;
         Ok(Response::new(v1::GetRobotResponse {
             robot: Some(def.to_wire()),
         }))

@@ -20,11 +20,11 @@ use motion_engine::{
     Backend, Command, Frame, JointLimits, MonotonicClock, SessionConfig, SessionHandle,
     SessionState, SessionStats, StopMode, remote_backend, spawn,
 };
-use motion_sim::{HumanoidSim, SimOptions};
 use motion_policy::{
     EffectiveParams, Frequency, Modulation, Pattern, Policy, PolicyConfig, rollout,
 };
 use motion_proto::v1::{self, session_service_server::SessionService};
+use motion_sim::{HumanoidSim, SimOptions};
 use tokio::sync::{broadcast, mpsc, oneshot};
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status};
@@ -492,7 +492,10 @@ impl Actor {
                 let _ = reply.send(result);
             }
             Control::Stop { mode, reply } => {
-                self.event("stop_requested", serde_json::json!({"mode": format!("{mode:?}")}));
+                self.event(
+                    "stop_requested",
+                    serde_json::json!({"mode": format!("{mode:?}")}),
+                );
                 let r = self
                     .handle
                     .send(Command::Stop(mode))
@@ -664,9 +667,10 @@ impl SessionApi {
             .await?;
         let id = format!("s{db_id}");
         let remote = if let Some((slot, ends)) = remote {
-            let mut driven = slot.driven.lock().map_err(|_| {
-                ServiceError::Internal("robot slot poisoned".into())
-            })?;
+            let mut driven = slot
+                .driven
+                .lock()
+                .map_err(|_| ServiceError::Internal("robot slot poisoned".into()))?;
             if let Some(d) = driven.as_ref() {
                 return Err(ServiceError::FailedPrecondition(format!(
                     "robot `{}` is driven by session `{}`",
@@ -783,7 +787,9 @@ fn map_dofs(
                 joint(d).ok_or_else(|| {
                     ServiceError::invalid(
                         "mapping",
-                        format!("robot `{robot}` has no joint named `{d}`; give an explicit mapping"),
+                        format!(
+                            "robot `{robot}` has no joint named `{d}`; give an explicit mapping"
+                        ),
                     )
                 })
             })
@@ -1002,7 +1008,13 @@ impl SessionService for SessionApi {
             .strip_prefix('s')
             .and_then(|n| n.parse().ok())
             .ok_or_else(not_found)?;
-        if !self.state.storage.session_exists(db_id).await.map_err(ServiceError::from)? {
+        if !self
+            .state
+            .storage
+            .session_exists(db_id)
+            .await
+            .map_err(ServiceError::from)?
+        {
             return Err(not_found().into());
         }
         let events = self

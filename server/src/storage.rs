@@ -561,18 +561,21 @@ impl Storage {
 
     /// One robot.
     pub async fn get_robot(&self, name: &str) -> Result<Option<RobotRecord>> {
-        let row = sqlx::query("SELECT name, backend, urdf, joints, created_ms FROM robots WHERE name = ?")
-            .bind(name)
-            .fetch_optional(&self.pool)
-            .await?;
+        let row = sqlx::query(
+            "SELECT name, backend, urdf, joints, created_ms FROM robots WHERE name = ?",
+        )
+        .bind(name)
+        .fetch_optional(&self.pool)
+        .await?;
         row.as_ref().map(robot_record).transpose()
     }
 
     /// Every stored robot, by name.
     pub async fn list_robots(&self) -> Result<Vec<RobotRecord>> {
-        let rows = sqlx::query("SELECT name, backend, urdf, joints, created_ms FROM robots ORDER BY name")
-            .fetch_all(&self.pool)
-            .await?;
+        let rows =
+            sqlx::query("SELECT name, backend, urdf, joints, created_ms FROM robots ORDER BY name")
+                .fetch_all(&self.pool)
+                .await?;
         rows.iter().map(robot_record).collect()
     }
 
@@ -608,13 +611,15 @@ impl Storage {
 
     /// Records how a session ended.
     pub async fn end_session(&self, id: i64, final_state: &str, stats_json: &str) -> Result<()> {
-        sqlx::query("UPDATE sessions SET ended_ms = ?, final_state = ?, stats_json = ? WHERE id = ?")
-            .bind(now_ms())
-            .bind(final_state)
-            .bind(stats_json)
-            .bind(id)
-            .execute(&self.pool)
-            .await?;
+        sqlx::query(
+            "UPDATE sessions SET ended_ms = ?, final_state = ?, stats_json = ? WHERE id = ?",
+        )
+        .bind(now_ms())
+        .bind(final_state)
+        .bind(stats_json)
+        .bind(id)
+        .execute(&self.pool)
+        .await?;
         Ok(())
     }
 
