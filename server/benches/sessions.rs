@@ -1,0 +1,302 @@
+//! Session benchmarks through the real daemon (a bench binary that prints
+//! its figures):
+//!
+//! ```text
+//! cargo bench -p motion-server --bench sessions -- remote 20 10
+//! cargo bench -p motion-server --bench sessions -- sim 4 10
+//! ```
+//!
+//! `remote N S`: N remote robots, each an in-process link client sending
+//! joint states at 1 kHz over gRPC loopback and following its setpoints,
+//! each driven by a 1 kHz session, for S seconds. `sim N S`: N sessions on
+//! the built-in rapier humanoid. Prints tick lateness (median of the
+//! sessions' p50, worst p99, worst max), missed ticks, compute p99 and,
+//! for remote robots, the round trip from a joint state to the first
+//! setpoint computed from it (median and p99 over all robots).
+
+use std::time::{Duration, Instant};
+
+use motion_policy::{Demonstration, FitOptions, fit};
+use motion_proto::v1;
+use motion_proto::v1::pattern_service_client::PatternServiceClient;
+use motion_proto::v1::robot_service_client::RobotServiceClient;
+use motion_proto::v1::session_service_client::SessionServiceClient;
+use tokio_stream::StreamExt;
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::transport::Channel;
+
+const DOFS: [&str; 6] = [
+    "l_hip_pitch",
+    "l_knee",
+    "l_ankle_pitch",
+    "r_hip_pitch",
+    "r_knee",
+    "r_ankle_pitch",
+];
+
+/// A 1 Hz gait-like pattern on the six leg joints.
+fn gait_pattern_json() -> String {
+    let times: Vec<f64> = (0..800).map(|i| i as f64 / 100.0).collect();
+    let rows = times
+        .iter()
+        .map(|&t| {
+            (0..6)
+                .map(|j| {
+                    let w = std::f64::consts::TAU * t + j as f64 * 0.9;
+                    let mid = if j % 3 == 1 { 0.6 } else { 0.0 };
+                    mid + 0.25 * w.sin() + 0.05 * (2.0 * w).sin()
+                })
+                .collect()
+        })
+        .collect();
+    let demo = Demonstration::new(DOFS.iter().map(|s| s.to_string()).collect(), times, rows)
+        .expect("demo");
+    fit(&demo, &FitOptions::default())
+        .expect("fit")
+        .pattern
+        .to_json()
+}
+
+/// One robot's link: follows setpoints with a 5 ms lag, reports at 1 kHz
+/// until `until`; returns round trips in µs.
+async fn play_robot(channel: Channel, name: String, until: Instant) -> Vec<f64> {
+    let mut client = RobotServiceClient::new(channel);
+    let (tx, rx) = tokio::sync::mpsc::channel(1024);
+    tx.send(v1::LinkRequest {
+        msg: Some(v1::link_request::Msg::Hello(v1::LinkHello {
+            robot: name,
+            joints: DOFS.iter().map(|s| s.to_string()).collect(),
+        })),
+    })
+    .await
+    .expect("hello");
+    let mut inbound = client
+        .link(ReceiverStream::new(rx))
+        .await
+        .expect("link")
+        .into_inner();
+    let _accepted = inbound.next().await;
+    let mut pos = [0.0f64; 6];
+    let mut target = [0.0f64; 6];
+    let mut seq = 0u64;
+    let mut sent = std::collections::VecDeque::<(u64, Instant)>::new();
+    let mut trips = Vec::new();
+    let mut tick = tokio::time::interval(Duration::from_millis(1));
+    let a = 1.0 - (-1e-3f64 / 5e-3).exp();
+    loop {
+        tokio::select! {
+            m = inbound.next() => match m {
+                Some(Ok(v1::LinkResponse { msg: Some(v1::link_response::Msg::Setpoint(s)) })) => {
+                    target.copy_from_slice(&s.position);
+                    while let Some(&(q, at)) = sent.front() {
+                        if q > s.measurement_seq { break; }
+                        sent.pop_front();
+                        if q == s.measurement_seq {
+                            trips.push(at.elapsed().as_secs_f64() * 1e6);
+                        }
+                    }
+                }
+                Some(Ok(_)) => {}
+                _ => break,
+            },
+            _ = tick.tick() => {
+                if Instant::now() >= until { break; }
+                for (p, t) in pos.iter_mut().zip(&target) { *p += a * (t - *p); }
+                seq += 1;
+                sent.push_back((seq, Instant::now()));
+                let msg = v1::LinkRequest { msg: Some(v1::link_request::Msg::State(v1::JointState {
+                    seq, time_s: 0.0, position: pos.to_vec(), velocity: vec![],
+                }))};
+                if tx.send(msg).await.is_err() { break; }
+            }
+        }
+    }
+    trips
+}
+
+fn quantile(v: &mut [f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q) as usize]
+}
+
+async fn run(kind: &str, n: usize, seconds: f64) {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let config = motion_server::Config::with_database(dir.path().join("bench.db"));
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+        .await
+        .expect("bind");
+    let addr = listener.local_addr().expect("addr");
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(motion_server::serve(config, listener, async {
+        let _ = stop_rx.await;
+    }));
+    let url = format!("http://{addr}");
+    let channel = loop {
+        if let Ok(c) = Channel::from_shared(url.clone())
+            .expect("url")
+            .connect()
+            .await
+        {
+            break c;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    PatternServiceClient::new(channel.clone())
+        .import_pattern(v1::ImportPatternRequest {
+            library: "gait".into(),
+            pattern_json: gait_pattern_json(),
+        })
+        .await
+        .expect("import");
+    let mut robots = RobotServiceClient::new(channel.clone());
+    let mut sessions = SessionServiceClient::new(channel.clone());
+    let until = Instant::now() + Duration::from_secs_f64(seconds + 2.0);
+    let mut players = Vec::new();
+    let mut names = Vec::new();
+    for i in 0..n {
+        let name = if kind == "remote" {
+            let name = format!("r{i}");
+            robots
+                .add_robot(v1::AddRobotRequest {
+                    name: name.clone(),
+                    backend: v1::BackendKind::Remote as i32,
+                    urdf: String::new(),
+                    joints: DOFS
+                        .iter()
+                        .map(|d| v1::Joint {
+                            name: d.to_string(),
+                            lower: -2.0,
+                            upper: 2.5,
+                            max_velocity: 10.0,
+                            max_effort: 0.0,
+                        })
+                        .collect(),
+                })
+                .await
+                .expect("add robot");
+            // Each robot on its own connection, like separate machines.
+            let ch = Channel::from_shared(url.clone())
+                .expect("url")
+                .connect()
+                .await
+                .expect("connect");
+            players.push(tokio::spawn(play_robot(ch, name.clone(), until)));
+            name
+        } else {
+            "sim".to_owned()
+        };
+        names.push(name);
+    }
+    if kind == "remote" {
+        // Wait until every robot has linked and reported.
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
+    let mut ids = Vec::new();
+    for name in &names {
+        let info = sessions
+            .start_session(v1::StartSessionRequest {
+                robot: name.clone(),
+                pattern: Some(v1::PatternRef {
+                    library: "gait".into(),
+                    version: 0,
+                }),
+                tick_hz: 1000.0,
+                soft_start_s: Some(0.5),
+                ..Default::default()
+            })
+            .await
+            .expect("start")
+            .into_inner()
+            .session
+            .expect("info");
+        ids.push(info.id);
+    }
+    tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
+    let mut p50 = Vec::new();
+    let (mut p99, mut max, mut compute, mut missed, mut ticks, mut track) =
+        (0.0f64, 0.0f64, 0.0f64, 0u64, 0u64, 0.0f64);
+    let mut realtime = true;
+    for id in &ids {
+        let s = sessions
+            .get_session(v1::GetSessionRequest { id: id.clone() })
+            .await
+            .expect("get")
+            .into_inner()
+            .session
+            .expect("info")
+            .stats
+            .expect("stats");
+        p50.push(s.lateness_p50_us);
+        p99 = p99.max(s.lateness_p99_us);
+        max = max.max(s.lateness_max_us);
+        compute = compute.max(s.compute_p99_us);
+        missed += s.missed;
+        ticks += s.ticks;
+        track = track.max(s.tracking_error_rms_rad);
+        realtime &= s.realtime;
+    }
+    for id in &ids {
+        let _ = sessions
+            .stop_session(v1::StopSessionRequest {
+                id: id.clone(),
+                mode: v1::StopMode::Hold as i32,
+                decay_s: 0.0,
+            })
+            .await;
+    }
+    let mut trips = Vec::new();
+    for p in players {
+        trips.extend(p.await.unwrap_or_default());
+    }
+    println!(
+        "{kind} x{n}, 1 kHz, {seconds} s: lateness p50 {:.1} us (median over sessions), p99 {:.1} us (worst), max {:.1} us (worst); missed {missed} of {ticks} ticks; compute p99 {:.1} us (worst); tracking rms {:.4} rad (worst); SCHED_FIFO {realtime}",
+        quantile(&mut p50, 0.5),
+        p99,
+        max,
+        compute,
+        track,
+    );
+    if kind == "remote" {
+        let (m, q99) = (quantile(&mut trips, 0.5), quantile(&mut trips, 0.99));
+        println!(
+            "  round trip joint state -> setpoint over gRPC loopback: median {m:.0} us, p99 {q99:.0} us ({} samples)",
+            trips.len()
+        );
+    }
+    let _ = stop_tx.send(());
+    let _ = server.await;
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with("--"))
+        .collect();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .expect("runtime");
+    if args.is_empty() {
+        // Default: the issue's table at 10 s each.
+        for (kind, n) in [
+            ("remote", 1),
+            ("remote", 10),
+            ("remote", 20),
+            ("sim", 1),
+            ("sim", 2),
+            ("sim", 4),
+        ] {
+            rt.block_on(run(kind, n, 10.0));
+        }
+        return;
+    }
+    let kind = args[0].as_str();
+    assert!(kind == "remote" || kind == "sim", "kind: remote or sim");
+    let n: usize = args.get(1).and_then(|a| a.parse().ok()).unwrap_or(1);
+    let s: f64 = args.get(2).and_then(|a| a.parse().ok()).unwrap_or(10.0);
+    rt.block_on(run(kind, n, s));
+}
