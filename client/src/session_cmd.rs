@@ -144,7 +144,7 @@ pub(crate) enum SessionCmd {
         #[arg(long, conflicts_with = "joints", requires = "force")]
         push: Option<String>,
         /// Force for --push: x,y,z in newtons, world frame (z up).
-        #[arg(long, value_delimiter = ',', num_args = 3, allow_hyphen_values = true)]
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
         force: Vec<f64>,
         /// Start, seconds from now.
         #[arg(long, default_value_t = 0.0)]
@@ -408,6 +408,9 @@ pub(crate) async fn cmd_session(r: &Remote, cmd: &SessionCmd) -> Result<()> {
         } => {
             if !duration.is_finite() || *duration <= 0.0 {
                 bail!("--duration must be > 0 seconds");
+            }
+            if push.is_some() && force.len() != 3 {
+                bail!("--force takes x,y,z in newtons (e.g. --force 0,0,400)");
             }
             c.perturb_session(v1::PerturbSessionRequest {
                 id: id.clone(),
