@@ -1,5 +1,5 @@
-//! Real-time sessions through the gRPC API on the built-in `sim` robot (a
-//! kinematic humanoid): real daemon, real RT threads, wall-clock time.
+//! Real-time sessions through the gRPC API on the built-in `sim` robot (the
+//! rapier humanoid): real daemon, real RT threads, wall-clock time.
 
 use std::f64::consts::TAU;
 use std::time::Duration;
@@ -311,6 +311,122 @@ async fn fig3_through_the_service_blocked_joint_pauses_the_phase() {
         "the block shows as tracking error: {}",
         stats.tracking_error_max_rad
     );
+    d.stop().await;
+}
+
+/// Phase rate (cycles per second / pattern frequency) over samples in
+/// [a, b] seconds of session time.
+fn phase_rate(samples: &[v1::WatchSessionResponse], a: f64, b: f64) -> f64 {
+    let w: Vec<&v1::WatchSessionResponse> =
+        samples.iter().filter(|s| s.t >= a && s.t <= b).collect();
+    let mut total = 0.0;
+    for p in w.windows(2) {
+        let mut d = p[1].phase - p[0].phase;
+        if d < -std::f64::consts::PI {
+            d += TAU;
+        }
+        total += d;
+    }
+    total / (TAU * (w[w.len() - 1].t - w[0].t))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_external_tracker_feed_couples_like_fig3() {
+    // A tracker that reports the shoulder as stuck (a constant position)
+    // stalls the phase through eqs 7-8, exactly as a blocked joint would;
+    // when the feed ends the robot's own measurements take over again.
+    let (_dir, db) = temp_db();
+    let d = Daemon::start(&db).await;
+    fitted(&d, "fig2", &["l_shoulder_pitch"], small_fig2).await;
+    let mut sc = sessions(&d).await;
+    let m = v1::Modulation {
+        alpha_u: Some(800.0),
+        alpha_y: Some(50.0),
+        ..Default::default()
+    };
+    let mut req = start_req("fig2", m);
+    req.soft_start_s = Some(0.0);
+    let info = sc
+        .start_session(req)
+        .await
+        .expect("start")
+        .into_inner()
+        .session
+        .expect("info");
+    let mut watch = sc
+        .watch_session(v1::WatchSessionRequest {
+            id: info.id.clone(),
+            rate_hz: 250.0,
+        })
+        .await
+        .expect("watch")
+        .into_inner();
+    let mut samples = Vec::new();
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(1);
+    while let Ok(Some(m)) = tokio::time::timeout_at(deadline, watch.next()).await {
+        samples.push(m.expect("sample"));
+    }
+    let last = samples.last().expect("samples");
+    let (t0, stuck) = (last.t, last.measured[0]);
+    // 1.5 s of "stuck at `stuck`" at 200 Hz, from a client stream.
+    let (tx, rx) = tokio::sync::mpsc::channel(16);
+    let mut feeder = sc.clone();
+    let feed = tokio::spawn(async move {
+        feeder
+            .feed_measurements(tokio_stream::wrappers::ReceiverStream::new(rx))
+            .await
+    });
+    tx.send(v1::FeedMeasurementsRequest {
+        id: info.id.clone(),
+        joints: vec!["l_shoulder_pitch".into()],
+        position: vec![stuck],
+    })
+    .await
+    .expect("first");
+    // A second feed on the same session is refused while this one is open.
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let second = sc
+        .feed_measurements(tokio_stream::iter(vec![v1::FeedMeasurementsRequest {
+            id: info.id.clone(),
+            joints: vec!["l_shoulder_pitch".into()],
+            position: vec![],
+        }]))
+        .await
+        .unwrap_err();
+    assert_eq!(second.code(), Code::FailedPrecondition, "{second:?}");
+    let collector = tokio::spawn(async move {
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(4);
+        let mut more = Vec::new();
+        while let Ok(Some(m)) = tokio::time::timeout_at(deadline, watch.next()).await {
+            more.push(m.expect("sample"));
+        }
+        more
+    });
+    for _ in 0..300 {
+        tx.send(v1::FeedMeasurementsRequest {
+            position: vec![stuck],
+            ..Default::default()
+        })
+        .await
+        .expect("sample");
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    drop(tx);
+    let summary = feed.await.expect("join").expect("feed").into_inner();
+    assert!(summary.accepted >= 250, "{summary:?}");
+    samples.extend(collector.await.expect("collector"));
+    let (before, during, after) = (
+        phase_rate(&samples, 0.2, t0),
+        phase_rate(&samples, t0 + 0.4, t0 + 1.4),
+        phase_rate(&samples, t0 + 2.5, t0 + 3.8),
+    );
+    eprintln!("phase rate before {before} during {during} after {after}");
+    assert!(before > 0.85, "before: {before}");
+    assert!(
+        during < 0.15,
+        "the tracker's stuck joint stalls the phase: {during}"
+    );
+    assert!(after > 0.85, "after the feed ends: {after}");
     d.stop().await;
 }
 

@@ -13,6 +13,7 @@ mod remote;
 mod safety;
 mod session;
 mod stats;
+mod tracker;
 
 pub use backend::{Backend, KinematicRobot, MAX_BLOCKS};
 pub use clock::{Clock, MonotonicClock, SimulatedClock};
@@ -26,3 +27,4 @@ pub use session::{
     SessionStats, StopMode, spawn,
 };
 pub use stats::{Histogram, Summary};
+pub use tracker::{TRACKER_SLOTS, Tracked, TrackerFeed, tracked};

@@ -18,7 +18,7 @@ use std::time::Duration;
 
 use motion_engine::{
     Backend, Command, Frame, JointLimits, MonotonicClock, SessionConfig, SessionHandle,
-    SessionState, SessionStats, StopMode, remote_backend, spawn,
+    SessionState, SessionStats, StopMode, TrackerFeed, remote_backend, spawn, tracked,
 };
 use motion_policy::{
     EffectiveParams, Frequency, Modulation, Pattern, Policy, PolicyConfig, rollout,
@@ -64,6 +64,8 @@ pub struct SessionEntry {
     /// Links of a simulated robot (for pushes); empty for remote robots.
     links: Vec<String>,
     simulated: bool,
+    /// The external-measurement feed's end; taken while a feed stream is open.
+    tracker: Mutex<Option<TrackerFeed>>,
     /// Row id in `sessions`.
     db_id: i64,
     control: mpsc::Sender<Control>,
@@ -687,6 +689,8 @@ impl SessionApi {
         } else {
             None
         };
+        // Every session accepts external measurements (FeedMeasurements).
+        let (backend, tracker) = tracked(backend, self.state.config.link_watchdog_s);
         let frame_every = (tick_hz / FRAME_HZ).round().max(1.0) as u32;
         let session_config = SessionConfig {
             name: id.clone(),
@@ -721,6 +725,7 @@ impl SessionApi {
             robot_joints: limits.iter().map(|l| l.name.clone()).collect(),
             links,
             simulated,
+            tracker: Mutex::new(Some(tracker)),
             db_id,
             control,
             samples: Mutex::new(Some(samples)),
@@ -833,6 +838,102 @@ fn map_dofs(
 }
 
 type WatchStream = ReceiverStream<Result<v1::WatchSessionResponse, Status>>;
+
+impl SessionApi {
+    /// Serves one external-measurement feed (see `FeedMeasurements`).
+    async fn feed(
+        &self,
+        mut inbound: tonic::Streaming<v1::FeedMeasurementsRequest>,
+    ) -> ServiceResult<v1::FeedMeasurementsResponse> {
+        let first = inbound
+            .message()
+            .await
+            .map_err(|e| ServiceError::invalid("stream", e.message().to_owned()))?
+            .ok_or_else(|| ServiceError::invalid("id", "empty stream"))?;
+        let entry = self.state.sessions.get(&first.id)?;
+        if first.joints.is_empty() {
+            return Err(ServiceError::invalid("joints", "name at least one joint"));
+        }
+        let mut index = Vec::with_capacity(first.joints.len());
+        for name in &first.joints {
+            let i = entry
+                .robot_joints
+                .iter()
+                .position(|j| j == name)
+                .ok_or_else(|| {
+                    ServiceError::invalid(
+                        "joints",
+                        format!("robot `{}` has no joint `{name}`", entry.robot),
+                    )
+                })?;
+            if index.contains(&i) {
+                return Err(ServiceError::invalid("joints", format!("`{name}` repeats")));
+            }
+            index.push(i);
+        }
+        let mut feed = entry
+            .tracker
+            .lock()
+            .map_err(|_| ServiceError::Internal("tracker slot poisoned".into()))?
+            .take()
+            .ok_or_else(|| {
+                ServiceError::FailedPrecondition(format!(
+                    "session `{}` already has a measurement feed open",
+                    entry.id
+                ))
+            })?;
+        let mut record = vec![f64::NAN; entry.robot_joints.len()];
+        let (mut accepted, mut dropped) = (0u64, 0u64);
+        let mut apply = |position: &[f64], feed: &mut TrackerFeed| -> ServiceResult<()> {
+            if position.is_empty() {
+                return Ok(());
+            }
+            if position.len() != index.len() {
+                return Err(ServiceError::invalid(
+                    "position",
+                    format!("{} values for {} joints", position.len(), index.len()),
+                ));
+            }
+            if position.iter().any(|v| !v.is_finite()) {
+                return Err(ServiceError::invalid("position", "values must be finite"));
+            }
+            for (&i, &v) in index.iter().zip(position) {
+                record[i] = v;
+            }
+            if feed.push(&record) {
+                accepted += 1;
+            } else {
+                dropped += 1;
+            }
+            Ok(())
+        };
+        let mut result = apply(&first.position, &mut feed);
+        while result.is_ok() {
+            match inbound.message().await {
+                Ok(Some(m)) => {
+                    if !m.id.is_empty() || !m.joints.is_empty() {
+                        result = Err(ServiceError::invalid(
+                            "id",
+                            "only the first message names the session and joints",
+                        ));
+                    } else {
+                        result = apply(&m.position, &mut feed);
+                    }
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    result = Err(ServiceError::invalid("stream", e.message().to_owned()));
+                }
+            }
+        }
+        // The feed's end goes back for the next tracker.
+        if let Ok(mut slot) = entry.tracker.lock() {
+            *slot = Some(feed);
+        }
+        result?;
+        Ok(v1::FeedMeasurementsResponse { accepted, dropped })
+    }
+}
 
 #[tonic::async_trait]
 impl SessionService for SessionApi {
@@ -993,6 +1094,15 @@ impl SessionService for SessionApi {
         Ok(Response::new(v1::ModulateSessionResponse {
             parameters: Some(params_to_wire(&targets)),
         }))
+    }
+
+    #[tracing::instrument(skip_all)]
+    async fn feed_measurements(
+        &self,
+        request: Request<tonic::Streaming<v1::FeedMeasurementsRequest>>,
+    ) -> Result<Response<v1::FeedMeasurementsResponse>, Status> {
+        let summary = self.feed(request.into_inner()).await?;
+        Ok(Response::new(summary))
     }
 
     async fn list_session_events(
