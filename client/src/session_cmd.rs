@@ -108,6 +108,11 @@ pub(crate) enum SessionCmd {
         /// Session id.
         id: String,
     },
+    /// A session's recorded events (also of earlier daemon runs).
+    Events {
+        /// Session id.
+        id: String,
+    },
     /// Watch a session live; optionally record a CSV.
     Watch {
         /// Session id.
@@ -312,6 +317,36 @@ pub(crate) async fn cmd_session(r: &Remote, cmd: &SessionCmd) -> Result<()> {
                 );
                 for ((d, j), m) in s.dof_names.iter().zip(&s.joints).zip(&p.midpoint) {
                     println!("  {d} → {j}  midpoint {m:.4} rad");
+                }
+                let st = s.stats.unwrap_or_default();
+                println!(
+                    "tracking error: max {:.4} rad, rms {:.4} rad; stale ticks {}; SCHED_FIFO {}; cpu {}",
+                    st.tracking_error_max_rad,
+                    st.tracking_error_rms_rad,
+                    st.stale_ticks,
+                    st.realtime,
+                    st.cpu
+                        .map_or_else(|| "not pinned".to_owned(), |c| c.to_string())
+                );
+            }
+        }
+        SessionCmd::Events { id } => {
+            let events = c
+                .list_session_events(v1::ListSessionEventsRequest { id: id.clone() })
+                .await
+                .map_err(status)?
+                .into_inner()
+                .events;
+            for e in &events {
+                if r.json {
+                    let detail: serde_json::Value =
+                        serde_json::from_str(&e.detail_json).unwrap_or(serde_json::Value::Null);
+                    println!(
+                        "{}",
+                        serde_json::json!({"unix_ms": e.unix_ms, "kind": e.kind, "detail": detail})
+                    );
+                } else {
+                    println!("{:>15}  {:<15} {}", e.unix_ms, e.kind, e.detail_json);
                 }
             }
         }

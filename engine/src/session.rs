@@ -164,6 +164,9 @@ pub struct SessionConfig {
     /// [`SessionStats::realtime`]. Off by default: a simulated-time session
     /// runs flat out and must not hold a real-time priority.
     pub realtime: bool,
+    /// Pin the RT thread to this CPU (Linux; `None`: let the scheduler
+    /// place it). Whether it worked is in [`SessionStats::cpu`].
+    pub cpu: Option<usize>,
 }
 
 /// `SCHED_FIFO` priority requested for RT threads (1–99): above ordinary
@@ -183,6 +186,7 @@ impl Default for SessionConfig {
             max_ticks: None,
             schedule: Vec::new(),
             realtime: false,
+            cpu: None,
         }
     }
 }
@@ -231,6 +235,9 @@ pub struct SessionStats {
     pub phase: f64,
     /// The RT thread runs with real-time scheduling.
     pub realtime: bool,
+    /// CPU the RT thread is pinned to (`None`: not pinned, or pinning
+    /// was refused).
+    pub cpu: Option<usize>,
     /// Largest |measured − previous setpoint| over the driven joints, on
     /// fresh measurements, rad.
     pub tracking_max: f64,
@@ -240,6 +247,8 @@ pub struct SessionStats {
 
 #[derive(Debug, Default)]
 struct Shared {
+    /// Pinned CPU + 1 (0 = not pinned).
+    cpu: AtomicU64,
     tracking_max: AtomicU64,
     tracking_rms: AtomicU64,
     state: AtomicU8,
@@ -320,6 +329,11 @@ impl SessionHandle {
             compute: s.compute.summary(),
             phase: f64::from_bits(s.phase.load(Ordering::Relaxed)),
             realtime: s.realtime.load(Ordering::Relaxed),
+            cpu: s
+                .cpu
+                .load(Ordering::Relaxed)
+                .checked_sub(1)
+                .map(|c| c as usize),
         }
     }
 
@@ -470,8 +484,19 @@ fn request_realtime() -> bool {
     false
 }
 
+/// Pins the calling thread to `cpu`; true when the OS accepted it.
+fn pin_to(cpu: usize) -> bool {
+    core_affinity::get_core_ids().is_some_and(|ids| ids.iter().any(|c| c.id == cpu))
+        && core_affinity::set_for_current(core_affinity::CoreId { id: cpu })
+}
+
 impl<B: Backend, C: Clock> RtLoop<B, C> {
     fn run(mut self) {
+        if let Some(cpu) = self.config.cpu
+            && pin_to(cpu)
+        {
+            self.shared.cpu.store(cpu as u64 + 1, Ordering::Relaxed);
+        }
         if self.config.realtime {
             let granted = request_realtime();
             self.shared.realtime.store(granted, Ordering::Relaxed);

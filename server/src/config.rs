@@ -64,6 +64,10 @@ pub struct Config {
     /// long, seconds.
     #[arg(long, env = "MOTION_LINK_WATCHDOG_S", default_value_t = 0.1)]
     pub link_watchdog_s: f64,
+    /// CPUs to pin session RT threads to, round-robin (e.g. `1` to keep
+    /// them off CPU 0; empty: not pinned).
+    #[arg(long, env = "MOTION_RT_CPUS", value_delimiter = ',')]
+    pub rt_cpus: Vec<usize>,
 }
 
 /// The options a config file may set.
@@ -81,6 +85,7 @@ struct FileConfig {
     sim_robot: Option<String>,
     sim_urdf: Option<PathBuf>,
     link_watchdog_s: Option<f64>,
+    rt_cpus: Option<Vec<usize>>,
 }
 
 impl Config {
@@ -123,6 +128,11 @@ impl Config {
         );
         if config.sim_urdf.is_none() {
             config.sim_urdf = file.sim_urdf;
+        }
+        if config.rt_cpus.is_empty()
+            && let Some(cpus) = file.rt_cpus
+        {
+            config.rt_cpus = cpus;
         }
         Ok(config)
     }

@@ -79,6 +79,14 @@ pub async fn serve(
             path: config.database.display().to_string(),
             source,
         })?;
+    match storage.abort_unfinished_sessions().await {
+        Ok(0) => {}
+        Ok(n) => tracing::warn!(
+            sessions = n,
+            "sessions of a previous run had no end: marked aborted"
+        ),
+        Err(e) => tracing::warn!(error = %e, "cannot mark unfinished sessions"),
+    }
     let shutting_down = Arc::new(AtomicBool::new(false));
     let state = AppState {
         storage: storage.clone(),

@@ -104,6 +104,8 @@ enum Control {
 #[derive(Debug, Default)]
 pub struct Sessions {
     map: Mutex<BTreeMap<String, Arc<SessionEntry>>>,
+    /// Round-robin position in `--rt-cpus`.
+    next_cpu: std::sync::atomic::AtomicUsize,
 }
 
 impl Sessions {
@@ -318,6 +320,7 @@ impl SessionEntry {
                 stale_ticks: s.stale_ticks,
                 tracking_error_max_rad: s.tracking_max,
                 tracking_error_rms_rad: s.tracking_rms,
+                cpu: s.cpu.map(|c| c as u32),
             }),
             dof_names: self.dof_names.clone(),
             joints: self.joints.clone(),
@@ -365,6 +368,8 @@ struct Actor {
     storage: Storage,
     /// The remote robot's slot, released when the session ends.
     remote: Option<Arc<RemoteSlot>>,
+    /// CPU requested for the RT thread.
+    pinned_to: Option<usize>,
 }
 
 impl Actor {
@@ -381,6 +386,7 @@ impl Actor {
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         let mut frames = Vec::with_capacity(64);
         let mut last_state = self.handle.state();
+        let mut reported = false;
         loop {
             tokio::select! {
                 c = self.controls.recv() => {
@@ -406,6 +412,26 @@ impl Actor {
             } else {
                 self.handle.state()
             };
+            if !reported && self.handle.stats().ticks > 0 {
+                // What the OS granted the RT thread, once (the thread itself
+                // never logs).
+                reported = true;
+                let s = self.handle.stats();
+                if s.realtime {
+                    tracing::info!(session = %self.entry.id, cpu = ?s.cpu, "RT thread runs with SCHED_FIFO");
+                } else {
+                    tracing::warn!(session = %self.entry.id, cpu = ?s.cpu, "RT thread has no real-time priority (needs CAP_SYS_NICE or an rtprio limit): expect more lateness");
+                }
+                if let Some(want) = self.pinned_to
+                    && s.cpu != Some(want)
+                {
+                    tracing::warn!(session = %self.entry.id, cpu = want, "RT thread could not be pinned");
+                }
+                self.event(
+                    "rt",
+                    serde_json::json!({"sched_fifo": s.realtime, "cpu": s.cpu}),
+                );
+            }
             if state != last_state {
                 let stats = self.handle.stats();
                 match (last_state, state) {
@@ -699,8 +725,20 @@ impl SessionApi {
             frame_every,
             realtime: true,
             watchdog: self.state.config.link_watchdog_s,
+            cpu: {
+                let cpus = &self.state.config.rt_cpus;
+                (!cpus.is_empty()).then(|| {
+                    let i = self
+                        .state
+                        .sessions
+                        .next_cpu
+                        .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    cpus[i % cpus.len()]
+                })
+            },
             ..SessionConfig::default()
         };
+        let pinned_to = session_config.cpu;
         let handle = match spawn(policy, backend, MonotonicClock::new(), session_config) {
             Ok(h) => h,
             Err(e) => {
@@ -755,6 +793,7 @@ impl SessionApi {
             events,
             storage: self.state.storage.clone(),
             remote,
+            pinned_to,
         };
         actor.event(
             "started",
