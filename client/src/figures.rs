@@ -37,7 +37,7 @@ pub(crate) fn cmd_figures(out: &Path) -> Result<()> {
     write_new(&out.join("fig2_time_evolution.svg"), &fig2(&pattern)?)?;
     write_new(&out.join("fig3_perturbation.svg"), &fig3(&pattern)?)?;
     write_new(&out.join("fig8_modulation.svg"), &fig8(&pattern)?)?;
-    println!("figures written to {}", out.display());
+    out!("figures written to {}", out.display());
     Ok(())
 }
 

@@ -6,6 +6,15 @@
 //! `MOTION_SERVER`). The robot side of a remote link is the separate
 //! example program `motion-robot`.
 
+/// `println!` for the CLI's results: when stdout is a closed pipe (e.g.
+/// `motionctl session list | head -1`) the process ends quietly with
+/// status 0 instead of panicking; other write errors end it with status 1.
+macro_rules! out {
+    ($($arg:tt)*) => {
+        $crate::emit_line(format_args!($($arg)*))
+    };
+}
+
 mod csv;
 mod figures;
 mod offline;
@@ -66,6 +75,23 @@ fn block_on(f: impl std::future::Future<Output = anyhow::Result<()>>) -> anyhow:
         .build()
         .map_err(|e| anyhow::anyhow!("cannot start the async runtime: {e}"))?
         .block_on(f)
+}
+
+/// Writes one line of output for [`out!`].
+pub(crate) fn emit_line(args: std::fmt::Arguments<'_>) {
+    use std::io::Write;
+    let mut stdout = std::io::stdout().lock();
+    let written = stdout
+        .write_fmt(args)
+        .and_then(|()| stdout.write_all(b"\n"))
+        .and_then(|()| stdout.flush());
+    if let Err(e) = written {
+        if e.kind() == std::io::ErrorKind::BrokenPipe {
+            std::process::exit(0);
+        }
+        eprintln!("error: writing to standard output: {e}");
+        std::process::exit(1);
+    }
 }
 
 fn main() -> ExitCode {

@@ -103,16 +103,16 @@ pub(crate) fn cmd_fit(a: &FitArgs, json: bool) -> Result<()> {
         fit(&demo, &a.options()).with_context(|| format!("{}: fit failed", a.demo.display()))?;
     write_new(&a.output, &fitted.pattern.to_json())?;
     if json {
-        println!("{}", serde_json::to_string_pretty(&fitted.report)?);
+        out!("{}", serde_json::to_string_pretty(&fitted.report)?);
     } else {
         print_report(&fitted.report);
-        println!("pattern written to {}", a.output.display());
+        out!("pattern written to {}", a.output.display());
     }
     Ok(())
 }
 
 pub(crate) fn print_report(r: &motion_policy::FitReport) {
-    println!(
+    out!(
         "method {}  frequency {:.5} Hz ({})  periods {:.1}  samples {} at {:.4} s{}",
         r.method.as_str(),
         r.frequency_hz,
@@ -148,19 +148,21 @@ pub(crate) fn print_quality<'a>(
         .max()
         .unwrap_or(3)
         .max(3);
-    println!(
+    out!(
         "{:<w$}  {:>14}  {:>17}",
-        "dof", "forcing NRMSE", "trajectory NRMSE"
+        "dof",
+        "forcing NRMSE",
+        "trajectory NRMSE"
     );
     for (name, forcing, trajectory) in rows {
-        println!(
+        out!(
             "{name:<w$}  {:>13.4}%  {:>16.4}%",
             100.0 * forcing,
             100.0 * trajectory
         );
     }
     for warning in warnings {
-        println!("warning: {warning}");
+        out!("warning: {warning}");
     }
 }
 
@@ -284,7 +286,7 @@ pub(crate) fn cmd_rollout(a: &RolloutArgs) -> Result<()> {
     policy.reset(pattern.initial_phase, &y0)?;
     let r = rollout(&mut policy, a.duration, freeze, &[])?;
     write_new(&a.output, &rollout_csv(&pattern.dof_names, &r))?;
-    println!("{} rows written to {}", r.len(), a.output.display());
+    out!("{} rows written to {}", r.len(), a.output.display());
     Ok(())
 }
 

@@ -200,9 +200,9 @@ pub(crate) async fn cmd_demo(r: &Remote, cmd: &DemoCmd) -> Result<()> {
             bar.finish_and_clear();
             let info = info.demonstration.context("server sent no metadata")?;
             if r.json {
-                println!("{}", demo_json(&info));
+                out!("{}", demo_json(&info));
             } else {
-                println!("stored {}", demo_row(&info));
+                out!("stored {}", demo_row(&info));
             }
         }
         DemoCmd::List { prefix, tag } => {
@@ -227,23 +227,23 @@ pub(crate) async fn cmd_demo(r: &Remote, cmd: &DemoCmd) -> Result<()> {
                 token = page.next_page_token;
             }
             if r.json {
-                println!(
+                out!(
                     "{}",
                     serde_json::Value::Array(all.iter().map(demo_json).collect())
                 );
             } else {
                 for d in &all {
-                    println!("{}", demo_row(d));
+                    out!("{}", demo_row(d));
                 }
             }
         }
         DemoCmd::Show { name } => {
             let info = get_demo(r, name, false, None).await?;
             if r.json {
-                println!("{}", demo_json(&info));
+                out!("{}", demo_json(&info));
             } else {
-                println!("{}", demo_row(&info));
-                println!(
+                out!("{}", demo_row(&info));
+                out!(
                     "DOFs: {}",
                     info.dof_names
                         .iter()
@@ -253,7 +253,7 @@ pub(crate) async fn cmd_demo(r: &Remote, cmd: &DemoCmd) -> Result<()> {
                         .join(", ")
                 );
                 if !info.source.is_empty() {
-                    println!("source: {}", info.source);
+                    out!("source: {}", info.source);
                 }
             }
         }
@@ -264,13 +264,13 @@ pub(crate) async fn cmd_demo(r: &Remote, cmd: &DemoCmd) -> Result<()> {
                 .await
                 .map_err(status)?;
             if !r.json {
-                println!("deleted {name}");
+                out!("deleted {name}");
             }
         }
         DemoCmd::Download { name, output } => {
             get_demo(r, name, true, Some(output)).await?;
             if !r.json {
-                println!("written to {}", output.display());
+                out!("written to {}", output.display());
             }
         }
     }
@@ -471,7 +471,7 @@ fn pattern_json(p: &v1::PatternInfo) -> serde_json::Value {
 }
 
 fn print_pattern(p: &v1::PatternInfo) {
-    println!("{}", pattern_row(p));
+    out!("{}", pattern_row(p));
     if let Some(r) = &p.report {
         print_quality(
             r.dofs
@@ -537,7 +537,7 @@ pub(crate) async fn cmd_pattern(r: &Remote, cmd: &PatternCmd) -> Result<()> {
                     Some(v1::fit_pattern_response::Event::Pattern(p)) => {
                         bar.finish_and_clear();
                         if r.json {
-                            println!("{}", pattern_json(&p));
+                            out!("{}", pattern_json(&p));
                         } else {
                             print_pattern(&p);
                         }
@@ -569,13 +569,13 @@ pub(crate) async fn cmd_pattern(r: &Remote, cmd: &PatternCmd) -> Result<()> {
                 token = page.next_page_token;
             }
             if r.json {
-                println!(
+                out!(
                     "{}",
                     serde_json::Value::Array(all.iter().map(pattern_json).collect())
                 );
             } else {
                 for p in &all {
-                    println!("{}", pattern_row(p));
+                    out!("{}", pattern_row(p));
                 }
             }
         }
@@ -591,7 +591,7 @@ pub(crate) async fn cmd_pattern(r: &Remote, cmd: &PatternCmd) -> Result<()> {
                 .into_inner();
             let info = got.pattern.context("server sent no metadata")?;
             if r.json {
-                println!("{}", pattern_json(&info));
+                out!("{}", pattern_json(&info));
             } else {
                 print_pattern(&info);
             }
@@ -609,7 +609,7 @@ pub(crate) async fn cmd_pattern(r: &Remote, cmd: &PatternCmd) -> Result<()> {
                 .into_inner()
                 .deleted;
             if !r.json {
-                println!("deleted {n} version(s)");
+                out!("deleted {n} version(s)");
             }
         }
         PatternCmd::Export { pattern, output } => {
@@ -625,7 +625,7 @@ pub(crate) async fn cmd_pattern(r: &Remote, cmd: &PatternCmd) -> Result<()> {
                 .pattern_json;
             write_new(output, &json)?;
             if !r.json {
-                println!("written to {}", output.display());
+                out!("written to {}", output.display());
             }
         }
         PatternCmd::Import { file, name } => {
@@ -644,9 +644,9 @@ pub(crate) async fn cmd_pattern(r: &Remote, cmd: &PatternCmd) -> Result<()> {
                 .pattern
                 .context("server sent no metadata")?;
             if r.json {
-                println!("{}", pattern_json(&p));
+                out!("{}", pattern_json(&p));
             } else {
-                println!("imported {}", pattern_row(&p));
+                out!("imported {}", pattern_row(&p));
             }
         }
     }
@@ -665,12 +665,12 @@ pub(crate) async fn cmd_health(r: &Remote) -> Result<()> {
     let serving =
         resp.status == tonic_health::pb::health_check_response::ServingStatus::Serving as i32;
     if r.json {
-        println!(
+        out!(
             "{}",
             serde_json::json!({ "server": r.server, "serving": serving })
         );
     } else {
-        println!(
+        out!(
             "{}: {}",
             r.server,
             if serving { "SERVING" } else { "NOT SERVING" }

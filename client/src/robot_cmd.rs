@@ -156,11 +156,11 @@ pub(crate) async fn cmd_robot(r: &Remote, cmd: &RobotCmd) -> Result<()> {
                 .robot
                 .context("empty answer")?;
             if r.json {
-                println!("{}", robot_json(&robot));
+                out!("{}", robot_json(&robot));
             } else {
-                println!("added {}", row(&robot));
+                out!("added {}", row(&robot));
                 for w in &robot.warnings {
-                    println!("warning: {w}");
+                    out!("warning: {w}");
                 }
             }
         }
@@ -172,10 +172,10 @@ pub(crate) async fn cmd_robot(r: &Remote, cmd: &RobotCmd) -> Result<()> {
                 .into_inner();
             if r.json {
                 let v: Vec<_> = list.robots.iter().map(robot_json).collect();
-                println!("{}", serde_json::Value::Array(v));
+                out!("{}", serde_json::Value::Array(v));
             } else {
                 for robot in &list.robots {
-                    println!("{}", row(robot));
+                    out!("{}", row(robot));
                 }
             }
         }
@@ -188,23 +188,31 @@ pub(crate) async fn cmd_robot(r: &Remote, cmd: &RobotCmd) -> Result<()> {
                 .robot
                 .context("empty answer")?;
             if r.json {
-                println!("{}", robot_json(&robot));
+                out!("{}", robot_json(&robot));
             } else {
-                println!("{}", row(&robot));
+                out!("{}", row(&robot));
                 if !robot.model.is_empty() {
-                    println!("model: {}", robot.model);
+                    out!("model: {}", robot.model);
                 }
-                println!(
+                out!(
                     "{:<20} {:>8} {:>8} {:>10} {:>9}",
-                    "joint", "lower", "upper", "vmax", "effort"
+                    "joint",
+                    "lower",
+                    "upper",
+                    "vmax",
+                    "effort"
                 );
                 for j in &robot.joints {
-                    println!(
+                    out!(
                         "{:<20} {:>8.3} {:>8.3} {:>10.2} {:>9.1}",
-                        j.name, j.lower, j.upper, j.max_velocity, j.max_effort
+                        j.name,
+                        j.lower,
+                        j.upper,
+                        j.max_velocity,
+                        j.max_effort
                     );
                 }
-                println!("(rad, rad, rad/s, N·m)");
+                out!("(rad, rad, rad/s, N·m)");
             }
         }
         RobotCmd::Rm { name } => {
@@ -212,7 +220,7 @@ pub(crate) async fn cmd_robot(r: &Remote, cmd: &RobotCmd) -> Result<()> {
                 .await
                 .map_err(status)?;
             if !r.json {
-                println!("removed {name}");
+                out!("removed {name}");
             }
         }
     }

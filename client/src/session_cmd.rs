@@ -220,9 +220,9 @@ pub(crate) async fn cmd_session(r: &Remote, cmd: &SessionCmd) -> Result<()> {
     let mut c = SessionServiceClient::new(r.channel().await?);
     let print = |s: &v1::SessionInfo| {
         if r.json {
-            println!("{}", json(s));
+            out!("{}", json(s));
         } else {
-            println!("{}", row(s));
+            out!("{}", row(s));
         }
     };
     match cmd {
@@ -296,13 +296,13 @@ pub(crate) async fn cmd_session(r: &Remote, cmd: &SessionCmd) -> Result<()> {
                 .map_err(status)?
                 .into_inner();
             if r.json {
-                println!(
+                out!(
                     "{}",
                     serde_json::Value::Array(list.sessions.iter().map(json).collect())
                 );
             } else {
                 for s in &list.sessions {
-                    println!("{}", row(s));
+                    out!("{}", row(s));
                 }
             }
         }
@@ -311,15 +311,18 @@ pub(crate) async fn cmd_session(r: &Remote, cmd: &SessionCmd) -> Result<()> {
             print(&s);
             if !r.json {
                 let p = s.parameters.unwrap_or_default();
-                println!(
+                out!(
                     "parameters: E0 {:.4}  frequency {:.4} Hz  α_u {}  α_y {}",
-                    p.e0, p.frequency_hz, p.alpha_u, p.alpha_y
+                    p.e0,
+                    p.frequency_hz,
+                    p.alpha_u,
+                    p.alpha_y
                 );
                 for ((d, j), m) in s.dof_names.iter().zip(&s.joints).zip(&p.midpoint) {
-                    println!("  {d} → {j}  midpoint {m:.4} rad");
+                    out!("  {d} → {j}  midpoint {m:.4} rad");
                 }
                 let st = s.stats.unwrap_or_default();
-                println!(
+                out!(
                     "tracking error: max {:.4} rad, rms {:.4} rad; stale ticks {}; SCHED_FIFO {}; cpu {}",
                     st.tracking_error_max_rad,
                     st.tracking_error_rms_rad,
@@ -341,12 +344,12 @@ pub(crate) async fn cmd_session(r: &Remote, cmd: &SessionCmd) -> Result<()> {
                 if r.json {
                     let detail: serde_json::Value =
                         serde_json::from_str(&e.detail_json).unwrap_or(serde_json::Value::Null);
-                    println!(
+                    out!(
                         "{}",
                         serde_json::json!({"unix_ms": e.unix_ms, "kind": e.kind, "detail": detail})
                     );
                 } else {
-                    println!("{:>15}  {:<15} {}", e.unix_ms, e.kind, e.detail_json);
+                    out!("{:>15}  {:<15} {}", e.unix_ms, e.kind, e.detail_json);
                 }
             }
         }
@@ -375,13 +378,13 @@ pub(crate) async fn cmd_session(r: &Remote, cmd: &SessionCmd) -> Result<()> {
                 }
                 csv.push('\n');
                 if r.json {
-                    println!(
+                    out!(
                         "{}",
                         serde_json::json!({"t": m.t, "phase": m.phase, "state": state_name(m.state), "setpoint": m.setpoint, "lost": m.lost})
                     );
                 } else if output.is_none() {
                     let sp: Vec<String> = m.setpoint.iter().map(|v| format!("{v:+.3}")).collect();
-                    println!(
+                    out!(
                         "t {:>8.3} s  {:<9} phase {:>5.2}  setpoints [{}]",
                         m.t,
                         state_name(m.state),
@@ -396,7 +399,7 @@ pub(crate) async fn cmd_session(r: &Remote, cmd: &SessionCmd) -> Result<()> {
             if let Some(path) = output {
                 write_new(path, &csv)?;
                 if !r.json {
-                    println!(
+                    out!(
                         "written to {} (plot it with `motionctl plot rollout`)",
                         path.display()
                     );
@@ -422,14 +425,18 @@ pub(crate) async fn cmd_session(r: &Remote, cmd: &SessionCmd) -> Result<()> {
                 .parameters
                 .context("no parameters")?;
             if r.json {
-                println!(
+                out!(
                     "{}",
                     serde_json::json!({"e0": p.e0, "frequency_hz": p.frequency_hz, "midpoint": p.midpoint, "alpha_u": p.alpha_u, "alpha_y": p.alpha_y})
                 );
             } else {
-                println!(
+                out!(
                     "now heading to: E0 {:.4}  frequency {:.4} Hz  midpoint {:?}  α_u {}  α_y {}",
-                    p.e0, p.frequency_hz, p.midpoint, p.alpha_u, p.alpha_y
+                    p.e0,
+                    p.frequency_hz,
+                    p.midpoint,
+                    p.alpha_u,
+                    p.alpha_y
                 );
             }
         }
@@ -459,7 +466,7 @@ pub(crate) async fn cmd_session(r: &Remote, cmd: &SessionCmd) -> Result<()> {
             .map_err(status)?;
             if !r.json {
                 match push {
-                    Some(link) => println!(
+                    Some(link) => out!(
                         "pushing {link} with ({}) N in {start_in} s for {duration} s",
                         force
                             .iter()
@@ -467,7 +474,7 @@ pub(crate) async fn cmd_session(r: &Remote, cmd: &SessionCmd) -> Result<()> {
                             .collect::<Vec<_>>()
                             .join(", ")
                     ),
-                    None => println!(
+                    None => out!(
                         "blocking {} in {start_in} s for {duration} s",
                         joints.join(", ")
                     ),

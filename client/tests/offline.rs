@@ -182,3 +182,28 @@ fn walking_example_fits_within_one_percent_with_smoothing() {
         assert!(d["trajectory_nrmse"].as_f64().expect("nrmse") < 0.01, "{d}");
     }
 }
+
+#[test]
+fn a_closed_stdout_pipe_ends_quietly_instead_of_panicking() {
+    // `motionctl fit ... | head -0`: the reader is gone before the first
+    // line is written, so every write fails with EPIPE.
+    let (reader, writer) = std::io::pipe().expect("pipe");
+    drop(reader);
+    let dir = tempfile::tempdir().expect("tempdir");
+    let pattern = dir.path().join("p.json");
+    let demo = examples().join("fig2.csv");
+    let o = Command::new(env!("CARGO_BIN_EXE_motionctl"))
+        .args([
+            "fit",
+            demo.to_str().expect("utf8"),
+            "-o",
+            pattern.to_str().expect("utf8"),
+        ])
+        .stdout(writer)
+        .output()
+        .expect("motionctl runs");
+    let err = stderr(&o);
+    assert!(o.status.success(), "status {:?}: {err}", o.status);
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(pattern.exists(), "the pattern is still written");
+}
