@@ -44,6 +44,21 @@ fn main() {
         seconds,
         std::thread::available_parallelism().map_or(0, |n| n.get())
     );
+    let floor = probe_jitter(
+        Duration::from_millis(1),
+        Duration::from_secs(seconds),
+        std::env::var("LATENESS_NO_RT").is_err(),
+        None,
+    )
+    .expect("probe");
+    println!(
+        "platform floor (one idle tick thread, no sessions): lateness p50 {} µs, p99 {} µs, max {} µs; missed {} deadlines; SCHED_FIFO {}",
+        floor.lateness.p50_ns / 1000,
+        floor.lateness.p99_ns / 1000,
+        floor.lateness.max_ns / 1000,
+        floor.missed,
+        floor.realtime
+    );
     for sessions in [1usize, 10, 20] {
         let handles: Vec<SessionHandle> = (0..sessions)
             .map(|i| {

@@ -34,6 +34,13 @@ impl MonotonicClock {
     }
 }
 
+impl MonotonicClock {
+    /// The instant time zero refers to (the session's tick 0 deadline).
+    pub fn origin(&self) -> Instant {
+        self.origin
+    }
+}
+
 impl Default for MonotonicClock {
     fn default() -> Self {
         Self::new()

@@ -9,6 +9,7 @@
 
 mod backend;
 mod clock;
+mod probe;
 mod remote;
 mod safety;
 mod session;
@@ -17,6 +18,7 @@ mod tracker;
 
 pub use backend::{Backend, KinematicRobot, MAX_BLOCKS};
 pub use clock::{Clock, MonotonicClock, SimulatedClock};
+pub use probe::{ProbeReport, probe_jitter};
 pub use remote::{
     MEASUREMENT_SLOTS, RemoteBackend, RemoteCounters, RemoteLinkEnds, SETPOINT_SLOTS, Setpoint,
     remote_backend,

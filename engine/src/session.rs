@@ -463,7 +463,7 @@ fn smoothstep(x: f64) -> f64 {
 
 /// Tries `SCHED_FIFO` for the calling thread; true when granted.
 #[cfg(target_os = "linux")]
-fn request_realtime() -> bool {
+pub(crate) fn request_realtime() -> bool {
     use thread_priority::{
         RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy,
         set_thread_priority_and_policy, thread_native_id,
@@ -480,12 +480,12 @@ fn request_realtime() -> bool {
 }
 
 #[cfg(not(target_os = "linux"))]
-fn request_realtime() -> bool {
+pub(crate) fn request_realtime() -> bool {
     false
 }
 
 /// Pins the calling thread to `cpu`; true when the OS accepted it.
-fn pin_to(cpu: usize) -> bool {
+pub(crate) fn pin_to(cpu: usize) -> bool {
     core_affinity::get_core_ids().is_some_and(|ids| ids.iter().any(|c| c.id == cpu))
         && core_affinity::set_for_current(core_affinity::CoreId { id: cpu })
 }
@@ -542,6 +542,14 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
             self.shared.lateness.record(late);
             if late >= dt_ns {
                 let missed = late / dt_ns;
+                if let Some(max) = self.config.max_ticks
+                    && k + missed >= max
+                {
+                    // The stall ran past the last deadline: those deadlines
+                    // are missed and no tick runs (ticks + missed = max).
+                    self.shared.missed.fetch_add(max - k, Ordering::Relaxed);
+                    break;
+                }
                 self.shared.missed.fetch_add(missed, Ordering::Relaxed);
                 k += missed;
             }

@@ -429,3 +429,57 @@ fn non_finite_measurements_never_reach_the_policy() {
     assert!(stats.stale_ticks >= 50, "{}", stats.stale_ticks);
     assert_eq!(frames.last().expect("frames").state, SessionState::Running);
 }
+
+/// A test double: simulated time in which the tick at `stall_at` wakes
+/// `stall` late (the OS or the VM took the CPU away).
+struct StallingClock {
+    inner: SimulatedClock,
+    stall_at: std::time::Duration,
+    stall: std::time::Duration,
+    stalled: bool,
+}
+
+impl Clock for StallingClock {
+    fn now(&self) -> std::time::Duration {
+        self.inner.now()
+    }
+    fn sleep_until(&mut self, deadline: std::time::Duration) {
+        self.inner.sleep_until(deadline);
+        if !self.stalled && deadline >= self.stall_at {
+            self.stalled = true;
+            let late = self.inner.now() + self.stall;
+            self.inner.sleep_until(late);
+        }
+    }
+}
+
+#[test]
+fn a_stall_counts_missed_deadlines_without_catching_up_or_overrunning_the_end() {
+    let p = pattern();
+    let ms = std::time::Duration::from_millis;
+    let us = std::time::Duration::from_micros;
+    for (stall_at, stall, missed) in [
+        // 7.5 periods late at tick 50: deadlines 50..=56 missed, tick 57 runs.
+        (ms(50), us(7_500), 7),
+        // 7.5 periods late at tick 97 of 100: the stall outlasts the
+        // session; the three last deadlines are missed and no tick runs.
+        (ms(97), us(7_500), 3),
+    ] {
+        let clock = StallingClock {
+            inner: SimulatedClock::new(),
+            stall_at,
+            stall,
+            stalled: false,
+        };
+        let robot = KinematicRobot::new(joints(3, 50.0), vec![0.0; 3]);
+        let (frames, stats) =
+            run(spawn(policy(&p, 0.0, 0.0), robot, clock, config(100)).expect("spawn"));
+        assert_eq!(stats.missed, missed, "stall at {stall_at:?}");
+        assert_eq!(stats.ticks + stats.missed, 100, "stall at {stall_at:?}");
+        // No catch-up burst: tick indices only move forward, skipping the
+        // missed deadlines.
+        assert!(frames.windows(2).all(|w| w[1].tick > w[0].tick));
+        assert!(frames.iter().all(|f| f.tick < 100));
+        assert!(stats.lateness.max_ns >= 7_000_000);
+    }
+}
