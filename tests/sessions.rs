@@ -99,6 +99,30 @@ async fn a_sim_session_tracks_modulates_and_stops() {
     assert_eq!(info.joints, ["l_knee", "r_knee"]);
     let before = collect(&mut sc, &info.id, 1.5).await;
     assert!(before.len() > 100, "{} samples", before.len());
+    // Each sample carries its tick's wall-clock time: consecutive samples
+    // are `t` apart on it, and none lies in the future.
+    let now_ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .expect("clock")
+        .as_nanos() as i64;
+    for w in before.windows(2) {
+        let dt_ns = ((w[1].t - w[0].t) * 1e9).round() as i64;
+        assert!(
+            (w[1].tick_unix_ns - w[0].tick_unix_ns - dt_ns).abs() <= 1,
+            "{w:?}"
+        );
+    }
+    let last = before.last().expect("sample");
+    assert!(
+        last.tick_unix_ns <= now_ns,
+        "{} > {now_ns}",
+        last.tick_unix_ns
+    );
+    assert!(
+        now_ns - last.tick_unix_ns < 2_000_000_000,
+        "stale by {} ns",
+        now_ns - last.tick_unix_ns
+    );
     // After the soft start the setpoint is the policy's output and the
     // kinematic robot tracks it exactly.
     let late = &before[before.len() - 20..];

@@ -12,7 +12,9 @@
 //! the built-in rapier humanoid. Prints tick lateness (median of the
 //! sessions' p50, worst p99, worst max), missed ticks, compute p99 and,
 //! for remote robots, the round trip from a joint state to the first
-//! setpoint computed from it (median and p99 over all robots).
+//! setpoint computed from it (median and p99 over all robots), and the
+//! platform floor: an idle thread ticking with the same scheduling.
+//! `MOTION_RT_CPUS=1` pins the RT threads (and the probe) to CPU 1.
 
 use std::time::{Duration, Instant};
 
@@ -124,7 +126,10 @@ fn quantile(v: &mut [f64], q: f64) -> f64 {
 
 async fn run(kind: &str, n: usize, seconds: f64) {
     let dir = tempfile::tempdir().expect("tempdir");
+    // `MOTION_RT_CPUS=1` (read by the config, as for motiond) pins the
+    // sessions' RT threads; the probe goes where the first session goes.
     let config = motion_server::Config::with_database(dir.path().join("bench.db"));
+    let probe_cpu = config.rt_cpus.first().copied();
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
         .await
         .expect("bind");
@@ -214,7 +219,50 @@ async fn run(kind: &str, n: usize, seconds: f64) {
             .expect("info");
         ids.push(info.id);
     }
+    // A watching client on the first session, at the full frame rate: the
+    // latency from each sample's tick deadline to its arrival here.
+    let watcher = {
+        let mut client = SessionServiceClient::new(channel.clone());
+        let id = ids[0].clone();
+        let watch_until = Instant::now() + Duration::from_secs_f64(seconds);
+        tokio::spawn(async move {
+            let mut stream = client
+                .watch_session(v1::WatchSessionRequest { id, rate_hz: 250.0 })
+                .await
+                .expect("watch")
+                .into_inner();
+            let mut lat = Vec::new();
+            while Instant::now() < watch_until {
+                match stream.next().await {
+                    Some(Ok(m)) => {
+                        let now = std::time::SystemTime::now()
+                            .duration_since(std::time::UNIX_EPOCH)
+                            .expect("clock")
+                            .as_nanos() as i64;
+                        lat.push((now - m.tick_unix_ns) as f64 / 1e3);
+                    }
+                    _ => break,
+                }
+            }
+            lat
+        })
+    };
+    // The platform floor under the same load: a thread scheduled like the
+    // sessions' RT threads that does nothing in its ticks.
+    let probe = std::thread::spawn(move || {
+        motion_engine::probe_jitter(
+            Duration::from_millis(1),
+            Duration::from_secs_f64(seconds),
+            true,
+            probe_cpu,
+        )
+    });
     tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
+    let probe = tokio::task::spawn_blocking(move || probe.join())
+        .await
+        .expect("join")
+        .expect("probe thread")
+        .expect("probe");
     let mut p50 = Vec::new();
     let (mut p99, mut max, mut compute, mut missed, mut ticks, mut track) =
         (0.0f64, 0.0f64, 0.0f64, 0u64, 0u64, 0.0f64);
@@ -247,6 +295,7 @@ async fn run(kind: &str, n: usize, seconds: f64) {
             })
             .await;
     }
+    let mut watched = watcher.await.unwrap_or_default();
     let mut trips = Vec::new();
     for p in players {
         trips.extend(p.await.unwrap_or_default());
@@ -259,6 +308,22 @@ async fn run(kind: &str, n: usize, seconds: f64) {
         compute,
         track,
     );
+    println!(
+        "  platform floor (idle tick thread, same scheduling{}): lateness p50 {:.1} us, p99 {:.1} us, max {:.1} us; missed {} deadlines",
+        probe.cpu.map(|c| format!(", cpu {c}")).unwrap_or_default(),
+        probe.lateness.p50_ns as f64 / 1e3,
+        probe.lateness.p99_ns as f64 / 1e3,
+        probe.lateness.max_ns as f64 / 1e3,
+        probe.missed,
+    );
+    {
+        let n = watched.len();
+        let (m, q99) = (quantile(&mut watched, 0.5), quantile(&mut watched, 0.99));
+        let worst = watched.last().copied().unwrap_or(f64::NAN);
+        println!(
+            "  tick -> watching client (WatchSession at 250 Hz over loopback): median {m:.0} us, p99 {q99:.0} us, max {worst:.0} us ({n} samples)"
+        );
+    }
     if kind == "remote" {
         let (m, q99) = (quantile(&mut trips, 0.5), quantile(&mut trips, 0.99));
         println!(

@@ -68,6 +68,8 @@ pub struct SessionEntry {
     tracker: Mutex<Option<TrackerFeed>>,
     /// Row id in `sessions`.
     db_id: i64,
+    /// Wall-clock time of tick 0, ns since the Unix epoch.
+    origin_unix_ns: i64,
     control: mpsc::Sender<Control>,
     /// Taken (set to `None`) when the session ends, which ends every watch.
     samples: Mutex<Option<broadcast::Sender<Arc<Frame>>>>,
@@ -382,19 +384,28 @@ impl Actor {
     }
 
     async fn run(mut self) {
-        let mut tick = tokio::time::interval(Duration::from_millis(5));
-        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         let mut frames = Vec::with_capacity(64);
         let mut last_state = self.handle.state();
         let mut reported = false;
         loop {
+            // Frames reach watchers within ~1 ms while someone watches;
+            // otherwise 5 ms is enough for the snapshot and the events.
+            let watched = self
+                .entry
+                .samples
+                .lock()
+                .ok()
+                .and_then(|g| g.as_ref().map(broadcast::Sender::receiver_count))
+                .unwrap_or(0)
+                > 0;
+            let period = Duration::from_millis(if watched { 1 } else { 5 });
             tokio::select! {
                 c = self.controls.recv() => {
                     if let Some(c) = c {
                         self.control(c);
                     }
                 }
-                _ = tick.tick() => {}
+                () = tokio::time::sleep(period) => {}
             }
             self.handle.drain_frames(&mut frames);
             if let Ok(guard) = self.entry.samples.lock()
@@ -739,7 +750,9 @@ impl SessionApi {
             ..SessionConfig::default()
         };
         let pinned_to = session_config.cpu;
-        let handle = match spawn(policy, backend, MonotonicClock::new(), session_config) {
+        let clock = MonotonicClock::new();
+        let origin_unix_ns = unix_ns_at(clock.origin());
+        let handle = match spawn(policy, backend, clock, session_config) {
             Ok(h) => h,
             Err(e) => {
                 if let Some(slot) = &remote
@@ -765,6 +778,7 @@ impl SessionApi {
             simulated,
             tracker: Mutex::new(Some(tracker)),
             db_id,
+            origin_unix_ns,
             control,
             samples: Mutex::new(Some(samples)),
             snapshot: Mutex::new(Snapshot {
@@ -1079,6 +1093,7 @@ impl SessionService for SessionApi {
             .into());
         };
         let (tx, out) = mpsc::channel(64);
+        let origin_unix_ns = entry.origin_unix_ns;
         tokio::spawn(async move {
             let period = 1.0 / rate;
             let mut next_t = f64::NEG_INFINITY;
@@ -1101,6 +1116,7 @@ impl SessionService for SessionApi {
                             measured: f.measured.clone(),
                             setpoint: f.setpoint.clone(),
                             lost,
+                            tick_unix_ns: origin_unix_ns.saturating_add((f.t * 1e9).round() as i64),
                         };
                         if tx.send(Ok(msg)).await.is_err() {
                             return; // the watcher left
@@ -1283,4 +1299,13 @@ impl SessionService for SessionApi {
             .await?;
         Ok(Response::new(v1::PerturbSessionResponse {}))
     }
+}
+
+/// `at` (an instant in the past or now) on the wall clock, ns since the
+/// Unix epoch.
+fn unix_ns_at(at: std::time::Instant) -> i64 {
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap_or_default();
+    now.saturating_sub(at.elapsed()).as_nanos() as i64
 }
