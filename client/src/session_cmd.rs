@@ -11,6 +11,7 @@ use tokio_stream::StreamExt;
 use tonic::transport::Channel;
 
 use crate::offline::write_new;
+use crate::plot::{Panel, Series, render};
 use crate::remote::{Remote, status};
 
 /// Stop mode flag.
@@ -126,6 +127,10 @@ pub(crate) enum SessionCmd {
         /// Write `t,phase,energy,<setpoints...>` to this CSV.
         #[arg(short, long)]
         output: Option<PathBuf>,
+        /// Write an SVG plot: the phase, and per joint the setpoint against
+        /// the measured position, with holds shaded.
+        #[arg(long)]
+        plot: Option<PathBuf>,
     },
     /// Modulate amplitude, frequency, midpoint or gains.
     Modulate {
@@ -158,6 +163,76 @@ pub(crate) enum SessionCmd {
         #[arg(long)]
         duration: f64,
     },
+}
+
+/// What `watch --plot` keeps of the stream.
+struct Trace {
+    t: Vec<f64>,
+    phase: Vec<f64>,
+    setpoint: Vec<Vec<f64>>,
+    measured: Vec<Vec<f64>>,
+    /// Intervals of session time spent holding, s.
+    holds: Vec<(f64, f64)>,
+    hold_from: Option<f64>,
+}
+
+impl Trace {
+    fn new(joints: usize) -> Self {
+        Self {
+            t: Vec::new(),
+            phase: Vec::new(),
+            setpoint: vec![Vec::new(); joints],
+            measured: vec![Vec::new(); joints],
+            holds: Vec::new(),
+            hold_from: None,
+        }
+    }
+
+    fn push(&mut self, m: &v1::WatchSessionResponse) {
+        self.t.push(m.t);
+        self.phase.push(m.phase);
+        for (j, col) in self.setpoint.iter_mut().enumerate() {
+            col.push(m.setpoint.get(j).copied().unwrap_or(f64::NAN));
+        }
+        for (j, col) in self.measured.iter_mut().enumerate() {
+            col.push(m.measured.get(j).copied().unwrap_or(f64::NAN));
+        }
+        let holding = m.state == v1::SessionState::Holding as i32;
+        match (holding, self.hold_from) {
+            (true, None) => self.hold_from = Some(m.t),
+            (false, Some(from)) => {
+                self.holds.push((from, m.t));
+                self.hold_from = None;
+            }
+            _ => {}
+        }
+    }
+
+    fn render(&self, title: &str, joints: &[String]) -> String {
+        let mut holds = self.holds.clone();
+        if let (Some(from), Some(&last)) = (self.hold_from, self.t.last()) {
+            holds.push((from, last));
+        }
+        let mut phase = Panel::new("phase (shaded: holding)", "t [s]", "phase [rad]")
+            .with(Series::new("", self.t.clone(), self.phase.clone()));
+        phase.spans = holds.clone();
+        let mut panels = vec![phase];
+        for (j, name) in joints.iter().enumerate() {
+            let mut p = Panel::new(name.as_str(), "t [s]", "[rad]")
+                .with(
+                    Series::new("setpoint", self.t.clone(), self.setpoint[j].clone())
+                        .color("#d62728"),
+                )
+                .with(
+                    Series::new("measured", self.t.clone(), self.measured[j].clone())
+                        .color("#444")
+                        .dashed(),
+                );
+            p.spans = holds.clone();
+            panels.push(p);
+        }
+        render(title, &panels, 2)
+    }
 }
 
 fn state_name(s: i32) -> &'static str {
@@ -358,8 +433,10 @@ pub(crate) async fn cmd_session(r: &Remote, cmd: &SessionCmd) -> Result<()> {
             rate,
             duration,
             output,
+            plot,
         } => {
             let info = get_info(&mut c, id).await?;
+            let mut trace = Trace::new(info.joints.len());
             let mut stream = c
                 .watch_session(v1::WatchSessionRequest {
                     id: id.clone(),
@@ -377,12 +454,15 @@ pub(crate) async fn cmd_session(r: &Remote, cmd: &SessionCmd) -> Result<()> {
                     let _ = write!(csv, ",{v:.6}");
                 }
                 csv.push('\n');
+                if plot.is_some() {
+                    trace.push(&m);
+                }
                 if r.json {
                     out!(
                         "{}",
                         serde_json::json!({"t": m.t, "phase": m.phase, "state": state_name(m.state), "setpoint": m.setpoint, "lost": m.lost})
                     );
-                } else if output.is_none() {
+                } else if output.is_none() && plot.is_none() {
                     let sp: Vec<String> = m.setpoint.iter().map(|v| format!("{v:+.3}")).collect();
                     out!(
                         "t {:>8.3} s  {:<9} phase {:>5.2}  setpoints [{}]",
@@ -403,6 +483,16 @@ pub(crate) async fn cmd_session(r: &Remote, cmd: &SessionCmd) -> Result<()> {
                         "written to {} (plot it with `motionctl plot rollout`)",
                         path.display()
                     );
+                }
+            }
+            if let Some(path) = plot {
+                let title = format!(
+                    "session {id}: {}@{} on {}",
+                    info.library, info.version, info.robot
+                );
+                write_new(path, &trace.render(&title, &info.joints))?;
+                if !r.json {
+                    out!("plot written to {}", path.display());
                 }
             }
         }

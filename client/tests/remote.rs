@@ -223,6 +223,7 @@ fn session_verbs_start_watch_modulate_and_stop() {
     let id = started["id"].as_str().expect("id").to_string();
     assert_eq!(started["joints"], serde_json::json!(["l_knee", "r_knee"]));
     let out = dir.path().join("watch.csv");
+    let svg = dir.path().join("watch.svg");
     ok(&motionctl(
         s,
         &[
@@ -235,11 +236,22 @@ fn session_verbs_start_watch_modulate_and_stop() {
             "1",
             "-o",
             out.to_str().expect("utf8"),
+            "--plot",
+            svg.to_str().expect("utf8"),
         ],
     ));
     let text = std::fs::read_to_string(&out).expect("csv");
     assert!(text.starts_with("t,phase,energy,l_knee,r_knee\n"), "{text}");
     assert!(text.lines().count() > 50);
+    let plot = std::fs::read_to_string(&svg).expect("svg");
+    assert!(plot.starts_with("<svg") && plot.trim_end().ends_with("</svg>"));
+    for label in ["phase", "l_knee", "r_knee", "setpoint", "measured"] {
+        assert!(plot.contains(label), "no `{label}` in the plot");
+    }
+    assert!(
+        plot.contains("<polyline") || plot.contains("<path"),
+        "no lines drawn"
+    );
     let m: serde_json::Value = serde_json::from_str(&ok(&motionctl(
         s,
         &[
