@@ -173,6 +173,29 @@ mod tests {
     }
 
     #[test]
+    fn the_shipped_deployment_config_and_unit_load() {
+        let deploy = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy");
+        let toml = deploy.join("motiond.toml");
+        let c = Config::load(["motiond", "--config", toml.to_str().expect("utf8")])
+            .expect("deploy/motiond.toml loads");
+        assert_eq!(c.database, Path::new("/var/lib/motion/motiond.db"));
+        assert_eq!(c.log_format, LogFormat::Json);
+        assert_eq!(c.rt_cpus, [1]);
+        assert_eq!(c.sim_robot, "sim");
+        // The unit's ExecStart arguments are ones motiond accepts.
+        let unit = std::fs::read_to_string(deploy.join("motiond.service")).expect("unit");
+        let exec = unit
+            .lines()
+            .find_map(|l| l.strip_prefix("ExecStart="))
+            .expect("ExecStart");
+        let mut args: Vec<String> = exec.split_whitespace().map(str::to_owned).collect();
+        assert!(args[0].ends_with("/motiond"), "{exec}");
+        let at = args.iter().position(|a| a == "--config").expect("--config");
+        args[at + 1] = toml.to_str().expect("utf8").to_owned();
+        Config::load(args).expect("the unit's command line parses");
+    }
+
+    #[test]
     fn bad_files_are_reported() {
         let dir = tempfile::tempdir().expect("tempdir");
         let path = dir.path().join("bad.toml");
