@@ -76,11 +76,50 @@ async fn collect(
         .expect("watch")
         .into_inner();
     let mut out = Vec::new();
-    let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(seconds);
-    while let Ok(Some(m)) = tokio::time::timeout_at(deadline, s.next()).await {
-        out.push(m.expect("sample"));
-    }
+    take_for(&mut s, seconds, &mut out).await;
     out
+}
+
+/// Starts the Fig 2 pattern with the coupling of the Fig 3 experiments
+/// (α_u = 800, α_y = 50, no soft start) and opens a 250 Hz watch.
+async fn start_coupled_fig2(
+    sc: &mut SessionServiceClient<Channel>,
+) -> (v1::SessionInfo, tonic::Streaming<v1::WatchSessionResponse>) {
+    let m = v1::Modulation {
+        alpha_u: Some(800.0),
+        alpha_y: Some(50.0),
+        ..Default::default()
+    };
+    let mut req = start_req("fig2", m);
+    req.soft_start_s = Some(0.0);
+    let info = sc
+        .start_session(req)
+        .await
+        .expect("start")
+        .into_inner()
+        .session
+        .expect("info");
+    let watch = sc
+        .watch_session(v1::WatchSessionRequest {
+            id: info.id.clone(),
+            rate_hz: 250.0,
+        })
+        .await
+        .expect("watch")
+        .into_inner();
+    (info, watch)
+}
+
+/// Appends what `watch` delivers during the next `seconds`.
+async fn take_for(
+    watch: &mut tonic::Streaming<v1::WatchSessionResponse>,
+    seconds: f64,
+    samples: &mut Vec<v1::WatchSessionResponse>,
+) {
+    let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(seconds);
+    while let Ok(Some(m)) = tokio::time::timeout_at(deadline, watch.next()).await {
+        samples.push(m.expect("sample"));
+    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -232,34 +271,10 @@ async fn fig3_through_the_service_blocked_joint_pauses_the_phase() {
     // (~0.01 rad RMS on this pattern), which slows the phase a little even
     // without a block; measured here: rate 0.94 before, 0.04 during, 0.94
     // after.
-    let m = v1::Modulation {
-        alpha_u: Some(800.0),
-        alpha_y: Some(50.0),
-        ..Default::default()
-    };
-    let mut req = start_req("fig2", m);
-    req.soft_start_s = Some(0.0);
-    let info = sc
-        .start_session(req)
-        .await
-        .expect("start")
-        .into_inner()
-        .session
-        .expect("info");
-    let mut watch = sc
-        .watch_session(v1::WatchSessionRequest {
-            id: info.id.clone(),
-            rate_hz: 250.0,
-        })
-        .await
-        .expect("watch")
-        .into_inner();
+    let (info, mut watch) = start_coupled_fig2(&mut sc).await;
     let mut samples = Vec::new();
     // Run 1 s, then block the joint 1.5 s from now for 1.5 s.
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(1);
-    while let Ok(Some(m)) = tokio::time::timeout_at(deadline, watch.next()).await {
-        samples.push(m.expect("sample"));
-    }
+    take_for(&mut watch, 1.0, &mut samples).await;
     let t0 = samples.last().expect("samples").t;
     sc.perturb_session(v1::PerturbSessionRequest {
         id: info.id.clone(),
@@ -270,10 +285,7 @@ async fn fig3_through_the_service_blocked_joint_pauses_the_phase() {
     })
     .await
     .expect("perturb");
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
-    while let Ok(Some(m)) = tokio::time::timeout_at(deadline, watch.next()).await {
-        samples.push(m.expect("sample"));
-    }
+    take_for(&mut watch, 5.0, &mut samples).await;
     let rate = |a: f64, b: f64| {
         let w: Vec<&v1::WatchSessionResponse> = samples
             .iter()
@@ -363,33 +375,9 @@ async fn an_external_tracker_feed_couples_like_fig3() {
     let d = Daemon::start(&db).await;
     fitted(&d, "fig2", &["l_shoulder_pitch"], small_fig2).await;
     let mut sc = sessions(&d).await;
-    let m = v1::Modulation {
-        alpha_u: Some(800.0),
-        alpha_y: Some(50.0),
-        ..Default::default()
-    };
-    let mut req = start_req("fig2", m);
-    req.soft_start_s = Some(0.0);
-    let info = sc
-        .start_session(req)
-        .await
-        .expect("start")
-        .into_inner()
-        .session
-        .expect("info");
-    let mut watch = sc
-        .watch_session(v1::WatchSessionRequest {
-            id: info.id.clone(),
-            rate_hz: 250.0,
-        })
-        .await
-        .expect("watch")
-        .into_inner();
+    let (info, mut watch) = start_coupled_fig2(&mut sc).await;
     let mut samples = Vec::new();
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(1);
-    while let Ok(Some(m)) = tokio::time::timeout_at(deadline, watch.next()).await {
-        samples.push(m.expect("sample"));
-    }
+    take_for(&mut watch, 1.0, &mut samples).await;
     let last = samples.last().expect("samples");
     let (t0, stuck) = (last.t, last.measured[0]);
     // 1.5 s of "stuck at `stuck`" at 200 Hz, from a client stream.
@@ -419,11 +407,8 @@ async fn an_external_tracker_feed_couples_like_fig3() {
         .unwrap_err();
     assert_eq!(second.code(), Code::FailedPrecondition, "{second:?}");
     let collector = tokio::spawn(async move {
-        let deadline = tokio::time::Instant::now() + Duration::from_secs(4);
         let mut more = Vec::new();
-        while let Ok(Some(m)) = tokio::time::timeout_at(deadline, watch.next()).await {
-            more.push(m.expect("sample"));
-        }
+        take_for(&mut watch, 4.0, &mut more).await;
         more
     });
     for _ in 0..300 {

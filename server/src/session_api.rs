@@ -281,6 +281,19 @@ fn params_to_wire(p: &EffectiveParams) -> v1::Parameters {
 }
 
 impl SessionEntry {
+    /// Index of a robot joint by name (INVALID_ARGUMENT `joints` if absent).
+    fn joint_index(&self, name: &str) -> ServiceResult<usize> {
+        self.robot_joints
+            .iter()
+            .position(|j| j == name)
+            .ok_or_else(|| {
+                ServiceError::invalid(
+                    "joints",
+                    format!("robot `{}` has no joint `{name}`", self.robot),
+                )
+            })
+    }
+
     /// Sends a control message built around a reply channel and waits for
     /// the actor's answer; a session that has ended answers
     /// FAILED_PRECONDITION.
@@ -909,16 +922,7 @@ impl SessionApi {
         }
         let mut index = Vec::with_capacity(first.joints.len());
         for name in &first.joints {
-            let i = entry
-                .robot_joints
-                .iter()
-                .position(|j| j == name)
-                .ok_or_else(|| {
-                    ServiceError::invalid(
-                        "joints",
-                        format!("robot `{}` has no joint `{name}`", entry.robot),
-                    )
-                })?;
+            let i = entry.joint_index(name)?;
             if index.contains(&i) {
                 return Err(ServiceError::invalid("joints", format!("`{name}` repeats")));
             }
@@ -1277,16 +1281,7 @@ impl SessionService for SessionApi {
             .into());
         }
         for name in &req.joints {
-            let i = entry
-                .robot_joints
-                .iter()
-                .position(|j| j == name)
-                .ok_or_else(|| {
-                    ServiceError::invalid(
-                        "joints",
-                        format!("robot `{}` has no joint `{name}`", entry.robot),
-                    )
-                })?;
+            let i = entry.joint_index(name)?;
             mask[i] = true;
         }
         entry
