@@ -485,3 +485,101 @@ async fn bad_session_requests_get_precise_codes() {
     assert_eq!(e.code(), Code::NotFound);
     d.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_slow_watcher_loses_counted_samples_and_slows_no_one() {
+    let (_dir, db) = temp_db();
+    let d = Daemon::start(&db).await;
+    fitted(&d, "gait", &["l_knee", "r_knee"], gait).await;
+    let mut sc = sessions(&d).await;
+    let info = sc
+        .start_session(start_req("gait", v1::Modulation::default()))
+        .await
+        .expect("start")
+        .into_inner()
+        .session
+        .expect("info");
+    // The slow watcher is a client on a slow link: a 4 KiB HTTP/2 window
+    // (instead of megabytes) so the transport cannot hide its stall.
+    let slow_channel = tonic::transport::Endpoint::from_shared(d.url.clone())
+        .expect("url")
+        .initial_stream_window_size(Some(4096))
+        .initial_connection_window_size(Some(4096))
+        .connect()
+        .await
+        .expect("connect");
+    let mut slow = SessionServiceClient::new(slow_channel)
+        .watch_session(v1::WatchSessionRequest {
+            id: info.id.clone(),
+            rate_hz: 250.0,
+        })
+        .await
+        .expect("watch")
+        .into_inner();
+    let first = slow.next().await.expect("a sample").expect("ok");
+    let mut fast_client = sc.clone();
+    let id = info.id.clone();
+    let fast = tokio::spawn(async move {
+        let mut samples = Vec::new();
+        let mut watch = fast_client
+            .watch_session(v1::WatchSessionRequest { id, rate_hz: 250.0 })
+            .await
+            .expect("watch")
+            .into_inner();
+        take_for(&mut watch, 5.0, &mut samples).await;
+        samples
+    });
+    // The slow watcher reads nothing for 4 s (1000 samples at 250 Hz, of
+    // which its buffers hold ~350: broadcast 256, stream task 64, window).
+    tokio::time::sleep(Duration::from_secs(4)).await;
+    let mut late = Vec::new();
+    take_for(&mut slow, 1.0, &mut late).await;
+    let fast = fast.await.expect("fast watcher");
+
+    let lost = late.last().expect("samples after the stall").lost;
+    assert!(lost > 450, "the stalled watcher lost {lost} samples");
+    assert!(
+        late.windows(2).all(|w| w[1].lost >= w[0].lost),
+        "lost only grows"
+    );
+    assert!(late.iter().all(|s| s.t > first.t));
+    // Meanwhile the other watcher saw every sample, nothing lost.
+    assert!(fast.len() > 1000, "{} samples", fast.len());
+    assert!(
+        fast.iter().all(|s| s.lost == 0),
+        "the fast watcher lost samples"
+    );
+    let stats = sc
+        .get_session(v1::GetSessionRequest {
+            id: info.id.clone(),
+        })
+        .await
+        .expect("get")
+        .into_inner()
+        .session
+        .expect("info")
+        .stats
+        .expect("stats");
+    assert_eq!(
+        stats.dropped_samples, 0,
+        "the RT thread's frame ring never filled"
+    );
+    // Frames come every 4th tick (1 kHz ticks, 250 Hz frames); the only
+    // wider gaps are deadlines the RT thread missed (a stall of m missed
+    // ticks moves the next frame by at most m + 3).
+    let (mut extra, mut stalls) = (0, 0);
+    for w in fast.windows(2) {
+        let gap = w[1].tick - w[0].tick;
+        assert!(gap >= 4 && gap % 4 == 0, "frame gap of {gap} ticks");
+        if gap > 4 {
+            extra += gap - 4;
+            stalls += 1;
+        }
+    }
+    assert!(
+        extra <= stats.missed + 3 * stalls,
+        "{extra} ticks of gaps, {} missed deadlines",
+        stats.missed
+    );
+    d.stop().await;
+}
