@@ -623,7 +623,12 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
                     blend = (0.0, RESUME_BLEND);
                     state = SessionState::Starting;
                 }
-                let stepped = if self.config.coupling && fresh {
+                // No coupling while blending onto the pattern (soft start,
+                // resume after a hold): the robot is off the plan on
+                // purpose there, and eq 7 would read that as a block and
+                // stall the rhythm until the blend ends.
+                let couple = self.config.coupling && fresh && state != SessionState::Starting;
+                let stepped = if couple {
                     self.policy.step_measured(&measured).is_ok()
                 } else {
                     false

@@ -190,6 +190,33 @@ fn soft_start_leaves_the_current_pose_smoothly() {
 }
 
 #[test]
+fn coupling_does_not_stall_the_rhythm_during_a_soft_start() {
+    // The robot starts 1 rad away from the pattern and is blended onto it
+    // over 1 s; with the Fig 3 gains that offset would read as a block.
+    let p = pattern();
+    let robot = KinematicRobot::new(joints(3, 10.0), vec![1.0, 0.0, -1.0]);
+    let mut c = config(1200);
+    c.soft_start = 1.0;
+    let (frames, _) =
+        run(spawn(policy(&p, 800.0, 50.0), robot, SimulatedClock::new(), c).expect("spawn"));
+    // Phase advanced over the blend, unwrapped, as a fraction of 2π rad/s.
+    let blend: Vec<&Frame> = frames.iter().filter(|f| f.t <= 1.0).collect();
+    let mut advance = 0.0;
+    for w in blend.windows(2) {
+        let mut d = w[1].phase - w[0].phase;
+        if d < -std::f64::consts::PI {
+            d += TAU;
+        }
+        advance += d;
+    }
+    let rate = advance / (TAU * (blend[blend.len() - 1].t - blend[0].t));
+    assert!(
+        rate > 0.95,
+        "the phase ran at {rate} of its rate during the soft start"
+    );
+}
+
+#[test]
 fn every_stop_mode_ends_smoothly() {
     let p = pattern();
     for mode in [
