@@ -286,21 +286,7 @@ async fn fig3_through_the_service_blocked_joint_pauses_the_phase() {
     .await
     .expect("perturb");
     take_for(&mut watch, 5.0, &mut samples).await;
-    let rate = |a: f64, b: f64| {
-        let w: Vec<&v1::WatchSessionResponse> = samples
-            .iter()
-            .filter(|s| s.t >= t0 + a && s.t <= t0 + b)
-            .collect();
-        let mut total = 0.0;
-        for p in w.windows(2) {
-            let mut d = p[1].phase - p[0].phase;
-            if d < -std::f64::consts::PI {
-                d += TAU;
-            }
-            total += d;
-        }
-        total / (TAU * (w[w.len() - 1].t - w[0].t))
-    };
+    let rate = |a: f64, b: f64| phase_rate(&samples, t0 + a, t0 + b);
     // Unperturbed, the phase runs at ~0.94 of its rate, not 1: this
     // pattern's 3 Hz harmonic (up to 6.6 rad/s, 124 rad/s²) leaves ~0.01
     // rad between ỹ (the physics, one tick behind) and y, and eq 7 slows
@@ -351,19 +337,23 @@ async fn fig3_through_the_service_blocked_joint_pauses_the_phase() {
 }
 
 /// Phase rate (cycles per second / pattern frequency) over samples in
-/// [a, b] seconds of session time.
+/// [a, b] seconds of session time. Only pairs of consecutive frames (4
+/// ticks apart) count: across deadlines the RT thread missed (a stall of
+/// the host) session time moves on but the policy steps once, which is
+/// not what these tests measure.
 fn phase_rate(samples: &[v1::WatchSessionResponse], a: f64, b: f64) -> f64 {
     let w: Vec<&v1::WatchSessionResponse> =
         samples.iter().filter(|s| s.t >= a && s.t <= b).collect();
-    let mut total = 0.0;
-    for p in w.windows(2) {
+    let (mut total, mut time) = (0.0, 0.0);
+    for p in w.windows(2).filter(|p| p[1].tick - p[0].tick == 4) {
         let mut d = p[1].phase - p[0].phase;
         if d < -std::f64::consts::PI {
             d += TAU;
         }
         total += d;
+        time += p[1].t - p[0].t;
     }
-    total / (TAU * (w[w.len() - 1].t - w[0].t))
+    total / (TAU * time)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

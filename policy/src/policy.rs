@@ -69,6 +69,15 @@ pub enum TempoMode {
 /// at ~16 % and E sags to ~0.35. In both, the phase moves on quickly where
 /// the planned `y` passes the held value again (the error, hence the
 /// slow-down, vanishes there). Time scaling is the default.
+///
+/// With several DOFs, time scaling also slows each DOF's own dynamics
+/// (eq 3) by the part of the slow-down that its error does not explain:
+/// a DOF carrying a share `e_j²/Σe²` of the error is slowed by
+/// `slowdown^(1 − share)`. The blocked DOF keeps eq 8 as printed (its
+/// forcing keeps the error, hence the pause, alive), while the DOFs that
+/// follow their setpoints wait on their path; with eq 8 as printed they
+/// relax to `y_m + f(φ)/β`, off the pattern by `ẏ/β` (0.5–1.5 rad on a
+/// 1 Hz gait, into the joint limits). One DOF: exactly the printed form.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum PhaseCoupling {
@@ -605,12 +614,12 @@ impl Policy {
         let s = self.tempo_factor(k);
         let (alpha_u, alpha_y) = (self.alpha_u.value(), self.alpha_y.value());
 
-        let slowdown = match measured {
+        let (slowdown, e2) = match measured {
             Some(m) if alpha_u > 0.0 => {
                 let e2: f64 = m.iter().zip(&self.y).map(|(a, b)| (a - b) * (a - b)).sum();
-                1.0 / (1.0 + alpha_u * e2)
+                (1.0 / (1.0 + alpha_u * e2), e2)
             }
-            _ => 1.0,
+            _ => (1.0, 0.0),
         };
         let osc_params = OscillatorParams {
             e0,
@@ -648,17 +657,38 @@ impl Policy {
         let sb = s * self.beta;
         let (f0, fm, f1) = (&self.f_start, &self.f_mid, &self.f_end);
         let rows = self.y.iter_mut().zip(self.ydot.iter_mut()).zip(&self.ym);
+        // DOFs that share the slow-down: see `PhaseCoupling::TimeScaling`.
+        let shared = self.phase_coupling == PhaseCoupling::TimeScaling && slowdown < 1.0;
+        let beta = self.beta;
         match measured {
             Some(m) => {
                 for (j, ((y, yd), &ym)) in rows.enumerate() {
-                    let drive = sb * ym + coupled_y * m[j];
-                    let g1 = drive + s * f1[j];
-                    let next = w.decay * *y
-                        + w.w0 * (drive + s * f0[j])
-                        + w.wm * (drive + s * fm[j])
-                        + w.w1 * g1;
+                    // A DOF's share of the error decides how much of the
+                    // oscillator's slow-down its own dynamics take: none for
+                    // the DOF(s) carrying the perturbation (eq 8 as printed),
+                    // all of it for DOFs that track, so they wait on their
+                    // path. With one DOF its share is 1: eq 8 exactly.
+                    let (sj, wj, lj) = if shared {
+                        let ej = m[j] - *y;
+                        let share = (ej * ej / e2).min(1.0);
+                        let sj = s * slowdown.powf(1.0 - share);
+                        if sj == s {
+                            (s, w, lambda)
+                        } else {
+                            let lj = sj * beta + coupled_y;
+                            (sj, EtdWeights::new(lj, h), lj)
+                        }
+                    } else {
+                        (s, w, lambda)
+                    };
+                    let drive = sj * beta * ym + coupled_y * m[j];
+                    let g1 = drive + sj * f1[j];
+                    let next = wj.decay * *y
+                        + wj.w0 * (drive + sj * f0[j])
+                        + wj.wm * (drive + sj * fm[j])
+                        + wj.w1 * g1;
                     *y = next;
-                    *yd = g1 - lambda * next;
+                    *yd = g1 - lj * next;
                 }
             }
             None => {

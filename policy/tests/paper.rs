@@ -367,3 +367,72 @@ fn multi_dof_phase_relations_survive_tempo_changes() {
         assert!(e < 1e-2, "DOF {j}: {e}");
     }
 }
+
+/// One DOF blocked, the other tracking its setpoint (ideal servo): the
+/// phase pauses and returns `(phase rate while blocked, DOF b's excursion
+/// beyond its free range, DOF b's span while blocked)`.
+fn block_one_of_two(coupling: PhaseCoupling) -> (f64, f64, f64) {
+    let d = demo(&["a", "b"], 1e-3, 8.0, |t| {
+        vec![
+            (TAU * t).sin() + 0.3 * (2.0 * TAU * t).cos(),
+            0.8 * (TAU * t + 1.3).sin(),
+        ]
+    });
+    let opts = motion_policy::FitOptions {
+        frequency_hz: Some(1.0),
+        ..motion_policy::FitOptions::default()
+    };
+    let pattern = motion_policy::fit(&d, &opts).expect("fit").pattern;
+    let config = PolicyConfig {
+        alpha_u: 200.0,
+        alpha_y: 50.0,
+        phase_coupling: coupling,
+        ..PolicyConfig::default()
+    };
+    let mut p = Policy::new(&pattern, &config).expect("policy");
+    let (mut phase, mut b) = (Vec::new(), Vec::new());
+    let mut held = 0.0;
+    for i in 0..6000 {
+        let t = i as f64 * 1e-3;
+        let y = p.position().to_vec();
+        if (t - 1.5).abs() < 1e-9 {
+            held = y[0];
+        }
+        let a = if (1.5..3.0).contains(&t) { held } else { y[0] };
+        p.step_measured(&[a, y[1]]).expect("step");
+        phase.push(p.phase());
+        b.push(p.position()[1]);
+    }
+    let mut advance = 0.0;
+    for i in 1700..2700 {
+        let mut d = phase[i + 1] - phase[i];
+        if d < -std::f64::consts::PI {
+            d += TAU;
+        }
+        advance += d;
+    }
+    let (lo, hi) = b[..1500]
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| {
+            (l.min(v), h.max(v))
+        });
+    let excursion = b.iter().map(|&v| (lo - v).max(v - hi)).fold(0.0, f64::max);
+    let during = &b[1700..2700];
+    let span = during.iter().cloned().fold(f64::NEG_INFINITY, f64::max)
+        - during.iter().cloned().fold(f64::INFINITY, f64::min);
+    (advance / TAU, excursion, span)
+}
+
+#[test]
+fn a_blocked_dof_pauses_the_others_on_their_path() {
+    let (rate, excursion, span) = block_one_of_two(PhaseCoupling::TimeScaling);
+    // Measured: rate 0.11, excursion 0.004 rad, span 0.19 rad (the phase
+    // creeps at 11 %, so b creeps along its path); eq 3 unscaled gave
+    // excursion 0.34 rad and span 0.93 rad.
+    assert!(rate < 0.15, "the phase must nearly halt: {rate}");
+    assert!(excursion < 0.02, "DOF b left its range by {excursion} rad");
+    assert!(span < 0.3, "DOF b must wait, it moved over {span} rad");
+    // Eq 8 as printed lets the tracking DOF relax to y_m + f/β instead.
+    let (_, excursion, span) = block_one_of_two(PhaseCoupling::Paper);
+    assert!(excursion > 0.1 || span > 0.3, "{excursion} {span}");
+}
