@@ -548,3 +548,34 @@ async fn python_client_uploads_fits_and_reads_back() {
     assert_eq!(p.pattern.expect("info").dof_names, ["shoulder", "elbow"]);
     d.stop().await;
 }
+
+#[tokio::test]
+async fn out_of_range_configuration_is_refused_before_anything_is_written() {
+    let (_dir, db) = temp_db();
+    type Edit = fn(&mut motion_server::Config);
+    let cases: [(Edit, &str); 3] = [
+        (|c| c.rt_cpus = vec![4096], "CPU 4096"),
+        (|c| c.link_watchdog_s = 0.0, "link_watchdog_s"),
+        // Checked also without the built-in sim robot.
+        (
+            |c| {
+                c.sim_robot = String::new();
+                c.link_watchdog_s = f64::NAN;
+            },
+            "link_watchdog_s",
+        ),
+    ];
+    for (edit, needle) in cases {
+        let mut config = motion_server::Config::with_database(db.clone());
+        edit(&mut config);
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+            .await
+            .expect("bind");
+        let e = motion_server::serve(config, listener, std::future::pending())
+            .await
+            .expect_err("refused");
+        assert!(matches!(e, motion_server::ServeError::Config(_)), "{e}");
+        assert!(e.to_string().contains(needle), "{e}");
+        assert!(!db.exists(), "no database was created");
+    }
+}

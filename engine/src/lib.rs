@@ -26,7 +26,7 @@ pub use remote::{
 pub use safety::{JointLimits, SafetyFilter};
 pub use session::{
     Command, EngineError, Frame, RT_PRIORITY, SessionConfig, SessionHandle, SessionState,
-    SessionStats, StopMode, spawn,
+    SessionStats, StopMode, spawn, usable_cpus,
 };
 pub use stats::{Histogram, Summary};
 pub use tracker::{TRACKER_SLOTS, Tracked, TrackerFeed, tracked};

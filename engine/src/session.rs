@@ -484,6 +484,17 @@ pub(crate) fn request_realtime() -> bool {
     false
 }
 
+/// CPUs this process may run on (and so pin RT threads to), ascending.
+pub fn usable_cpus() -> Vec<usize> {
+    let mut ids: Vec<usize> = core_affinity::get_core_ids()
+        .unwrap_or_default()
+        .into_iter()
+        .map(|c| c.id)
+        .collect();
+    ids.sort_unstable();
+    ids
+}
+
 /// Pins the calling thread to `cpu`; true when the OS accepted it.
 pub(crate) fn pin_to(cpu: usize) -> bool {
     core_affinity::get_core_ids().is_some_and(|ids| ids.iter().any(|c| c.id == cpu))

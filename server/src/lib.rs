@@ -59,6 +59,9 @@ pub enum ServeError {
         /// What is wrong.
         reason: String,
     },
+    /// A configuration value is out of range.
+    #[error("configuration: {0}")]
+    Config(String),
     /// Reflection could not be built (a bug).
     #[error("reflection: {0}")]
     Reflection(#[from] tonic_reflection::server::Error),
@@ -72,6 +75,7 @@ pub async fn serve(
     listener: TcpListener,
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), ServeError> {
+    check_config(&config)?;
     let builtin = builtin_robot(&config)?;
     let storage = Storage::open(&config.database)
         .await
@@ -167,6 +171,25 @@ pub async fn serve(
     result.map_err(Into::into)
 }
 
+/// Checks what the config types cannot: ranges and this machine's CPUs.
+pub fn check_config(config: &Config) -> Result<(), ServeError> {
+    if !(config.link_watchdog_s.is_finite() && config.link_watchdog_s > 0.0) {
+        return Err(ServeError::Config(format!(
+            "link_watchdog_s = {} must be finite and > 0 (seconds)",
+            config.link_watchdog_s
+        )));
+    }
+    if !config.rt_cpus.is_empty() {
+        let usable = motion_engine::usable_cpus();
+        if let Some(bad) = config.rt_cpus.iter().find(|c| !usable.contains(c)) {
+            return Err(ServeError::Config(format!(
+                "rt_cpus names CPU {bad}; this process may use {usable:?}"
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// The configured built-in simulated robot: the shipped humanoid, or the
 /// URDF named by `--sim-urdf`; none when `--sim-robot` is empty.
 fn builtin_robot(
@@ -181,12 +204,6 @@ fn builtin_robot(
         reason,
     };
     validate::name("sim_robot", &name).map_err(|e| fail(e.to_string()))?;
-    if !(config.link_watchdog_s.is_finite() && config.link_watchdog_s > 0.0) {
-        return Err(fail(format!(
-            "link_watchdog_s = {} must be > 0",
-            config.link_watchdog_s
-        )));
-    }
     let model = match &config.sim_urdf {
         None => motion_sim::HumanoidModel::default_humanoid(),
         Some(path) => {

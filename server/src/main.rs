@@ -5,7 +5,19 @@ use motion_server::config::LogFormat;
 use tracing_subscriber::EnvFilter;
 
 #[tokio::main]
-async fn main() -> anyhow::Result<()> {
+async fn main() -> std::process::ExitCode {
+    match run().await {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            // One line on stderr (journald keeps it); no backtrace for a
+            // user's mistake.
+            eprintln!("motiond: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+async fn run() -> anyhow::Result<()> {
     let config = match Config::load(std::env::args_os()) {
         Ok(c) => c,
         Err(e) => {
