@@ -121,7 +121,8 @@ pub enum SessionState {
     Stopping = 3,
     /// Ended normally.
     Stopped = 4,
-    /// Ended by a fault.
+    /// Ended by a fault: the RT thread panicked (policy, backend or physics);
+    /// the robot got no further setpoints.
     Faulted = 5,
 }
 
@@ -501,8 +502,24 @@ pub(crate) fn pin_to(cpu: usize) -> bool {
         && core_affinity::set_for_current(core_affinity::CoreId { id: cpu })
 }
 
+/// Marks the session `Faulted` if the RT thread unwinds (a panic in the
+/// policy, the backend or the physics); a normal end is marked `Stopped`
+/// by the loop itself.
+struct FaultGuard(Arc<Shared>);
+
+impl Drop for FaultGuard {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            self.0
+                .state
+                .store(SessionState::Faulted as u8, Ordering::Relaxed);
+        }
+    }
+}
+
 impl<B: Backend, C: Clock> RtLoop<B, C> {
     fn run(mut self) {
+        let _fault = FaultGuard(self.shared.clone());
         if let Some(cpu) = self.config.cpu
             && pin_to(cpu)
         {

@@ -510,3 +510,59 @@ fn a_stall_counts_missed_deadlines_without_catching_up_or_overrunning_the_end() 
         assert!(stats.lateness.max_ns >= 7_000_000);
     }
 }
+
+/// Fault injection: a backend that panics in its 50th write (a stand-in for
+/// a physics engine or driver bug).
+struct PanickingBackend {
+    inner: KinematicRobot,
+    writes: u32,
+}
+
+impl Backend for PanickingBackend {
+    fn joints(&self) -> &[JointLimits] {
+        self.inner.joints()
+    }
+    fn read(&mut self, t: f64, m: &mut [f64]) -> bool {
+        self.inner.read(t, m)
+    }
+    fn write(&mut self, t: f64, p: &[f64], v: &[f64]) {
+        self.writes += 1;
+        assert!(self.writes < 50, "injected backend fault");
+        self.inner.write(t, p, v);
+    }
+}
+
+#[test]
+fn a_panic_on_the_rt_thread_ends_the_session_as_faulted() {
+    let p = pattern();
+    let finish = |handle: SessionHandle| {
+        while !handle.is_finished() {
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        let end = (handle.state(), handle.stats().ticks);
+        handle.join();
+        end
+    };
+    let robot = PanickingBackend {
+        inner: KinematicRobot::new(joints(3, 50.0), vec![0.0; 3]),
+        writes: 0,
+    };
+    let faulted = spawn(
+        policy(&p, 0.0, 0.0),
+        robot,
+        SimulatedClock::new(),
+        config(1000),
+    );
+    let (state, ticks) = finish(faulted.expect("spawn"));
+    assert_eq!(state, SessionState::Faulted);
+    assert_eq!(ticks, 49, "ticks completed before the fault");
+    // A normal end is `Stopped`.
+    let robot = KinematicRobot::new(joints(3, 50.0), vec![0.0; 3]);
+    let normal = spawn(
+        policy(&p, 0.0, 0.0),
+        robot,
+        SimulatedClock::new(),
+        config(100),
+    );
+    assert_eq!(finish(normal.expect("spawn")), (SessionState::Stopped, 100));
+}

@@ -431,10 +431,10 @@ impl Actor {
             }
             frames.clear();
             let finished = self.handle.is_finished();
-            let state = if finished {
-                SessionState::Stopped
-            } else {
-                self.handle.state()
+            let state = match (finished, self.handle.state()) {
+                (_, SessionState::Faulted) => SessionState::Faulted,
+                (true, _) => SessionState::Stopped,
+                (false, s) => s,
             };
             if !reported && self.handle.stats().ticks > 0 {
                 // What the OS granted the RT thread, once (the thread itself
@@ -488,15 +488,21 @@ impl Actor {
             *d = None;
         }
         let stats = self.handle.stats();
-        self.event("stopped", stats_json(&stats));
+        let end = if self.handle.state() == SessionState::Faulted {
+            tracing::error!(session = %self.entry.id, ticks = stats.ticks, "the RT thread failed (panicked): session faulted, no more setpoints");
+            "faulted"
+        } else {
+            "stopped"
+        };
+        self.event(end, stats_json(&stats));
         if let Err(e) = self
             .storage
-            .end_session(self.entry.db_id, "stopped", &stats_json(&stats).to_string())
+            .end_session(self.entry.db_id, end, &stats_json(&stats).to_string())
             .await
         {
             tracing::warn!(session = %self.entry.id, error = %e, "session end not recorded");
         }
-        tracing::info!(session = %self.entry.id, ticks = stats.ticks, "session ended");
+        tracing::info!(session = %self.entry.id, ticks = stats.ticks, end, "session ended");
     }
 
     fn control(&mut self, c: Control) {
