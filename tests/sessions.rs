@@ -40,8 +40,10 @@ fn small_fig2(t: f64, _j: usize) -> f64 {
     0.35 * ((TAU * t).sin() + (3.0 * TAU * t).cos())
 }
 
+/// Knee-like: 0.3 rad around 0.6, so ×2 amplitude (0.0..1.2 rad) keeps
+/// 0.1 rad from the knees' −0.1 rad limit for the ramp's transient.
 fn gait(t: f64, j: usize) -> f64 {
-    0.3 * (TAU * t + j as f64 * 1.1).sin() + 0.5
+    0.3 * (TAU * t + j as f64 * 1.1).sin() + 0.6
 }
 
 async fn sessions(d: &Daemon) -> SessionServiceClient<Channel> {
@@ -181,7 +183,12 @@ async fn a_sim_session_tracks_modulates_and_stops() {
     };
     let base = span(&before[before.len() - 200..], 0);
 
-    // ×2 amplitude and ×2 frequency with a 0.3 s ramp.
+    // ×2 amplitude and ×2 frequency with a 0.3 s ramp, watched from before
+    // the request.
+    let mut watcher = sc.clone();
+    let watched_id = info.id.clone();
+    let watching = tokio::spawn(async move { collect(&mut watcher, &watched_id, 1.5).await });
+    tokio::time::sleep(Duration::from_millis(200)).await;
     let m = v1::Modulation {
         amplitude_scale: Some(2.0),
         frequency_scale: Some(2.0),
@@ -199,7 +206,31 @@ async fn a_sim_session_tracks_modulates_and_stops() {
         .into_inner();
     let p = r.parameters.expect("params");
     assert!((p.frequency_hz - 2.0).abs() < 1e-6);
-    let after = collect(&mut sc, &info.id, 1.5).await;
+    let after = watching.await.expect("watcher");
+    // The stream carries the event and the parameters in force, which
+    // ramp from 1 to 2 Hz (E0 ×4) within the 0.3 s ramp.
+    let at = after
+        .iter()
+        .position(|s| s.events.iter().any(|e| e.kind == "modulated"))
+        .expect("a `modulated` event in the watch stream");
+    let hz = |s: &v1::WatchSessionResponse| s.parameters.as_ref().expect("parameters").frequency_hz;
+    let e0 = |s: &v1::WatchSessionResponse| s.parameters.as_ref().expect("parameters").e0;
+    assert!(
+        hz(&after[0]) < 1.0 + 1e-6 && hz(&after[at]) < 1.1,
+        "{}",
+        hz(&after[at])
+    );
+    let t_mod = after[at].t;
+    assert!(
+        after.iter().any(|s| hz(s) > 1.2 && hz(s) < 1.8),
+        "no ramp seen"
+    );
+    let ramped = after
+        .iter()
+        .find(|s| s.t >= t_mod + 0.32)
+        .expect("after the ramp");
+    assert!((hz(ramped) - 2.0).abs() < 1e-6, "{}", hz(ramped));
+    assert!((e0(ramped) / e0(&after[0]) - 4.0).abs() < 1e-6);
     let settled = &after[after.len() - 200..];
     let ratio = span(settled, 0) / base;
     assert!((ratio - 2.0).abs() < 0.1, "amplitude ratio {ratio}");

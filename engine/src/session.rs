@@ -213,6 +213,8 @@ pub struct Frame {
     pub measured: Vec<f64>,
     /// Safe setpoints sent, per pattern DOF.
     pub setpoint: Vec<f64>,
+    /// The parameters in force at this tick (mid-ramp values).
+    pub params: EffectiveParams,
 }
 
 /// Counters and histograms of a session.
@@ -306,6 +308,13 @@ impl SessionHandle {
                 ydot: v[5 + n..5 + 2 * n].to_vec(),
                 measured: v[5 + 2 * n..5 + 3 * n].to_vec(),
                 setpoint: v[5 + 3 * n..5 + 4 * n].to_vec(),
+                params: EffectiveParams {
+                    e0: v[5 + 4 * n],
+                    k: v[6 + 4 * n],
+                    alpha_u: v[7 + 4 * n],
+                    alpha_y: v[8 + 4 * n],
+                    midpoint: v[9 + 4 * n..9 + 5 * n].to_vec(),
+                },
             });
         }
     }
@@ -369,6 +378,12 @@ impl Drop for SessionHandle {
     }
 }
 
+/// f64 values per frame in the ring: t, tick, phase, energy, state; y, ẏ,
+/// ỹ, setpoint per DOF; E0, k, α_u, α_y; midpoint per DOF.
+fn frame_len(dofs: usize) -> usize {
+    9 + 5 * dofs
+}
+
 /// Starts a session on its own named OS thread.
 pub fn spawn<B: Backend, C: Clock>(
     policy: Policy,
@@ -406,7 +421,7 @@ pub fn spawn<B: Backend, C: Clock>(
             )));
         }
     }
-    let frame_len = 5 + 4 * n;
+    let frame_len = frame_len(n);
     let (commands, rt_commands) = RingBuffer::new(COMMANDS);
     let (rt_garbage, garbage) = RingBuffer::new(COMMANDS + config.schedule.len());
     let (rt_frames, frames) = RingBuffer::new(frame_len * config.frame_capacity.max(1));
@@ -502,6 +517,30 @@ pub(crate) fn pin_to(cpu: usize) -> bool {
         && core_affinity::set_for_current(core_affinity::CoreId { id: cpu })
 }
 
+/// Per-joint velocity decay factors per tick for a hold stop: the speed
+/// decays with τ = [`HOLD_TAU`], so the setpoint coasts `v·τ`, or faster
+/// where that coast would pass the joint's limit (then it coasts 90 % of
+/// the room left). Allocation-free.
+fn plan_deceleration(
+    velocity: &[f64],
+    position: &[f64],
+    bounds: &[(f64, f64)],
+    dt: f64,
+    decay: &mut [f64],
+) {
+    for (((out, &v), &q), &(lower, upper)) in
+        decay.iter_mut().zip(velocity).zip(position).zip(bounds)
+    {
+        let room = if v > 0.0 { upper - q } else { q - lower }.max(0.0);
+        let tau = if v.abs() * HOLD_TAU > 0.9 * room {
+            (0.9 * room / v.abs()).max(dt)
+        } else {
+            HOLD_TAU
+        };
+        *out = (-dt / tau).exp();
+    }
+}
+
 /// Marks the session `Faulted` if the RT thread unwinds (a panic in the
 /// policy, the backend or the physics); a normal end is marked `Stopped`
 /// by the loop itself.
@@ -535,6 +574,8 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
         let n = self.policy.dofs();
         let m = self.backend.joints().len();
         let limits = self.backend.joints().to_vec();
+        let bounds: Vec<(f64, f64)> = limits.iter().map(|l| (l.lower, l.upper)).collect();
+        let mut hold_decay = vec![0.0; m];
         let mut joint_meas = vec![0.0; m];
         self.backend.read(0.0, &mut joint_meas);
         let mut safety = SafetyFilter::new(limits, &joint_meas, dt);
@@ -584,6 +625,7 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
             let t = k as f64 * dt;
 
             // Commands: scheduled ones at their tick, then queued ones.
+            let was_decelerating = stopping == Stopping::Decelerate;
             while schedule.peek().is_some_and(|(at, _)| *at <= k) {
                 if let Some((_, mut c)) = schedule.next() {
                     self.apply(&mut c, &mut stopping, t);
@@ -594,6 +636,11 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
                 self.apply(&mut c, &mut stopping, t);
                 // Freed by the handle, not here.
                 let _ = self.garbage.push(c);
+            }
+            if !was_decelerating && stopping == Stopping::Decelerate {
+                // A hold stop: coast from the current speed.
+                hold_vel.copy_from_slice(&out_vel);
+                plan_deceleration(&hold_vel, safety.last(), &bounds, dt, &mut hold_decay);
             }
 
             let mut fresh = self.backend.read(t, &mut joint_meas);
@@ -623,12 +670,12 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
 
             if stopping == Stopping::Decelerate {
                 state = SessionState::Stopping;
-                let decay = (-dt / HOLD_TAU).exp();
                 let mut moving = false;
-                for ((d, v), &q) in desired
+                for (((d, v), &q), &decay) in desired
                     .iter_mut()
                     .zip(hold_vel.iter_mut())
                     .zip(safety.last())
+                    .zip(&hold_decay)
                 {
                     *v *= decay;
                     *d = q + *v * dt;
@@ -711,6 +758,7 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
                 }
                 if stopping == Stopping::Decelerate {
                     hold_vel.copy_from_slice(&out_vel);
+                    plan_deceleration(&hold_vel, safety.last(), &bounds, dt, &mut hold_decay);
                 }
                 if stopping != Stopping::No && state != SessionState::Starting {
                     state = SessionState::Stopping;
@@ -812,7 +860,7 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
         mapping: &[usize],
     ) {
         let n = measured.len();
-        let len = 5 + 4 * n;
+        let len = frame_len(n);
         let Ok(chunk) = self.frames.write_chunk_uninit(len) else {
             self.shared.dropped.fetch_add(1, Ordering::Relaxed);
             return;
@@ -829,7 +877,40 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
             .chain(self.policy.position().iter().copied())
             .chain(self.policy.velocity().iter().copied())
             .chain(measured.iter().copied())
-            .chain(mapping.iter().map(|&j| out[j]));
+            .chain(mapping.iter().map(|&j| out[j]))
+            .chain(self.policy.effective_scalars())
+            .chain(self.policy.midpoint().iter().copied());
         chunk.fill_from_iter(values);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Where the coast of a hold stop ends, from `q` at speed `v`.
+    fn coast(q: f64, v: f64, decay: f64, dt: f64) -> f64 {
+        let (mut q, mut v) = (q, v);
+        for _ in 0..10_000 {
+            v *= decay;
+            q += v * dt;
+        }
+        q
+    }
+
+    #[test]
+    fn a_hold_stop_coasts_tau_or_stops_short_of_the_limit() {
+        let dt = 1e-3;
+        let bounds = [(-1.0, 1.0); 3];
+        // Free: coasts v·τ. Near the upper limit, moving up: stops inside.
+        // Near the lower limit but moving away: free.
+        let (q, v) = ([0.0, 0.9, -0.95], [2.0, 3.0, 2.0]);
+        let mut decay = [0.0; 3];
+        plan_deceleration(&v, &q, &bounds, dt, &mut decay);
+        let free = coast(q[0], v[0], decay[0], dt) - q[0];
+        assert!((free - 2.0 * HOLD_TAU).abs() < 0.01, "{free}");
+        let end = coast(q[1], v[1], decay[1], dt);
+        assert!(end < 1.0 && end > 0.95, "stops inside the limit: {end}");
+        assert_eq!(decay[2], decay[0]);
     }
 }

@@ -240,6 +240,35 @@ fn every_stop_mode_ends_smoothly() {
                 max_dv = max_dv.max((b - a).abs());
             }
         }
+        // No velocity step at the stop: the setpoint's speed carries over
+        // and then decays (the largest change of per-tick speed is bounded
+        // like the pattern's own acceleration).
+        let at = frames
+            .iter()
+            .position(|f| f.tick == 1500)
+            .expect("tick 1500");
+        let end = (at + 200).min(frames.len());
+        let speeds: Vec<(u64, Vec<f64>)> = frames[at - 202..end]
+            .windows(2)
+            .map(|w| {
+                let v = w[1]
+                    .setpoint
+                    .iter()
+                    .zip(&w[0].setpoint)
+                    .map(|(b, a)| (b - a) / 1e-3)
+                    .collect();
+                (w[1].tick, v)
+            })
+            .collect();
+        for w in speeds.windows(2) {
+            for (v1, v0) in w[1].1.iter().zip(&w[0].1) {
+                assert!(
+                    (v1 - v0).abs() < 0.5,
+                    "{mode:?}: speed step {v0} -> {v1} rad/s at tick {}",
+                    w[1].0
+                );
+            }
+        }
         let stopped_at = last.tick as f64 * 1e-3;
         match mode {
             // The cycle ends at 2 s; the deceleration (τ = 50 ms) takes ~0.5 s more.

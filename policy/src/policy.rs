@@ -416,6 +416,17 @@ impl Policy {
             || self.midpoint.iter().any(Ramp::is_moving)
     }
 
+    /// Current (mid-ramp) `E0`, `k` (rad/s), `α_u`, `α_y` (1/s), without
+    /// allocating; the current midpoint is [`Policy::midpoint`].
+    pub fn effective_scalars(&self) -> [f64; 4] {
+        [
+            self.e0.value(),
+            self.k.value(),
+            self.alpha_u.value(),
+            self.alpha_y.value(),
+        ]
+    }
+
     /// Current effective parameters (allocates: not for the tick path).
     pub fn effective(&self) -> EffectiveParams {
         EffectiveParams {

@@ -145,7 +145,8 @@ pub async fn serve(
     });
     let flag = shutting_down.clone();
     let stopping_sessions = state.sessions.clone();
-    let result = tonic::transport::Server::builder()
+    let (drained_tx, drained_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tonic::transport::Server::builder()
         .trace_fn(|req| tracing::info_span!("rpc", method = %req.uri().path()))
         .layer(tower::layer::layer_fn(rpc_log::layer))
         .add_service(health)
@@ -163,13 +164,34 @@ pub async fn serve(
             stopping_sessions
                 .shutdown(std::time::Duration::from_secs(2))
                 .await;
-        })
-        .await;
+            let _ = drained_tx.send(());
+        });
+    // A client that stopped reading (its HTTP/2 window full) would hold its
+    // connection, and with it the shutdown, forever: after the sessions
+    // stopped, connections get DRAIN_GRACE to finish, then are dropped.
+    tokio::pin!(server);
+    let result = tokio::select! {
+        r = &mut server => r,
+        () = async {
+            if drained_rx.await.is_ok() {
+                tokio::time::sleep(DRAIN_GRACE).await;
+            } else {
+                std::future::pending::<()>().await;
+            }
+        } => {
+            tracing::warn!(grace_s = DRAIN_GRACE.as_secs_f64(), "connections still open after the grace period: closing them");
+            Ok(())
+        }
+    };
     shutting_down.store(true, Ordering::Relaxed);
     storage.close().await;
     tracing::info!("database closed");
     result.map_err(Into::into)
 }
+
+/// How long open connections may take to finish once shutdown has stopped
+/// every session (systemd's stop timeout in `deploy/` is 15 s).
+const DRAIN_GRACE: std::time::Duration = std::time::Duration::from_secs(5);
 
 /// Checks what the config types cannot: ranges and this machine's CPUs.
 pub fn check_config(config: &Config) -> Result<(), ServeError> {

@@ -40,6 +40,8 @@ const MAX_PUSH_N: f64 = 10_000.0;
 
 /// Engine frames per second published to watchers (the RT thread's rate).
 const FRAME_HZ: f64 = 250.0;
+/// Samples buffered per watcher before it loses them (1 s at `FRAME_HZ`).
+const WATCH_BUFFER: usize = 256;
 
 /// What the actor needs to answer and check requests.
 #[derive(Debug, Clone)]
@@ -72,8 +74,15 @@ pub struct SessionEntry {
     origin_unix_ns: i64,
     control: mpsc::Sender<Control>,
     /// Taken (set to `None`) when the session ends, which ends every watch.
-    samples: Mutex<Option<broadcast::Sender<Arc<Frame>>>>,
+    samples: Mutex<Option<broadcast::Sender<Watched>>>,
     snapshot: Mutex<Snapshot>,
+}
+
+/// What watchers receive: state frames and, between them, events.
+#[derive(Debug, Clone)]
+enum Watched {
+    Frame(Arc<Frame>),
+    Event(Arc<EventRecord>),
 }
 
 #[derive(Debug)]
@@ -270,6 +279,14 @@ fn state_to_wire(s: SessionState) -> v1::SessionState {
     }
 }
 
+fn event_to_wire(e: &EventRecord) -> v1::SessionEvent {
+    v1::SessionEvent {
+        unix_ms: e.unix_ms,
+        kind: e.kind.clone(),
+        detail_json: e.detail_json.clone(),
+    }
+}
+
 fn params_to_wire(p: &EffectiveParams) -> v1::Parameters {
     v1::Parameters {
         e0: p.e0,
@@ -389,11 +406,17 @@ struct Actor {
 
 impl Actor {
     fn event(&self, kind: &str, detail: serde_json::Value) {
-        let _ = self.events.send(EventRecord {
+        let record = EventRecord {
             unix_ms: unix_ms(),
             kind: kind.into(),
             detail_json: detail.to_string(),
-        });
+        };
+        if let Ok(guard) = self.entry.samples.lock()
+            && let Some(tx) = guard.as_ref()
+        {
+            let _ = tx.send(Watched::Event(Arc::new(record.clone())));
+        }
+        let _ = self.events.send(record);
     }
 
     async fn run(mut self) {
@@ -426,7 +449,7 @@ impl Actor {
             {
                 for f in frames.drain(..) {
                     // No receivers is fine; lagging receivers lose samples.
-                    let _ = tx.send(Arc::new(f));
+                    let _ = tx.send(Watched::Frame(Arc::new(f)));
                 }
             }
             frames.clear();
@@ -1102,15 +1125,20 @@ impl SessionService for SessionApi {
             ))
             .into());
         };
-        let (tx, out) = mpsc::channel(64);
+        // ~1 s of samples at the full frame rate; beyond that a watcher
+        // that does not read loses samples (counted) and this task never
+        // waits, so it ends as soon as the session does.
+        let (tx, out) = mpsc::channel(WATCH_BUFFER);
         let origin_unix_ns = entry.origin_unix_ns;
         tokio::spawn(async move {
             let period = 1.0 / rate;
             let mut next_t = f64::NEG_INFINITY;
             let mut lost = 0u64;
+            let mut events = Vec::new();
             loop {
                 match rx.recv().await {
-                    Ok(f) => {
+                    Ok(Watched::Event(e)) => events.push(event_to_wire(&e)),
+                    Ok(Watched::Frame(f)) => {
                         if f.t + 1e-9 < next_t {
                             continue;
                         }
@@ -1127,9 +1155,13 @@ impl SessionService for SessionApi {
                             setpoint: f.setpoint.clone(),
                             lost,
                             tick_unix_ns: origin_unix_ns.saturating_add((f.t * 1e9).round() as i64),
+                            parameters: Some(params_to_wire(&f.params)),
+                            events: std::mem::take(&mut events),
                         };
-                        if tx.send(Ok(msg)).await.is_err() {
-                            return; // the watcher left
+                        match tx.try_send(Ok(msg)) {
+                            Ok(()) => {}
+                            Err(mpsc::error::TrySendError::Full(_)) => lost += 1,
+                            Err(mpsc::error::TrySendError::Closed(_)) => return, // the watcher left
                         }
                     }
                     Err(broadcast::error::RecvError::Lagged(n)) => lost += n,
@@ -1199,14 +1231,7 @@ impl SessionService for SessionApi {
             .await
             .map_err(ServiceError::from)?;
         Ok(Response::new(v1::ListSessionEventsResponse {
-            events: events
-                .into_iter()
-                .map(|e| v1::SessionEvent {
-                    unix_ms: e.unix_ms,
-                    kind: e.kind,
-                    detail_json: e.detail_json,
-                })
-                .collect(),
+            events: events.into_iter().map(|e| event_to_wire(&e)).collect(),
         }))
     }
 
