@@ -458,17 +458,24 @@ pub(crate) async fn cmd_session(r: &Remote, cmd: &SessionCmd) -> Result<()> {
                     trace.push(&m);
                 }
                 if r.json {
+                    let events: Vec<_> = m.events.iter().map(|e| serde_json::json!({"unix_ms": e.unix_ms, "kind": e.kind, "detail": serde_json::from_str::<serde_json::Value>(&e.detail_json).unwrap_or(serde_json::Value::Null)})).collect();
+                    let params = m.parameters.as_ref().map(|p| serde_json::json!({"e0": p.e0, "frequency_hz": p.frequency_hz, "midpoint": p.midpoint, "alpha_u": p.alpha_u, "alpha_y": p.alpha_y}));
                     out!(
                         "{}",
-                        serde_json::json!({"t": m.t, "phase": m.phase, "state": state_name(m.state), "setpoint": m.setpoint, "lost": m.lost})
+                        serde_json::json!({"t": m.t, "phase": m.phase, "state": state_name(m.state), "setpoint": m.setpoint, "lost": m.lost, "parameters": params, "events": events})
                     );
                 } else if output.is_none() && plot.is_none() {
+                    for e in &m.events {
+                        out!("event {:<15} {}", e.kind, e.detail_json);
+                    }
                     let sp: Vec<String> = m.setpoint.iter().map(|v| format!("{v:+.3}")).collect();
+                    let hz = m.parameters.as_ref().map_or(f64::NAN, |p| p.frequency_hz);
                     out!(
-                        "t {:>8.3} s  {:<9} phase {:>5.2}  setpoints [{}]",
+                        "t {:>8.3} s  {:<9} phase {:>5.2}  {:>6.3} Hz  setpoints [{}]",
                         m.t,
                         state_name(m.state),
                         m.phase,
+                        hz,
                         sp.join(" ")
                     );
                 }

@@ -188,6 +188,29 @@ fn session_verbs_start_watch_modulate_and_stop() {
         plot.contains("<polyline") || plot.contains("<path"),
         "no lines drawn"
     );
+    // JSON lines carry the parameters in force.
+    let lines = ok(&motionctl(
+        s,
+        &[
+            "session",
+            "watch",
+            &id,
+            "--rate",
+            "50",
+            "--duration",
+            "0.3",
+            "--json",
+        ],
+    ));
+    let mut n = 0;
+    for line in lines.lines() {
+        let v: serde_json::Value = serde_json::from_str(line).expect("a JSON line");
+        let hz = v["parameters"]["frequency_hz"].as_f64().expect("frequency");
+        assert!((hz - 1.0).abs() < 0.01, "{line}");
+        assert!(v["events"].is_array(), "{line}");
+        n += 1;
+    }
+    assert!(n >= 5, "{n} samples");
     let m: serde_json::Value = serde_json::from_str(&ok(&motionctl(
         s,
         &[
