@@ -124,12 +124,10 @@ async fn take_for(
     }
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_sim_session_tracks_modulates_and_stops() {
-    let (_dir, db) = temp_db();
-    let d = Daemon::start(&db).await;
-    fitted(&d, "gait", &["l_knee", "r_knee"], gait).await;
-    let mut sc = sessions(&d).await;
+/// Fits the knee gait and starts it on `sim` with default modulation.
+async fn gait_session(d: &Daemon) -> (SessionServiceClient<Channel>, v1::SessionInfo) {
+    fitted(d, "gait", &["l_knee", "r_knee"], gait).await;
+    let mut sc = sessions(d).await;
     let info = sc
         .start_session(start_req("gait", v1::Modulation::default()))
         .await
@@ -137,6 +135,14 @@ async fn a_sim_session_tracks_modulates_and_stops() {
         .into_inner()
         .session
         .expect("info");
+    (sc, info)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_sim_session_tracks_modulates_and_stops() {
+    let (_dir, db) = temp_db();
+    let d = Daemon::start(&db).await;
+    let (mut sc, info) = gait_session(&d).await;
     assert_eq!(info.joints, ["l_knee", "r_knee"]);
     let before = collect(&mut sc, &info.id, 1.5).await;
     assert!(before.len() > 100, "{} samples", before.len());
@@ -511,15 +517,7 @@ async fn bad_session_requests_get_precise_codes() {
 async fn a_slow_watcher_loses_counted_samples_and_slows_no_one() {
     let (_dir, db) = temp_db();
     let d = Daemon::start(&db).await;
-    fitted(&d, "gait", &["l_knee", "r_knee"], gait).await;
-    let mut sc = sessions(&d).await;
-    let info = sc
-        .start_session(start_req("gait", v1::Modulation::default()))
-        .await
-        .expect("start")
-        .into_inner()
-        .session
-        .expect("info");
+    let (mut sc, info) = gait_session(&d).await;
     // The slow watcher is a client on a slow link: a 4 KiB HTTP/2 window
     // (instead of megabytes) so the transport cannot hide its stall.
     let slow_channel = tonic::transport::Endpoint::from_shared(d.url.clone())
