@@ -82,11 +82,18 @@ async fn collect(
     out
 }
 
-/// Starts the Fig 2 pattern with the coupling of the Fig 3 experiments
-/// (α_u = 800, α_y = 50, no soft start) and opens a 250 Hz watch.
+/// Fits the small Fig 2 signal on `l_shoulder_pitch`, starts it with the
+/// coupling of the Fig 3 experiments (α_u = 800, α_y = 50, no soft start)
+/// and opens a 250 Hz watch.
 async fn start_coupled_fig2(
-    sc: &mut SessionServiceClient<Channel>,
-) -> (v1::SessionInfo, tonic::Streaming<v1::WatchSessionResponse>) {
+    d: &Daemon,
+) -> (
+    SessionServiceClient<Channel>,
+    v1::SessionInfo,
+    tonic::Streaming<v1::WatchSessionResponse>,
+) {
+    fitted(d, "fig2", &["l_shoulder_pitch"], small_fig2).await;
+    let mut sc = sessions(d).await;
     let m = v1::Modulation {
         alpha_u: Some(800.0),
         alpha_y: Some(50.0),
@@ -109,7 +116,7 @@ async fn start_coupled_fig2(
         .await
         .expect("watch")
         .into_inner();
-    (info, watch)
+    (sc, info, watch)
 }
 
 /// Appends what `watch` delivers during the next `seconds`.
@@ -300,15 +307,13 @@ async fn a_sim_session_tracks_modulates_and_stops() {
 async fn fig3_through_the_service_blocked_joint_pauses_the_phase() {
     let (_dir, db) = temp_db();
     let d = Daemon::start(&db).await;
-    fitted(&d, "fig2", &["l_shoulder_pitch"], small_fig2).await;
-    let mut sc = sessions(&d).await;
     // The paper's α_y = 50; α_u = 800 (the paper's 200 is for its larger
     // amplitudes; α_u (ỹ−y)² is scale-dependent). The robot is the rapier
     // humanoid, so ỹ also differs from y by the servo's tracking error
     // (~0.01 rad RMS on this pattern), which slows the phase a little even
     // without a block; measured here: rate 0.94 before, 0.04 during, 0.94
     // after.
-    let (info, mut watch) = start_coupled_fig2(&mut sc).await;
+    let (mut sc, info, mut watch) = start_coupled_fig2(&d).await;
     let mut samples = Vec::new();
     // Run 1 s, then block the joint 1.5 s from now for 1.5 s.
     take_for(&mut watch, 1.0, &mut samples).await;
@@ -400,9 +405,7 @@ async fn an_external_tracker_feed_couples_like_fig3() {
     // when the feed ends the robot's own measurements take over again.
     let (_dir, db) = temp_db();
     let d = Daemon::start(&db).await;
-    fitted(&d, "fig2", &["l_shoulder_pitch"], small_fig2).await;
-    let mut sc = sessions(&d).await;
-    let (info, mut watch) = start_coupled_fig2(&mut sc).await;
+    let (mut sc, info, mut watch) = start_coupled_fig2(&d).await;
     let mut samples = Vec::new();
     take_for(&mut watch, 1.0, &mut samples).await;
     let last = samples.last().expect("samples");
