@@ -313,3 +313,63 @@ fn a_remote_robot_session_holds_on_silence_and_link_loss_and_resumes() {
         "{kinds:?}"
     );
 }
+
+#[test]
+fn a_start_waits_briefly_for_a_just_linked_robot_and_names_a_silent_one() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = Daemon::start(&dir.path().join("m.db"));
+    let s = d.url.clone();
+    fit_swing(dir.path(), &s);
+    ok(&motionctl(
+        &s,
+        &[
+            "robot",
+            "add",
+            "arm",
+            "--remote",
+            "--joint",
+            "j0:-1:1:10",
+            "--joint",
+            "j1:-1:1:10",
+        ],
+    ));
+    // Linked but silent for its first 3 s: the start waits 1 s, then says why.
+    let mut quiet = robot(
+        &s,
+        &[
+            "--robot",
+            "arm",
+            "--silent-at",
+            "0",
+            "--silent-for",
+            "3",
+            "--exit-after",
+            "3.5",
+        ],
+    );
+    wait_connected(&s, "arm", true);
+    let started = std::time::Instant::now();
+    let o = motionctl(&s, &["session", "start", "swing", "--robot", "arm"]);
+    let waited = started.elapsed();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        err.contains("FailedPrecondition") && err.contains("within 1 s of linking"),
+        "{err}"
+    );
+    assert!(
+        waited >= Duration::from_millis(950),
+        "refused after {waited:?}, not after the 1 s wait"
+    );
+    let _ = quiet.wait();
+    // A robot that reports at once is started right after it links.
+    let mut talky = robot(&s, &["--robot", "arm", "--exit-after", "2"]);
+    wait_connected(&s, "arm", true);
+    let out = ok(&motionctl(
+        &s,
+        &["session", "start", "swing", "--robot", "arm", "--json"],
+    ));
+    let v: serde_json::Value = serde_json::from_str(&out).expect("json");
+    assert_eq!(v["robot"], "arm");
+    let _ = talky.wait();
+}

@@ -161,6 +161,23 @@ impl RemoteSlot {
     pub fn pose(&self) -> Option<Vec<f64>> {
         self.last_pose.lock().ok().and_then(|p| p.clone())
     }
+
+    /// The newest pose, waiting up to `within` for a robot that has just
+    /// linked to send its first state (a client that starts a session
+    /// right after the robot shows up as connected would otherwise race
+    /// it). Polls every 5 ms; `None` if nothing arrived or the link closed.
+    pub async fn first_pose(&self, within: std::time::Duration) -> Option<Vec<f64>> {
+        let deadline = tokio::time::Instant::now() + within;
+        loop {
+            if let Some(p) = self.pose() {
+                return Some(p);
+            }
+            if !self.connected() || tokio::time::Instant::now() >= deadline {
+                return None;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+        }
+    }
 }
 
 /// Every robot the daemon knows.

@@ -40,6 +40,8 @@ const MAX_PUSH_N: f64 = 10_000.0;
 
 /// Engine frames per second published to watchers (the RT thread's rate).
 const FRAME_HZ: f64 = 250.0;
+/// How long a start waits for a just-linked remote robot's first state.
+const FIRST_STATE_WAIT: Duration = Duration::from_secs(1);
 /// Samples buffered per watcher before it loses them (1 s at `FRAME_HZ`).
 const WATCH_BUFFER: usize = 256;
 
@@ -731,10 +733,11 @@ impl SessionApi {
                             robot.name
                         )));
                     }
-                    let pose = slot.pose().ok_or_else(|| {
+                    let pose = slot.first_pose(FIRST_STATE_WAIT).await.ok_or_else(|| {
                         ServiceError::FailedPrecondition(format!(
-                            "robot `{}` has not reported a joint state yet",
-                            robot.name
+                            "robot `{}` has not reported a joint state within {} s of linking",
+                            robot.name,
+                            FIRST_STATE_WAIT.as_secs_f64()
                         ))
                     })?;
                     let (be, ends) = remote_backend(limits.clone(), pose);
