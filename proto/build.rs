@@ -12,6 +12,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "motion/v1/pattern.proto",
         "motion/v1/robot.proto",
         "motion/v1/session.proto",
+        "motion/v1/fleet.proto",
+        "motion/v1/access.proto",
+        "motion/v1/group.proto",
     ];
     let fds = protox::compile(files, ["."])?;
     let out = PathBuf::from(std::env::var("OUT_DIR")?);

@@ -293,7 +293,7 @@ async fn a_sim_session_tracks_modulates_and_stops() {
     }
     assert_eq!(state, v1::SessionState::Stopped as i32);
     let list = sc
-        .list_sessions(v1::ListSessionsRequest {})
+        .list_sessions(v1::ListSessionsRequest::default())
         .await
         .expect("list")
         .into_inner();
@@ -493,7 +493,8 @@ async fn bad_session_requests_get_precise_codes() {
         .unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);
     assert!(
-        e.message().contains("no joint named `elbow`"),
+        e.message()
+            .contains("no joint named like the pattern DOF(s) `elbow`, `wrist`"),
         "{}",
         e.message()
     );

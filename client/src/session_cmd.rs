@@ -366,7 +366,7 @@ pub(crate) async fn cmd_session(r: &Remote, cmd: &SessionCmd) -> Result<()> {
         }
         SessionCmd::List => {
             let list = c
-                .list_sessions(v1::ListSessionsRequest {})
+                .list_sessions(v1::ListSessionsRequest::default())
                 .await
                 .map_err(status)?
                 .into_inner();

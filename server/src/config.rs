@@ -4,14 +4,14 @@
 //! the file takes the same names with underscores (`max_samples = 100000`).
 
 use std::net::SocketAddr;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use clap::parser::ValueSource;
 use clap::{CommandFactory, FromArgMatches, Parser, ValueEnum};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// Log output format.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum LogFormat {
     /// Human-readable lines.
@@ -22,12 +22,14 @@ pub enum LogFormat {
 
 /// motiond: learns rhythmic movements from demonstrations and serves them
 /// over gRPC (motion.v1).
-#[derive(Debug, Clone, Parser)]
+#[derive(Debug, Clone, Parser, Serialize, Deserialize)]
 #[command(name = "motiond", version, about)]
 pub struct Config {
-    /// Optional TOML file with any of the options below (flags and
-    /// environment variables override it).
+    /// Optional TOML file with any of the options below, named like the
+    /// flags with underscores (`max_samples = 100000`); flags and
+    /// environment variables override it.
     #[arg(long, env = "MOTION_CONFIG")]
+    #[serde(skip)]
     pub config: Option<PathBuf>,
     /// Address to listen on.
     #[arg(long, env = "MOTION_LISTEN", default_value = "127.0.0.1:50051")]
@@ -70,70 +72,80 @@ pub struct Config {
     pub rt_cpus: Vec<usize>,
 }
 
-/// The options a config file may set.
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct FileConfig {
-    listen: Option<SocketAddr>,
-    database: Option<PathBuf>,
-    log_format: Option<LogFormat>,
-    max_message_bytes: Option<usize>,
-    max_samples: Option<u64>,
-    max_dofs: Option<usize>,
-    max_values: Option<u64>,
-    max_concurrent_fits: Option<usize>,
-    sim_robot: Option<String>,
-    sim_urdf: Option<PathBuf>,
-    link_watchdog_s: Option<f64>,
-    rt_cpus: Option<Vec<usize>>,
+/// Why the configuration cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The command line is malformed, or asked for `--help`/`--version`
+    /// (clap's own message; [`clap::Error::exit`] prints it).
+    #[error(transparent)]
+    Args(#[from] clap::Error),
+    /// The config file cannot be read or parsed.
+    #[error("config file {path}: {reason}")]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A value is out of range or contradicts another.
+    #[error("configuration: `{key}` {reason}")]
+    Invalid {
+        /// The option (the file key; the flag is `--` with dashes).
+        key: &'static str,
+        /// What is wrong, with the value.
+        reason: String,
+    },
 }
 
 impl Config {
-    /// Parses flags and environment, then fills what they left at its
-    /// default from the config file, if one is named.
-    pub fn load<I, T>(args: I) -> Result<Self, String>
+    /// Parses flags and environment, then fills every option they did not
+    /// give from the config file, if one is named (`--config`).
+    ///
+    /// One place per option: a field of [`Config`] is a flag (clap), an
+    /// environment variable (its `env`), and a file key (serde, the
+    /// field's name), so adding an option is adding a field (and its range
+    /// check in [`Config::check`]).
+    pub fn load<I, T>(args: I) -> Result<Self, ConfigError>
     where
         I: IntoIterator<Item = T>,
         T: Into<std::ffi::OsString> + Clone,
     {
-        let matches = Self::command()
-            .try_get_matches_from(args)
-            .map_err(|e| e.to_string())?;
-        let mut config = Self::from_arg_matches(&matches).map_err(|e| e.to_string())?;
+        let matches = Self::command().try_get_matches_from(args)?;
+        let config = Self::from_arg_matches(&matches)?;
         let Some(path) = config.config.clone() else {
             return Ok(config);
         };
-        let file = read_file(&path)?;
-        let defaulted = |id: &str| matches.value_source(id) == Some(ValueSource::DefaultValue);
-        macro_rules! layer {
-            ($($field:ident),*) => {$(
-                if let Some(v) = file.$field {
-                    if defaulted(stringify!($field)) {
-                        config.$field = v;
-                    }
-                }
-            )*};
+        let fail = |reason: String| ConfigError::File {
+            path: path.clone(),
+            reason,
+        };
+        let text = std::fs::read_to_string(&path).map_err(|e| fail(e.to_string()))?;
+        let file: toml::Table = toml::from_str(&text).map_err(|e| fail(e.to_string()))?;
+        let mut merged = toml::Table::try_from(&config).map_err(|e| fail(e.to_string()))?;
+        let keys: Vec<String> = Self::command()
+            .get_arguments()
+            .map(|a| a.get_id().to_string())
+            .filter(|id| !["config", "help", "version"].contains(&id.as_str()))
+            .collect();
+        for (key, value) in file {
+            if !keys.contains(&key) {
+                return Err(fail(format!(
+                    "unknown field `{key}`; expected one of {}",
+                    keys.join(", ")
+                )));
+            }
+            let given = matches!(
+                matches.value_source(&key),
+                Some(ValueSource::CommandLine | ValueSource::EnvVariable)
+            );
+            if !given {
+                merged.insert(key, value);
+            }
         }
-        layer!(
-            listen,
-            database,
-            log_format,
-            max_message_bytes,
-            max_samples,
-            max_dofs,
-            max_values,
-            max_concurrent_fits,
-            sim_robot,
-            link_watchdog_s
-        );
-        if config.sim_urdf.is_none() {
-            config.sim_urdf = file.sim_urdf;
-        }
-        if config.rt_cpus.is_empty()
-            && let Some(cpus) = file.rt_cpus
-        {
-            config.rt_cpus = cpus;
-        }
+        let mut config: Self = toml::Value::Table(merged)
+            .try_into()
+            .map_err(|e: toml::de::Error| fail(e.to_string()))?;
+        config.config = Some(path);
         Ok(config)
     }
 
@@ -143,16 +155,49 @@ impl Config {
         c.database = database;
         c
     }
-}
 
-fn read_file(path: &Path) -> Result<FileConfig, String> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| format!("config file {}: {e}", path.display()))?;
-    toml::from_str(&text).map_err(|e| format!("config file {}: {e}", path.display()))
+    /// Checks what the types cannot: ranges, combinations and this
+    /// machine's CPUs. `serve` calls it before opening anything.
+    pub fn check(&self) -> Result<(), ConfigError> {
+        let invalid = |key, reason: String| Err(ConfigError::Invalid { key, reason });
+        if !(self.link_watchdog_s.is_finite() && (0.001..=60.0).contains(&self.link_watchdog_s)) {
+            return invalid(
+                "link_watchdog_s",
+                format!("= {} must lie in [0.001, 60] s", self.link_watchdog_s),
+            );
+        }
+        if self.max_concurrent_fits == 0 {
+            return invalid("max_concurrent_fits", "= 0; at least 1".into());
+        }
+        if !(1024..=1 << 30).contains(&self.max_message_bytes) {
+            return invalid(
+                "max_message_bytes",
+                format!("= {} must lie in [1 KiB, 1 GiB]", self.max_message_bytes),
+            );
+        }
+        if self.max_dofs == 0 || self.max_samples == 0 || self.max_values == 0 {
+            return invalid(
+                "max_samples",
+                "max_samples, max_dofs and max_values must be > 0".into(),
+            );
+        }
+        if !self.rt_cpus.is_empty() {
+            let usable = motion_engine::usable_cpus();
+            if let Some(bad) = self.rt_cpus.iter().find(|c| !usable.contains(c)) {
+                return invalid(
+                    "rt_cpus",
+                    format!("names CPU {bad}; this process may use {usable:?}"),
+                );
+            }
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]
 mod tests {
+    use std::path::Path;
+
     use super::*;
 
     #[test]
@@ -200,9 +245,63 @@ mod tests {
         let dir = tempfile::tempdir().expect("tempdir");
         let path = dir.path().join("bad.toml");
         std::fs::write(&path, "max_sampels = 3\n").expect("write");
-        let e = Config::load(["motiond", "--config", path.to_str().expect("utf8")]).unwrap_err();
-        assert!(e.contains("unknown field"), "{e}");
-        let e = Config::load(["motiond", "--config", "/nonexistent.toml"]).unwrap_err();
+        let e = Config::load(["motiond", "--config", path.to_str().expect("utf8")])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("unknown field `max_sampels`"), "{e}");
+        let e = Config::load(["motiond", "--config", "/nonexistent.toml"])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("/nonexistent.toml"), "{e}");
+    }
+
+    #[test]
+    fn every_flag_is_a_file_key_and_the_environment_beats_the_file() {
+        // One place per option: every flag (but --config) can be set from
+        // a file, with the value the flag would give.
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("all.toml");
+        let defaults = Config::parse_from(["motiond"]);
+        let mut table = toml::Table::try_from(&defaults).expect("serialises");
+        table.insert("max_dofs".into(), toml::Value::Integer(17));
+        table.insert(
+            "rt_cpus".into(),
+            toml::Value::Array(vec![toml::Value::Integer(0)]),
+        );
+        std::fs::write(&path, toml::to_string(&table).expect("toml")).expect("write");
+        let p = path.to_str().expect("utf8");
+        let c = Config::load(["motiond", "--config", p]).expect("loads");
+        assert_eq!((c.max_dofs, c.rt_cpus.as_slice()), (17, &[0][..]));
+        for arg in Config::command().get_arguments() {
+            let id = arg.get_id().as_str();
+            if id == "config" || id == "sim_urdf" {
+                continue; // optional values without a default are absent
+            }
+            assert!(table.contains_key(id), "flag `{id}` has no file key");
+        }
+        // An environment variable given on the command line's behalf wins.
+        let m = Config::command()
+            .try_get_matches_from(["motiond", "--config", p, "--max-dofs", "9"])
+            .expect("parses");
+        assert_eq!(m.value_source("max_dofs"), Some(ValueSource::CommandLine));
+        let c = Config::load(["motiond", "--config", p, "--max-dofs", "9"]).expect("loads");
+        assert_eq!(c.max_dofs, 9);
+    }
+
+    #[test]
+    fn out_of_range_values_are_named() {
+        let mut c = Config::with_database("x.db".into());
+        assert!(c.check().is_ok());
+        c.link_watchdog_s = f64::NAN;
+        let e = c.check().unwrap_err().to_string();
+        assert!(e.contains("link_watchdog_s"), "{e}");
+        let mut c = Config::with_database("x.db".into());
+        c.max_concurrent_fits = 0;
+        assert!(
+            c.check()
+                .unwrap_err()
+                .to_string()
+                .contains("max_concurrent_fits")
+        );
     }
 }

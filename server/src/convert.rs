@@ -1,10 +1,20 @@
-//! Conversions between the wire types (`motion.v1`) and domain types.
+//! Every conversion between the wire types (`motion.v1`) and the domain
+//! types, in one place. Wire → domain conversions validate (through
+//! `validate.rs`) and answer INVALID_ARGUMENT naming the field; domain →
+//! wire conversions cannot fail.
 
-use motion_policy::{FitMethod, FitOptions, FitReport, PreprocessOptions};
+use motion_engine::{SessionState, Setpoint, StopMode};
+use motion_policy::{
+    EffectiveParams, FitMethod, FitOptions, FitReport, Frequency, Modulation, PreprocessOptions,
+};
 use motion_proto::v1;
 
 use crate::error::{ServiceError, ServiceResult};
-use crate::storage::{DemoInfo, PatternRecord};
+use crate::library::PatternSel;
+use crate::robots::{NewRobot, RobotDef, RobotKind};
+use crate::sessions::{Perturbation, SessionView, StartSpec, StatsView, ViewState, WatchSample};
+use crate::storage::{DemoInfo, EventRecord, PatternRecord, RobotBackend};
+use crate::validate::{self, finite_opt, in_range, in_range_opt};
 
 impl From<&DemoInfo> for v1::DemonstrationInfo {
     fn from(d: &DemoInfo) -> Self {
@@ -66,12 +76,7 @@ impl From<&PatternRecord> for v1::PatternInfo {
 }
 
 fn finite(field: &str, v: Option<f64>) -> ServiceResult<Option<f64>> {
-    match v {
-        Some(x) if !x.is_finite() => {
-            Err(ServiceError::invalid(field, format!("{x} is not finite")))
-        }
-        other => Ok(other),
-    }
+    finite_opt(field, v)
 }
 
 /// Fit options from the wire parameters (unset = the paper's defaults).
@@ -135,4 +140,319 @@ pub fn parameters_json(p: &v1::FitParameters) -> String {
         "smoothing_s": p.smoothing_s,
     })
     .to_string()
+}
+
+/// A pattern reference (INVALID_ARGUMENT `pattern` when missing).
+pub fn pattern_sel(r: Option<&v1::PatternRef>, field: &str) -> ServiceResult<PatternSel> {
+    let r = r.ok_or_else(|| ServiceError::invalid(field, "missing"))?;
+    validate::name(&format!("{field}.library"), &r.library)?;
+    Ok(PatternSel {
+        library: r.library.clone(),
+        version: (r.version != 0).then_some(r.version),
+    })
+}
+
+/// Bounds of a modulation (what the policy and the robots' physics
+/// allow): amplitude ×(0, 10], frequency (0, 20] Hz or ×(0, 10], midpoint
+/// offsets within ±2π rad, coupling gains α_u ≤ 1e5 1/rad² and α_y ≤ 1000
+/// 1/s (a 1 ms time constant: stronger coupling only amplifies sensor
+/// noise and, past the tick rate, turns the policy state non-finite),
+/// ramps ≤ 60 s.
+pub fn modulation(m: &v1::Modulation) -> ServiceResult<Modulation> {
+    let frequency = match (
+        in_range_opt("modulation.frequency_hz", m.frequency_hz, 1e-3, 20.0, "Hz")?,
+        in_range_opt(
+            "modulation.frequency_scale",
+            m.frequency_scale,
+            1e-3,
+            10.0,
+            "x",
+        )?,
+    ) {
+        (Some(hz), _) => Some(Frequency::Hz(hz)),
+        (None, Some(s)) => Some(Frequency::Scale(s)),
+        (None, None) => None,
+    };
+    if m.midpoint_offset.len() > 4096 {
+        return Err(ServiceError::invalid(
+            "modulation.midpoint_offset",
+            format!("{} values; at most one per DOF", m.midpoint_offset.len()),
+        ));
+    }
+    for (i, &o) in m.midpoint_offset.iter().enumerate() {
+        in_range(
+            &format!("modulation.midpoint_offset[{i}]"),
+            o,
+            -std::f64::consts::TAU,
+            std::f64::consts::TAU,
+            "rad",
+        )?;
+    }
+    Ok(Modulation {
+        amplitude_scale: in_range_opt(
+            "modulation.amplitude_scale",
+            m.amplitude_scale,
+            1e-3,
+            10.0,
+            "x",
+        )?,
+        frequency,
+        midpoint_offset: (!m.midpoint_offset.is_empty()).then(|| m.midpoint_offset.clone()),
+        alpha_u: in_range_opt("modulation.alpha_u", m.alpha_u, 0.0, 1e5, "1/rad^2")?,
+        alpha_y: in_range_opt("modulation.alpha_y", m.alpha_y, 0.0, 1000.0, "1/s")?,
+        ramp: in_range("modulation.ramp_s", m.ramp_s, 0.0, 60.0, "s")?,
+    })
+}
+
+/// A session start.
+pub fn start_spec(req: &v1::StartSessionRequest) -> ServiceResult<StartSpec> {
+    validate::name("robot", &req.robot)?;
+    let mut mapping = Vec::with_capacity(req.mapping.len());
+    for (i, m) in req.mapping.iter().enumerate() {
+        validate::label(&format!("mapping[{i}].dof"), &m.dof)?;
+        validate::label(&format!("mapping[{i}].joint"), &m.joint)?;
+        if mapping.iter().any(|(d, _): &(String, String)| *d == m.dof) {
+            return Err(ServiceError::invalid(
+                "mapping",
+                format!("DOF `{}` is mapped twice", m.dof),
+            ));
+        }
+        mapping.push((m.dof.clone(), m.joint.clone()));
+    }
+    Ok(StartSpec {
+        robot: req.robot.clone(),
+        pattern: pattern_sel(req.pattern.as_ref(), "pattern")?,
+        tick_hz: validate::tick_hz(req.tick_hz)?,
+        mapping,
+        soft_start_s: in_range(
+            "soft_start_s",
+            req.soft_start_s.unwrap_or(1.0),
+            0.0,
+            30.0,
+            "s",
+        )?,
+        modulation: modulation(&req.modulation.clone().unwrap_or_default())?,
+    })
+}
+
+/// A stop mode (unset = hold); decay time [0, 60] s.
+pub fn stop_mode(mode: i32, decay_s: f64) -> ServiceResult<StopMode> {
+    match v1::StopMode::try_from(mode) {
+        Ok(v1::StopMode::Unspecified | v1::StopMode::Hold) => Ok(StopMode::Hold),
+        Ok(v1::StopMode::EndOfCycle) => Ok(StopMode::EndOfCycle),
+        Ok(v1::StopMode::Decay) => Ok(StopMode::Decay {
+            seconds: in_range("decay_s", decay_s, 0.0, 60.0, "s")?,
+        }),
+        Err(_) => Err(ServiceError::invalid(
+            "mode",
+            format!("unknown stop mode {mode}"),
+        )),
+    }
+}
+
+/// A perturbation: joints to block or a link to push, in a window of
+/// [0, 600] s starting [0, 600] s from now.
+pub fn perturbation(req: &v1::PerturbSessionRequest) -> ServiceResult<Perturbation> {
+    let start_in_s = in_range("start_in_s", req.start_in_s, 0.0, 600.0, "s")?;
+    let duration_s = in_range("duration_s", req.duration_s, 0.0, 600.0, "s")?;
+    if !req.push_link.is_empty() {
+        if !req.joints.is_empty() {
+            return Err(ServiceError::invalid(
+                "joints",
+                "give either joints to block or a link to push, not both",
+            ));
+        }
+        validate::label("push_link", &req.push_link)?;
+        return Ok(Perturbation::Push {
+            link: req.push_link.clone(),
+            force_n: validate::force(&req.force_n)?,
+            start_in_s,
+            duration_s,
+        });
+    }
+    if !req.force_n.is_empty() {
+        return Err(ServiceError::invalid("force_n", "only with push_link"));
+    }
+    if req.joints.is_empty() {
+        return Err(ServiceError::invalid(
+            "joints",
+            "name at least one joint to block (or a push_link)",
+        ));
+    }
+    for (i, j) in req.joints.iter().enumerate() {
+        validate::label(&format!("joints[{i}]"), j)?;
+    }
+    Ok(Perturbation::Block {
+        joints: req.joints.clone(),
+        start_in_s,
+        duration_s,
+    })
+}
+
+/// The wire state.
+pub fn state_to_wire(s: ViewState) -> v1::SessionState {
+    match s {
+        ViewState::Aborted => v1::SessionState::Aborted,
+        ViewState::Engine(s) => engine_state_to_wire(s),
+    }
+}
+
+fn engine_state_to_wire(s: SessionState) -> v1::SessionState {
+    match s {
+        SessionState::Starting => v1::SessionState::Starting,
+        SessionState::Running => v1::SessionState::Running,
+        SessionState::Holding => v1::SessionState::Holding,
+        SessionState::Stopping => v1::SessionState::Stopping,
+        SessionState::Stopped => v1::SessionState::Stopped,
+        SessionState::Faulted => v1::SessionState::Faulted,
+    }
+}
+
+/// Parameters on the wire (frequency in Hz).
+pub fn params_to_wire(p: &EffectiveParams) -> v1::Parameters {
+    v1::Parameters {
+        e0: p.e0,
+        frequency_hz: p.k / std::f64::consts::TAU,
+        midpoint: p.midpoint.clone(),
+        alpha_u: p.alpha_u,
+        alpha_y: p.alpha_y,
+    }
+}
+
+fn stats_to_wire(s: &StatsView) -> v1::TickStats {
+    v1::TickStats {
+        ticks: s.ticks,
+        missed: s.missed,
+        clamped: s.clamped,
+        dropped_samples: s.dropped_frames,
+        lateness_p50_us: s.lateness_p50_us,
+        lateness_p99_us: s.lateness_p99_us,
+        lateness_max_us: s.lateness_max_us,
+        compute_p99_us: s.compute_p99_us,
+        realtime: s.realtime,
+        stale_ticks: s.stale_ticks,
+        tracking_error_max_rad: s.tracking_error_max_rad,
+        tracking_error_rms_rad: s.tracking_error_rms_rad,
+        cpu: s.cpu.map(|c| c as u32),
+    }
+}
+
+impl From<&SessionView> for v1::SessionInfo {
+    fn from(v: &SessionView) -> Self {
+        Self {
+            id: v.id.clone(),
+            robot: v.robot.clone(),
+            library: v.library.clone(),
+            version: v.version,
+            state: state_to_wire(v.state) as i32,
+            phase: v.stats.phase,
+            tick_hz: v.tick_hz,
+            parameters: v.params.as_ref().map(params_to_wire),
+            stats: Some(stats_to_wire(&v.stats)),
+            dof_names: v.dof_names.clone(),
+            joints: v.joints.clone(),
+            started_unix_ms: v.started_ms,
+            ended_unix_ms: v.ended_ms.unwrap_or(0),
+        }
+    }
+}
+
+impl From<&EventRecord> for v1::SessionEvent {
+    fn from(e: &EventRecord) -> Self {
+        Self {
+            unix_ms: e.unix_ms,
+            kind: e.kind.clone(),
+            detail_json: e.detail_json.clone(),
+        }
+    }
+}
+
+impl From<&WatchSample> for v1::WatchSessionResponse {
+    fn from(s: &WatchSample) -> Self {
+        let f = &s.frame;
+        Self {
+            t: f.t,
+            tick: f.tick,
+            phase: f.phase,
+            energy: f.energy,
+            state: engine_state_to_wire(f.state) as i32,
+            y: f.y.clone(),
+            ydot: f.ydot.clone(),
+            measured: f.measured.clone(),
+            setpoint: f.setpoint.clone(),
+            lost: s.lost,
+            tick_unix_ns: s.tick_unix_ns,
+            parameters: Some(params_to_wire(&f.params)),
+            events: s.events.iter().map(|e| e.as_ref().into()).collect(),
+        }
+    }
+}
+
+impl From<&RobotDef> for v1::Robot {
+    fn from(r: &RobotDef) -> Self {
+        let (backend, connected, session_id) = match &r.kind {
+            RobotKind::Simulated(_) => (v1::BackendKind::Simulated, false, String::new()),
+            RobotKind::Remote(slot) => (
+                v1::BackendKind::Remote,
+                slot.connected(),
+                slot.session_id().unwrap_or_default(),
+            ),
+        };
+        Self {
+            name: r.name.clone(),
+            backend: backend as i32,
+            joints: r
+                .joints
+                .iter()
+                .map(|j| v1::Joint {
+                    name: j.name.clone(),
+                    lower: j.lower,
+                    upper: j.upper,
+                    max_velocity: j.max_velocity,
+                    max_effort: j.max_effort,
+                })
+                .collect(),
+            model: r.model.clone(),
+            builtin: r.builtin,
+            connected,
+            session_id,
+            created_ms: r.created_ms,
+            warnings: r.warnings.clone(),
+        }
+    }
+}
+
+/// A robot to add.
+pub fn new_robot(req: &v1::AddRobotRequest) -> ServiceResult<NewRobot> {
+    validate::name("name", &req.name)?;
+    let backend = match v1::BackendKind::try_from(req.backend) {
+        Ok(v1::BackendKind::Simulated) => RobotBackend::Simulated,
+        Ok(v1::BackendKind::Remote) => RobotBackend::Remote,
+        _ => {
+            return Err(ServiceError::invalid(
+                "backend",
+                "must be BACKEND_KIND_SIMULATED or BACKEND_KIND_REMOTE",
+            ));
+        }
+    };
+    Ok(NewRobot {
+        name: req.name.clone(),
+        backend,
+        urdf: (!req.urdf.is_empty()).then(|| req.urdf.clone()),
+        joints: validate::joints(&req.joints)?,
+    })
+}
+
+/// A setpoint for a robot's link.
+pub fn setpoint_to_wire(session_id: &str, s: &Setpoint) -> v1::LinkResponse {
+    v1::LinkResponse {
+        msg: Some(v1::link_response::Msg::Setpoint(v1::Setpoint {
+            session_id: session_id.to_owned(),
+            tick: s.tick,
+            t: s.t,
+            measurement_seq: s.measurement_seq,
+            position: s.position.clone(),
+            velocity: s.velocity.clone(),
+        })),
+    }
 }

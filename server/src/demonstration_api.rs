@@ -7,6 +7,7 @@ use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status, Streaming};
 
 use crate::error::{ServiceError, ServiceResult};
+use crate::paging::{Page, page_size};
 use crate::state::AppState;
 use crate::validate;
 
@@ -40,50 +41,8 @@ impl DemonstrationApi {
             }
             Some(Err(_)) | None => return Err(ServiceError::Cancelled),
         };
-        validate::name("header.name", &header.name)?;
+        validate::demo_header(&header, cfg)?;
         let n = header.dof_names.len();
-        if n == 0 {
-            return Err(ServiceError::invalid(
-                "header.dof_names",
-                "at least one DOF is needed",
-            ));
-        }
-        if n > cfg.max_dofs {
-            return Err(ServiceError::ResourceExhausted(format!(
-                "{n} DOFs; at most {} per demonstration",
-                cfg.max_dofs
-            )));
-        }
-        for (i, d) in header.dof_names.iter().enumerate() {
-            validate::label(&format!("header.dof_names[{i}]"), d)?;
-            if header.dof_names[..i].contains(d) {
-                return Err(ServiceError::invalid(
-                    "header.dof_names",
-                    format!("`{d}` appears twice"),
-                ));
-            }
-        }
-        if !header.units.is_empty() && header.units.len() != n {
-            return Err(ServiceError::invalid(
-                "header.units",
-                format!(
-                    "{} units for {n} DOFs (give none or one per DOF)",
-                    header.units.len()
-                ),
-            ));
-        }
-        for (i, u) in header.units.iter().enumerate() {
-            validate::label(&format!("header.units[{i}]"), u)?;
-        }
-        if header.tags.len() > 32 {
-            return Err(ServiceError::invalid("header.tags", "at most 32 tags"));
-        }
-        for (i, t) in header.tags.iter().enumerate() {
-            validate::label(&format!("header.tags[{i}]"), t)?;
-        }
-        if header.source.len() > 4096 {
-            return Err(ServiceError::invalid("header.source", "at most 4096 bytes"));
-        }
         if self.state.storage.demo_info(&header.name).await?.is_some() {
             return Err(ServiceError::AlreadyExists {
                 kind: "demonstration",
@@ -112,24 +71,7 @@ impl DemonstrationApi {
                 }
                 None => continue,
             };
-            if chunk.values.len() != chunk.times.len() * n {
-                return Err(ServiceError::invalid(
-                    "chunk.values",
-                    format!(
-                        "{} values for {} times and {n} DOFs (expected {})",
-                        chunk.values.len(),
-                        chunk.times.len(),
-                        chunk.times.len() * n
-                    ),
-                ));
-            }
-            let total = (times.len() + chunk.times.len()) as u64;
-            if total > cfg.max_samples || total * n as u64 > cfg.max_values {
-                return Err(ServiceError::ResourceExhausted(format!(
-                    "more than {} samples or {} values in one demonstration",
-                    cfg.max_samples, cfg.max_values
-                )));
-            }
+            validate::sample_chunk(&chunk, n, times.len(), cfg)?;
             times.extend_from_slice(&chunk.times);
             for row in chunk.values.chunks_exact(n) {
                 for (c, v) in columns.iter_mut().zip(row) {
@@ -285,22 +227,17 @@ impl DemonstrationService for DemonstrationApi {
         request: Request<v1::ListDemonstrationsRequest>,
     ) -> Result<Response<v1::ListDemonstrationsResponse>, Status> {
         let req = request.into_inner();
-        let size = validate::page_size(req.page_size);
-        let mut rows = self
+        let size = page_size(req.page_size);
+        let rows = self
             .state
             .storage
             .list_demos(&req.page_token, size + 1, &req.name_prefix, &req.tag)
             .await
             .map_err(ServiceError::from)?;
-        let next = if rows.len() > size as usize {
-            rows.truncate(size as usize);
-            rows.last().map(|d| d.name.clone()).unwrap_or_default()
-        } else {
-            String::new()
-        };
+        let page = Page::of(rows, size, |d| d.name.clone());
         Ok(Response::new(v1::ListDemonstrationsResponse {
-            demonstrations: rows.iter().map(Into::into).collect(),
-            next_page_token: next,
+            demonstrations: page.items.iter().map(Into::into).collect(),
+            next_page_token: page.next_token,
         }))
     }
 

@@ -1,6 +1,8 @@
 //! The service layer's error and its one mapping to `tonic::Status`.
 
+use motion_engine::EngineError;
 use motion_policy::PolicyError;
+use motion_sim::SimError;
 use thiserror::Error;
 use tonic::{Code, Status};
 
@@ -20,7 +22,7 @@ pub enum ServiceError {
     /// The named object does not exist.
     #[error("{kind} `{name}` not found")]
     NotFound {
-        /// `demonstration`, `pattern`, `session` or `robot`.
+        /// `demonstration`, `pattern`, `session`, `robot`, `token`, `group`.
         kind: &'static str,
         /// Its name.
         name: String,
@@ -46,6 +48,19 @@ pub enum ServiceError {
     /// The database failed.
     #[error(transparent)]
     Storage(#[from] StorageError),
+    /// The RT engine refused a session or could not run it.
+    #[error(transparent)]
+    Engine(#[from] EngineError),
+    /// The simulator cannot build or run a robot model.
+    #[error("simulator: {0}")]
+    Sim(#[from] SimError),
+    /// No valid credentials (missing, malformed, unknown, revoked or
+    /// expired token).
+    #[error("{0}")]
+    Unauthenticated(String),
+    /// Valid credentials without the role or robot the call needs.
+    #[error("{0}")]
+    PermissionDenied(String),
     /// The work was cancelled (client left, server shutting down).
     #[error("cancelled")]
     Cancelled,
@@ -79,6 +94,23 @@ fn policy_code(e: &PolicyError) -> Code {
     }
 }
 
+fn engine_code(e: &EngineError) -> Code {
+    match e {
+        // A session config the service built is wrong: a bug.
+        EngineError::InvalidConfig(_) => Code::Internal,
+        EngineError::QueueFull => Code::Unavailable,
+        EngineError::Ended => Code::FailedPrecondition,
+        EngineError::Spawn(_) => Code::ResourceExhausted,
+    }
+}
+
+fn sim_code(e: &SimError) -> Code {
+    match e {
+        SimError::Parse(_) | SimError::Model(_) => Code::InvalidArgument,
+        SimError::Options(_) => Code::Internal,
+    }
+}
+
 impl From<ServiceError> for Status {
     fn from(e: ServiceError) -> Self {
         match &e {
@@ -88,6 +120,22 @@ impl From<ServiceError> for Status {
             ServiceError::ResourceExhausted(_) => Status::resource_exhausted(e.to_string()),
             ServiceError::FailedPrecondition(_) => Status::failed_precondition(e.to_string()),
             ServiceError::Policy(p) => Status::new(policy_code(p), p.to_string()),
+            ServiceError::Engine(en) => match engine_code(en) {
+                Code::Internal => {
+                    tracing::error!(error = %en, "engine refused a session configuration");
+                    Status::internal("internal error (see the server log)")
+                }
+                code => Status::new(code, e.to_string()),
+            },
+            ServiceError::Sim(sim) => match sim_code(sim) {
+                Code::Internal => {
+                    tracing::error!(error = %sim, "simulator options");
+                    Status::internal("internal error (see the server log)")
+                }
+                code => Status::new(code, e.to_string()),
+            },
+            ServiceError::Unauthenticated(_) => Status::unauthenticated(e.to_string()),
+            ServiceError::PermissionDenied(_) => Status::permission_denied(e.to_string()),
             ServiceError::Cancelled => Status::cancelled("cancelled"),
             ServiceError::Storage(s) => {
                 tracing::error!(error = %s, "storage failure");

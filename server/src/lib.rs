@@ -3,21 +3,27 @@
 //! `motiond`, the motion service daemon: demonstrations, pattern
 //! libraries and robots in SQLite behind the `motion.v1` gRPC API, real-time
 //! sessions on simulated and remote robots, with health and reflection.
-//! Layers: [`storage`] (all SQL) and [`robots`] ← services
-//! ([`demonstration_api`], [`pattern_api`], [`robot_api`], [`session_api`])
-//! ← [`serve`] ← `main.rs`.
+//! Layers: [`storage`] (all SQL) ← the domain ([`library`], [`robots`],
+//! [`sessions`], [`link`]) ← thin gRPC handlers ([`demonstration_api`],
+//! [`pattern_api`], [`robot_api`], [`session_api`]; wire ↔ domain in
+//! [`convert`], boundary checks in [`validate`]) ← [`serve`] ← `main.rs`.
 
 pub mod config;
 pub mod convert;
 pub mod demonstration_api;
 pub mod error;
+pub mod library;
+pub mod link;
+pub mod paging;
 pub mod pattern_api;
 pub mod robot_api;
 pub mod robots;
 pub mod rpc_log;
 pub mod session_api;
+pub mod sessions;
 pub mod state;
 pub mod storage;
+pub mod sync;
 pub mod validate;
 
 use std::future::Future;
@@ -60,8 +66,8 @@ pub enum ServeError {
         reason: String,
     },
     /// A configuration value is out of range.
-    #[error("configuration: {0}")]
-    Config(String),
+    #[error(transparent)]
+    Config(#[from] config::ConfigError),
     /// Reflection could not be built (a bug).
     #[error("reflection: {0}")]
     Reflection(#[from] tonic_reflection::server::Error),
@@ -75,7 +81,7 @@ pub async fn serve(
     listener: TcpListener,
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), ServeError> {
-    check_config(&config)?;
+    config.check()?;
     let builtin = builtin_robot(&config)?;
     let storage = Storage::open(&config.database)
         .await
@@ -99,7 +105,13 @@ pub async fn serve(
         )),
         config: Arc::new(config.clone()),
         shutting_down: shutting_down.clone(),
-        sessions: Arc::new(session_api::Sessions::default()),
+        sessions: Arc::new(sessions::Sessions::new(
+            storage.clone(),
+            sessions::SessionSettings {
+                watchdog_s: config.link_watchdog_s,
+                rt_cpus: config.rt_cpus.clone(),
+            },
+        )),
         robots: Arc::new(robots::Robots::new(builtin)),
     };
     let max = config.max_message_bytes;
@@ -192,25 +204,6 @@ pub async fn serve(
 /// How long open connections may take to finish once shutdown has stopped
 /// every session (systemd's stop timeout in `deploy/` is 15 s).
 const DRAIN_GRACE: std::time::Duration = std::time::Duration::from_secs(5);
-
-/// Checks what the config types cannot: ranges and this machine's CPUs.
-pub fn check_config(config: &Config) -> Result<(), ServeError> {
-    if !(config.link_watchdog_s.is_finite() && config.link_watchdog_s > 0.0) {
-        return Err(ServeError::Config(format!(
-            "link_watchdog_s = {} must be finite and > 0 (seconds)",
-            config.link_watchdog_s
-        )));
-    }
-    if !config.rt_cpus.is_empty() {
-        let usable = motion_engine::usable_cpus();
-        if let Some(bad) = config.rt_cpus.iter().find(|c| !usable.contains(c)) {
-            return Err(ServeError::Config(format!(
-                "rt_cpus names CPU {bad}; this process may use {usable:?}"
-            )));
-        }
-    }
-    Ok(())
-}
 
 /// The configured built-in simulated robot: the shipped humanoid, or the
 /// URDF named by `--sim-urdf`; none when `--sim-robot` is empty.

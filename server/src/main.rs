@@ -20,11 +20,9 @@ async fn main() -> std::process::ExitCode {
 async fn run() -> anyhow::Result<()> {
     let config = match Config::load(std::env::args_os()) {
         Ok(c) => c,
-        Err(e) => {
-            // clap's own --help/--version output arrives here too.
-            eprint!("{e}");
-            std::process::exit(if e.starts_with("error") { 2 } else { 0 });
-        }
+        // clap's own --help/--version output, and usage errors (status 2).
+        Err(motion_server::config::ConfigError::Args(e)) => e.exit(),
+        Err(e) => return Err(e.into()),
     };
     let filter = EnvFilter::try_from_env("MOTION_LOG").unwrap_or_else(|_| EnvFilter::new("info"));
     match config.log_format {

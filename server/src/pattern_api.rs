@@ -8,10 +8,11 @@ use motion_proto::v1::{self, pattern_service_server::PatternService};
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status};
 
-use crate::convert::{fit_options, parameters_json};
+use crate::convert::{self, fit_options, parameters_json};
 use crate::error::{ServiceError, ServiceResult};
+use crate::library;
+use crate::paging::{Page, page_size};
 use crate::state::AppState;
-use crate::storage::PatternRecord;
 use crate::validate;
 
 /// The pattern service.
@@ -24,23 +25,6 @@ impl PatternApi {
     /// A service over `state`.
     pub fn new(state: AppState) -> Self {
         Self { state }
-    }
-
-    async fn lookup(&self, r: Option<v1::PatternRef>) -> ServiceResult<PatternRecord> {
-        let r = r.ok_or_else(|| ServiceError::invalid("pattern", "missing"))?;
-        validate::name("pattern.library", &r.library)?;
-        let version = (r.version != 0).then_some(r.version);
-        self.state
-            .storage
-            .get_pattern(&r.library, version)
-            .await?
-            .ok_or(ServiceError::NotFound {
-                kind: "pattern",
-                name: match version {
-                    Some(v) => format!("{}@{v}", r.library),
-                    None => r.library,
-                },
-            })
     }
 }
 
@@ -133,7 +117,8 @@ impl PatternService for PatternApi {
         &self,
         request: Request<v1::GetPatternRequest>,
     ) -> Result<Response<v1::GetPatternResponse>, Status> {
-        let record = self.lookup(request.into_inner().pattern).await?;
+        let sel = convert::pattern_sel(request.get_ref().pattern.as_ref(), "pattern")?;
+        let record = library::resolve(&self.state.storage, &sel).await?;
         Ok(Response::new(v1::GetPatternResponse {
             pattern: Some((&record).into()),
             pattern_json: record.pattern.to_json(),
@@ -161,24 +146,17 @@ impl PatternService for PatternApi {
                 })?;
             (lib, v)
         };
-        let size = validate::page_size(req.page_size);
-        let mut rows = self
+        let size = page_size(req.page_size);
+        let rows = self
             .state
             .storage
             .list_patterns((&after.0, after.1), size + 1, &req.library)
             .await
             .map_err(ServiceError::from)?;
-        let next = if rows.len() > size as usize {
-            rows.truncate(size as usize);
-            rows.last()
-                .map(|p| format!("{}@{}", p.library, p.version))
-                .unwrap_or_default()
-        } else {
-            String::new()
-        };
+        let page = Page::of(rows, size, |p| format!("{}@{}", p.library, p.version));
         Ok(Response::new(v1::ListPatternsResponse {
-            patterns: rows.iter().map(Into::into).collect(),
-            next_page_token: next,
+            patterns: page.items.iter().map(Into::into).collect(),
+            next_page_token: page.next_token,
         }))
     }
 
@@ -188,24 +166,9 @@ impl PatternService for PatternApi {
         request: Request<v1::DeletePatternRequest>,
     ) -> Result<Response<v1::DeletePatternResponse>, Status> {
         let req = request.into_inner();
-        let r = req
-            .pattern
-            .ok_or_else(|| ServiceError::invalid("pattern", "missing"))?;
-        validate::name("pattern.library", &r.library)?;
-        let version = (r.version != 0).then_some(r.version);
-        let deleted = self
-            .state
-            .storage
-            .delete_pattern(&r.library, version, req.all_versions)
-            .await
-            .map_err(ServiceError::from)?;
-        if deleted == 0 {
-            return Err(ServiceError::NotFound {
-                kind: "pattern",
-                name: r.library,
-            }
-            .into());
-        }
+        let sel = convert::pattern_sel(req.pattern.as_ref(), "pattern")?;
+        let deleted = library::delete(&self.state.storage, &sel, req.all_versions).await?;
+        tracing::info!(pattern = %sel, deleted, "pattern deleted");
         Ok(Response::new(v1::DeletePatternResponse { deleted }))
     }
 
@@ -214,7 +177,8 @@ impl PatternService for PatternApi {
         &self,
         request: Request<v1::ExportPatternRequest>,
     ) -> Result<Response<v1::ExportPatternResponse>, Status> {
-        let record = self.lookup(request.into_inner().pattern).await?;
+        let sel = convert::pattern_sel(request.get_ref().pattern.as_ref(), "pattern")?;
+        let record = library::resolve(&self.state.storage, &sel).await?;
         Ok(Response::new(v1::ExportPatternResponse {
             pattern_json: record.pattern.to_json(),
         }))

@@ -1,4 +1,5 @@
-//! Shared state of the services.
+//! What every handler can reach: the domain objects of the daemon. This
+//! module depends on the domain only, never on the handlers.
 
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -7,10 +8,10 @@ use tokio::sync::Semaphore;
 
 use crate::config::Config;
 use crate::robots::Robots;
-use crate::session_api::Sessions;
+use crate::sessions::Sessions;
 use crate::storage::Storage;
 
-/// What every handler can reach.
+/// The daemon's shared state (cheap to clone).
 #[derive(Debug, Clone)]
 pub struct AppState {
     /// The database.
@@ -21,7 +22,7 @@ pub struct AppState {
     pub fits: Arc<Semaphore>,
     /// Set when the daemon is stopping: long work aborts cleanly.
     pub shutting_down: Arc<AtomicBool>,
-    /// Running and ended sessions.
+    /// Live sessions, and the history in SQLite.
     pub sessions: Arc<Sessions>,
     /// The built-in and stored robots and their links.
     pub robots: Arc<Robots>,

@@ -1,0 +1,319 @@
+//! The per-session actor: one async task that owns the RT thread's
+//! [`SessionHandle`]. It takes the session's control messages one at a
+//! time (so a modulation is resolved against the parameters in force),
+//! drains state frames to the watchers, keeps the snapshot Get/List
+//! answer from, records the session's events, and, when the RT thread
+//! ends, records the end, frees the robot and leaves the registry.
+
+use std::collections::BTreeMap;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use motion_engine::{Command, JointLimits, SessionHandle, SessionState, StopMode};
+use motion_policy::{EffectiveParams, Modulation, Pattern, Policy};
+use tokio::sync::{mpsc, oneshot};
+
+use crate::error::{ServiceError, ServiceResult};
+use crate::robots::RemoteSlot;
+use crate::storage::Storage;
+use crate::sync::Locked;
+
+use super::envelope::{Envelope, check_limits};
+use super::events::{EventLog, StatsView};
+use super::session::Session;
+use super::watch::Watched;
+
+/// A request to the actor, with the channel for its answer.
+#[derive(Debug)]
+pub(super) enum Control {
+    Modulate {
+        modulation: Modulation,
+        allow_clamping: bool,
+        reply: oneshot::Sender<ServiceResult<EffectiveParams>>,
+    },
+    Stop {
+        mode: StopMode,
+        reply: oneshot::Sender<ServiceResult<()>>,
+    },
+    Block {
+        mask: Vec<bool>,
+        start_in: f64,
+        duration: f64,
+        reply: oneshot::Sender<ServiceResult<()>>,
+    },
+    Push {
+        link: usize,
+        force: [f64; 3],
+        start_in: f64,
+        duration: f64,
+        reply: oneshot::Sender<ServiceResult<()>>,
+    },
+}
+
+/// Everything the actor task owns.
+pub(super) struct Actor {
+    pub(super) session: Arc<Session>,
+    pub(super) handle: SessionHandle,
+    /// A copy of the policy, off the RT thread, to resolve modulations
+    /// against the parameters in force.
+    pub(super) shadow: Policy,
+    pub(super) pattern: Pattern,
+    pub(super) envelope: Envelope,
+    pub(super) limits: Vec<JointLimits>,
+    pub(super) mapping: Vec<usize>,
+    pub(super) controls: mpsc::Receiver<Control>,
+    pub(super) events: EventLog,
+    pub(super) storage: Storage,
+    /// The remote robot's slot, freed when the session ends.
+    pub(super) remote: Option<Arc<RemoteSlot>>,
+    /// CPU requested for the RT thread.
+    pub(super) pinned_to: Option<usize>,
+    /// The registry to leave at the end.
+    pub(super) registry: Arc<Mutex<BTreeMap<String, Arc<Session>>>>,
+}
+
+impl Actor {
+    pub(super) async fn run(mut self) {
+        let mut frames = Vec::with_capacity(64);
+        let mut last_state = self.handle.state();
+        let mut reported = false;
+        loop {
+            // Frames reach watchers within ~1 ms while someone watches;
+            // otherwise 5 ms is enough for the snapshot and the events.
+            let watched = self
+                .session
+                .watchers
+                .locked()
+                .as_ref()
+                .map_or(0, tokio::sync::broadcast::Sender::receiver_count)
+                > 0;
+            let period = Duration::from_millis(if watched { 1 } else { 5 });
+            tokio::select! {
+                c = self.controls.recv() => {
+                    if let Some(c) = c {
+                        self.control(c);
+                    }
+                }
+                () = tokio::time::sleep(period) => {}
+            }
+            self.publish(&mut frames);
+            let finished = self.handle.is_finished();
+            let state = match (finished, self.handle.state()) {
+                (_, SessionState::Faulted) => SessionState::Faulted,
+                (true, _) => SessionState::Stopped,
+                (false, s) => s,
+            };
+            if !reported && self.handle.stats().ticks > 0 {
+                reported = true;
+                self.report_rt_grant();
+            }
+            if state != last_state {
+                self.transition(last_state, state);
+                last_state = state;
+            }
+            {
+                let mut s = self.session.snapshot.locked();
+                s.state = state;
+                s.stats = StatsView::from(&self.handle.stats());
+            }
+            if finished {
+                break;
+            }
+        }
+        self.finish().await;
+    }
+
+    /// Moves the RT thread's frames to the watchers.
+    fn publish(&mut self, frames: &mut Vec<motion_engine::Frame>) {
+        self.handle.drain_frames(frames);
+        if let Some(tx) = self.session.watchers.locked().as_ref() {
+            for f in frames.drain(..) {
+                // No receivers is fine; lagging receivers lose samples.
+                let _ = tx.send(Watched::Frame(Arc::new(f)));
+            }
+        }
+        frames.clear();
+    }
+
+    /// What the OS granted the RT thread, once (the thread itself never
+    /// logs).
+    fn report_rt_grant(&self) {
+        let s = self.handle.stats();
+        let id = &self.session.id;
+        if s.realtime {
+            tracing::info!(session = %id, cpu = ?s.cpu, "RT thread runs with SCHED_FIFO");
+        } else {
+            tracing::warn!(session = %id, cpu = ?s.cpu, "RT thread has no real-time priority (needs CAP_SYS_NICE or an rtprio limit): expect more lateness");
+        }
+        if let Some(want) = self.pinned_to
+            && s.cpu != Some(want)
+        {
+            tracing::warn!(session = %id, cpu = want, "RT thread could not be pinned");
+        }
+        self.events.record(
+            "rt",
+            serde_json::json!({"sched_fifo": s.realtime, "cpu": s.cpu}),
+        );
+    }
+
+    /// Events for a change of the engine's state.
+    fn transition(&self, from: SessionState, to: SessionState) {
+        let stats = self.handle.stats();
+        match (from, to) {
+            (_, SessionState::Holding) => self.events.record(
+                "holding",
+                serde_json::json!({"reason": "no fresh measurement within the watchdog", "stale_ticks": stats.stale_ticks}),
+            ),
+            (SessionState::Holding, _) => self.events.record("resumed", serde_json::json!({})),
+            (_, SessionState::Stopping) => self.events.record("stopping", serde_json::json!({})),
+            _ => {}
+        }
+    }
+
+    /// The RT thread ended: record the end, free the robot, leave the
+    /// registry (the history stays readable from SQLite).
+    async fn finish(mut self) {
+        self.controls.close();
+        *self.session.watchers.locked() = None;
+        if let Some(slot) = &self.remote {
+            slot.detach(&self.session.id);
+        }
+        let stats = self.handle.stats();
+        let end = if self.handle.state() == SessionState::Faulted {
+            tracing::error!(session = %self.session.id, ticks = stats.ticks, "the RT thread failed (panicked): session faulted, no more setpoints");
+            "faulted"
+        } else {
+            "stopped"
+        };
+        let view = StatsView::from(&stats);
+        self.events.record(end, view.to_json());
+        if let Err(e) = self
+            .storage
+            .end_session(self.session.db_id, end, &view.to_json().to_string())
+            .await
+        {
+            tracing::warn!(session = %self.session.id, error = %e, "session end not recorded");
+        }
+        self.events.flush().await;
+        self.registry.locked().remove(&self.session.id);
+        tracing::info!(session = %self.session.id, ticks = stats.ticks, end, "session ended");
+    }
+
+    fn control(&mut self, c: Control) {
+        match c {
+            Control::Modulate {
+                modulation,
+                allow_clamping,
+                reply,
+            } => {
+                let _ = reply.send(self.modulate(&modulation, allow_clamping));
+            }
+            Control::Stop { mode, reply } => {
+                self.events.record(
+                    "stop_requested",
+                    serde_json::json!({"mode": format!("{mode:?}")}),
+                );
+                let r = self.send(Command::Stop(mode));
+                if r.is_ok() {
+                    let mut s = self.session.snapshot.locked();
+                    s.stopping = true;
+                    if s.state != SessionState::Stopped && s.state != SessionState::Faulted {
+                        s.state = SessionState::Stopping;
+                    }
+                }
+                let _ = reply.send(r);
+            }
+            Control::Push {
+                link,
+                force,
+                start_in,
+                duration,
+                reply,
+            } => {
+                self.events.record(
+                    "perturbed",
+                    serde_json::json!({
+                        "push_link": self.session.links.get(link),
+                        "force_n": force,
+                        "start_in_s": start_in,
+                        "duration_s": duration,
+                    }),
+                );
+                let _ = reply.send(self.send(Command::Push {
+                    start_in,
+                    duration,
+                    link,
+                    force,
+                }));
+            }
+            Control::Block {
+                mask,
+                start_in,
+                duration,
+                reply,
+            } => {
+                let joints: Vec<&String> = self
+                    .session
+                    .robot_joints
+                    .iter()
+                    .zip(&mask)
+                    .filter_map(|(j, m)| m.then_some(j))
+                    .collect();
+                self.events.record(
+                    "perturbed",
+                    serde_json::json!({"block_joints": joints, "start_in_s": start_in, "duration_s": duration}),
+                );
+                let _ = reply.send(self.send(Command::Block {
+                    start_in,
+                    duration,
+                    mask,
+                }));
+            }
+        }
+    }
+
+    fn send(&mut self, command: Command) -> ServiceResult<()> {
+        self.handle
+            .send(command)
+            .map_err(|e| ServiceError::FailedPrecondition(e.to_string()))
+    }
+
+    /// Resolves a modulation on the shadow policy, checks its limit cycle
+    /// and sends the new targets; a refused one leaves everything as it was.
+    fn modulate(
+        &mut self,
+        modulation: &Modulation,
+        allow_clamping: bool,
+    ) -> ServiceResult<EffectiveParams> {
+        let targets = self.shadow.resolve(modulation)?;
+        if !allow_clamping {
+            check_limits(
+                &targets,
+                self.pattern.e0,
+                self.pattern.k0(),
+                &self.envelope,
+                &self.limits,
+                &self.mapping,
+            )?;
+        }
+        self.send(Command::SetTargets {
+            targets: targets.clone(),
+            ramp: modulation.ramp,
+        })?;
+        self.shadow.set_targets(&targets, 0.0)?;
+        self.session.snapshot.locked().targets = targets.clone();
+        self.events.record(
+            "modulated",
+            serde_json::json!({
+                "e0": targets.e0,
+                "frequency_hz": targets.k / std::f64::consts::TAU,
+                "midpoint": targets.midpoint,
+                "alpha_u": targets.alpha_u,
+                "alpha_y": targets.alpha_y,
+                "ramp_s": modulation.ramp,
+                "allow_clamping": allow_clamping,
+            }),
+        );
+        Ok(targets)
+    }
+}

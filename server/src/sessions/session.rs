@@ -1,0 +1,372 @@
+//! [`Session`]: one running session as the service sees it, and the
+//! operations on it (modulate, perturb, stop, watch, feed). Each method
+//! checks what only the session knows (joint names, links, whether it is
+//! stopping) and hands the rest to the session's actor, which owns the RT
+//! thread's handle.
+
+use std::sync::{Arc, Mutex};
+
+use motion_engine::{SessionState, StopMode, TrackerFeed};
+use motion_policy::{EffectiveParams, Modulation};
+use tokio::sync::{broadcast, mpsc, oneshot};
+
+use crate::error::{ServiceError, ServiceResult};
+use crate::sync::Locked;
+
+use super::actor::Control;
+use super::events::StatsView;
+use super::watch::{WatchSample, Watched, spawn_watcher};
+
+/// Engine frames per second published to watchers (the RT thread's rate).
+pub const FRAME_HZ: f64 = 250.0;
+
+/// A session's lifecycle state as shown to clients: the engine's states
+/// while it runs, and `Aborted` for a session a previous daemon run left
+/// without an end.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ViewState {
+    /// The engine's state.
+    Engine(SessionState),
+    /// Left running by a daemon that died; marked at the next start.
+    Aborted,
+}
+
+/// What Get/List answer for a session, live or read back from SQLite.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SessionView {
+    /// `s<row id>`.
+    pub id: String,
+    /// Robot it drives.
+    pub robot: String,
+    /// Pattern library entry and version.
+    pub library: String,
+    /// Pattern version.
+    pub version: u32,
+    /// Tick rate, Hz.
+    pub tick_hz: f64,
+    /// Lifecycle state.
+    pub state: ViewState,
+    /// Parameter targets in force (live sessions only).
+    pub params: Option<EffectiveParams>,
+    /// Tick statistics (final ones for an ended session).
+    pub stats: StatsView,
+    /// Pattern DOF names.
+    pub dof_names: Vec<String>,
+    /// Robot joint each DOF drives.
+    pub joints: Vec<String>,
+    /// Start time, ms since the Unix epoch.
+    pub started_ms: i64,
+    /// End time, ms since the Unix epoch (`None` while running).
+    pub ended_ms: Option<i64>,
+}
+
+/// A perturbation of a simulated robot, by name (resolved by the session).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Perturbation {
+    /// Hold these joints where they are (the paper's Fig 3).
+    Block {
+        /// Robot joint names.
+        joints: Vec<String>,
+        /// Delay from now, s.
+        start_in_s: f64,
+        /// Duration, s.
+        duration_s: f64,
+    },
+    /// Push a link with a constant world-frame force.
+    Push {
+        /// Link name.
+        link: String,
+        /// Force, N (x, y, z; z up).
+        force_n: [f64; 3],
+        /// Delay from now, s.
+        start_in_s: f64,
+        /// Duration, s.
+        duration_s: f64,
+    },
+}
+
+/// The part of a session the actor keeps current for Get/List.
+#[derive(Debug, Clone)]
+pub(super) struct Snapshot {
+    pub(super) state: SessionState,
+    pub(super) stats: StatsView,
+    pub(super) targets: EffectiveParams,
+    /// A stop was requested: no more modulations or perturbations.
+    pub(super) stopping: bool,
+}
+
+/// One running session.
+#[derive(Debug)]
+pub struct Session {
+    pub(super) id: String,
+    pub(super) db_id: i64,
+    pub(super) robot: String,
+    pub(super) library: String,
+    pub(super) version: u32,
+    pub(super) tick_hz: f64,
+    pub(super) dof_names: Vec<String>,
+    pub(super) joints: Vec<String>,
+    /// Every joint of the robot, in backend order (for perturbations).
+    pub(super) robot_joints: Vec<String>,
+    /// Links of a simulated robot (for pushes); empty for remote robots.
+    pub(super) links: Vec<String>,
+    pub(super) simulated: bool,
+    pub(super) started_ms: i64,
+    /// Wall-clock time of tick 0, ns since the Unix epoch.
+    pub(super) origin_unix_ns: i64,
+    pub(super) control: mpsc::Sender<Control>,
+    /// The external-measurement feed's end; taken while a feed is open.
+    pub(super) tracker: Mutex<Option<TrackerFeed>>,
+    /// Taken (set to `None`) when the session ends, which ends every watch.
+    pub(super) watchers: Arc<Mutex<Option<broadcast::Sender<Watched>>>>,
+    pub(super) snapshot: Mutex<Snapshot>,
+}
+
+impl Session {
+    /// `s<row id>`.
+    pub fn id(&self) -> &str {
+        &self.id
+    }
+
+    /// The robot it drives.
+    pub fn robot(&self) -> &str {
+        &self.robot
+    }
+
+    /// Whether the session has not ended yet.
+    pub fn is_live(&self) -> bool {
+        !self.control.is_closed()
+    }
+
+    /// Get/List's answer now.
+    pub fn view(&self) -> SessionView {
+        let snap = self.snapshot.locked().clone();
+        SessionView {
+            id: self.id.clone(),
+            robot: self.robot.clone(),
+            library: self.library.clone(),
+            version: self.version,
+            tick_hz: self.tick_hz,
+            state: ViewState::Engine(snap.state),
+            params: Some(snap.targets),
+            stats: snap.stats,
+            dof_names: self.dof_names.clone(),
+            joints: self.joints.clone(),
+            started_ms: self.started_ms,
+            ended_ms: None,
+        }
+    }
+
+    fn refuse_if_stopping(&self, what: &str) -> ServiceResult<()> {
+        if self.snapshot.locked().stopping {
+            return Err(ServiceError::FailedPrecondition(format!(
+                "session `{}` is stopping (a stop was requested); it takes no more {what}",
+                self.id
+            )));
+        }
+        Ok(())
+    }
+
+    /// Sends a control message built around a reply channel and waits for
+    /// the actor's answer; a session that has ended answers
+    /// FAILED_PRECONDITION.
+    async fn request<T>(
+        &self,
+        make: impl FnOnce(oneshot::Sender<ServiceResult<T>>) -> Control,
+    ) -> ServiceResult<T> {
+        let ended = || ServiceError::FailedPrecondition(format!("session `{}` has ended", self.id));
+        let (tx, rx) = oneshot::channel();
+        self.control.send(make(tx)).await.map_err(|_| ended())?;
+        rx.await.map_err(|_| ended())?
+    }
+
+    /// Changes amplitude, frequency, midpoint or coupling, checked against
+    /// the joint limits on the new limit cycle unless `allow_clamping`.
+    /// A midpoint offset with one value applies to every DOF. Returns the
+    /// targets now in force.
+    pub async fn modulate(
+        &self,
+        mut modulation: Modulation,
+        allow_clamping: bool,
+    ) -> ServiceResult<EffectiveParams> {
+        self.refuse_if_stopping("modulations")?;
+        let dofs = self.dof_names.len();
+        if let Some(m) = &mut modulation.midpoint_offset
+            && m.len() == 1
+            && dofs > 1
+        {
+            *m = vec![m[0]; dofs];
+        }
+        self.request(|reply| Control::Modulate {
+            modulation,
+            allow_clamping,
+            reply,
+        })
+        .await
+    }
+
+    /// Blocks joints or pushes a link of a simulated robot.
+    pub async fn perturb(&self, p: Perturbation) -> ServiceResult<()> {
+        self.refuse_if_stopping("perturbations")?;
+        if !self.simulated {
+            return Err(ServiceError::FailedPrecondition(format!(
+                "session `{}` drives a remote robot; perturbations apply to simulated robots (a remote robot's own measurements already feed the policy)",
+                self.id
+            )));
+        }
+        match p {
+            Perturbation::Push {
+                link,
+                force_n,
+                start_in_s,
+                duration_s,
+            } => {
+                let index = self.links.iter().position(|l| *l == link).ok_or_else(|| {
+                    ServiceError::invalid(
+                        "push_link",
+                        format!("robot `{}` has no link `{link}`", self.robot),
+                    )
+                })?;
+                self.request(|reply| Control::Push {
+                    link: index,
+                    force: force_n,
+                    start_in: start_in_s,
+                    duration: duration_s,
+                    reply,
+                })
+                .await
+            }
+            Perturbation::Block {
+                joints,
+                start_in_s,
+                duration_s,
+            } => {
+                let mut mask = vec![false; self.robot_joints.len()];
+                for name in &joints {
+                    mask[self.joint_index(name)?] = true;
+                }
+                self.request(|reply| Control::Block {
+                    mask,
+                    start_in: start_in_s,
+                    duration: duration_s,
+                    reply,
+                })
+                .await
+            }
+        }
+    }
+
+    /// Requests a stop; answers with the session as it is now (`stopping`,
+    /// or `stopped` if it ended meanwhile).
+    pub async fn stop(&self, mode: StopMode) -> ServiceResult<SessionView> {
+        self.request(|reply| Control::Stop { mode, reply }).await?;
+        Ok(self.view())
+    }
+
+    /// A new watcher at `rate_hz` (validated: in (0, [`FRAME_HZ`]]).
+    pub fn watch(&self, rate_hz: f64) -> ServiceResult<mpsc::Receiver<WatchSample>> {
+        let rx = self
+            .watchers
+            .locked()
+            .as_ref()
+            .map(broadcast::Sender::subscribe)
+            .ok_or_else(|| {
+                ServiceError::FailedPrecondition(format!("session `{}` has ended", self.id))
+            })?;
+        Ok(spawn_watcher(rx, rate_hz, self.origin_unix_ns))
+    }
+
+    /// Opens the session's external-measurement feed for `joints` (robot
+    /// joint names, each once). One feed at a time: FAILED_PRECONDITION
+    /// while another is open. The feed goes back when the [`Feed`] drops.
+    pub fn open_feed(self: &Arc<Self>, joints: &[String]) -> ServiceResult<Feed> {
+        if joints.is_empty() {
+            return Err(ServiceError::invalid("joints", "name at least one joint"));
+        }
+        let mut index = Vec::with_capacity(joints.len());
+        for name in joints {
+            let i = self.joint_index(name)?;
+            if index.contains(&i) {
+                return Err(ServiceError::invalid("joints", format!("`{name}` repeats")));
+            }
+            index.push(i);
+        }
+        let feed = self.tracker.locked().take().ok_or_else(|| {
+            ServiceError::FailedPrecondition(format!(
+                "session `{}` already has a measurement feed open",
+                self.id
+            ))
+        })?;
+        Ok(Feed {
+            session: self.clone(),
+            record: vec![f64::NAN; self.robot_joints.len()],
+            index,
+            feed: Some(feed),
+            accepted: 0,
+            dropped: 0,
+        })
+    }
+
+    /// Index of a robot joint by name (INVALID_ARGUMENT `joints` if absent).
+    fn joint_index(&self, name: &str) -> ServiceResult<usize> {
+        self.robot_joints
+            .iter()
+            .position(|j| j == name)
+            .ok_or_else(|| {
+                ServiceError::invalid(
+                    "joints",
+                    format!("robot `{}` has no joint `{name}`", self.robot),
+                )
+            })
+    }
+}
+
+/// An open external-measurement feed of a session (see
+/// [`Session::open_feed`]).
+#[derive(Debug)]
+pub struct Feed {
+    session: Arc<Session>,
+    index: Vec<usize>,
+    record: Vec<f64>,
+    feed: Option<TrackerFeed>,
+    accepted: u64,
+    dropped: u64,
+}
+
+impl Feed {
+    /// The joints this feed names, in order.
+    pub fn joints(&self) -> usize {
+        self.index.len()
+    }
+
+    /// Queues positions (rad, one per named joint, already validated: the
+    /// right count, no infinities; NaN = that joint is not tracked in this
+    /// sample, so the robot's own reading is used). Newest wins; true when
+    /// accepted.
+    pub fn push(&mut self, position: &[f64]) -> bool {
+        for (&i, &v) in self.index.iter().zip(position) {
+            self.record[i] = v;
+        }
+        let ok = self.feed.as_mut().is_some_and(|f| f.push(&self.record));
+        if ok {
+            self.accepted += 1;
+        } else {
+            self.dropped += 1;
+        }
+        ok
+    }
+
+    /// Samples accepted and dropped so far.
+    pub fn counts(&self) -> (u64, u64) {
+        (self.accepted, self.dropped)
+    }
+}
+
+impl Drop for Feed {
+    fn drop(&mut self) {
+        // The feed's end goes back for the next tracker.
+        if let Some(f) = self.feed.take() {
+            *self.session.tracker.locked() = Some(f);
+        }
+    }
+}

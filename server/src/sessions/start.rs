@@ -1,0 +1,351 @@
+//! Starting a session: from a validated [`StartSpec`] to a running RT
+//! thread and its actor.
+//!
+//! The work that can take more than a millisecond (building the policy,
+//! the envelope rollout, a simulated robot's physics world) runs on the
+//! blocking pool, so a start never stalls the API or a robot's link.
+
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use motion_engine::{
+    Backend, JointLimits, MonotonicClock, RemoteLinkEnds, SessionConfig, remote_backend, spawn,
+    tracked,
+};
+use motion_policy::{EffectiveParams, Modulation, Pattern, Policy, PolicyConfig};
+use motion_sim::{HumanoidModel, HumanoidSim, SimOptions};
+use tokio::sync::{broadcast, mpsc};
+
+use crate::error::{ServiceError, ServiceResult};
+use crate::library::{self, PatternSel};
+use crate::robots::{RemoteSlot, RobotDef, RobotKind, Robots};
+use crate::storage::NewSessionRow;
+use crate::sync::Locked;
+
+use super::Sessions;
+use super::actor::Actor;
+use super::envelope::{Envelope, check_limits};
+use super::events::{EventLog, StatsView};
+use super::session::{FRAME_HZ, Session, SessionView, Snapshot};
+
+/// How long a start waits for a just-linked remote robot's first state.
+const FIRST_STATE_WAIT: Duration = Duration::from_secs(1);
+/// Control messages queued per session.
+const CONTROL_QUEUE: usize = 16;
+/// Frames and events buffered for watchers (each watcher has its own
+/// buffer after that).
+const BROADCAST: usize = 256;
+
+/// A session to start, validated at the boundary.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StartSpec {
+    /// Robot name.
+    pub robot: String,
+    /// Pattern to play.
+    pub pattern: PatternSel,
+    /// Tick rate, Hz (validated: [100, 2000]).
+    pub tick_hz: f64,
+    /// Explicit DOF → joint names; empty maps DOFs to joints of the same name.
+    pub mapping: Vec<(String, String)>,
+    /// Soft start, s (validated: [0, 30]).
+    pub soft_start_s: f64,
+    /// Initial modulation.
+    pub modulation: Modulation,
+}
+
+/// What the blocking pool prepares.
+struct Prepared {
+    policy: Policy,
+    shadow: Policy,
+    envelope: Envelope,
+    targets: EffectiveParams,
+    sim: Option<HumanoidSim>,
+}
+
+fn prepare(
+    pattern: &Pattern,
+    spec: &StartSpec,
+    limits: &[JointLimits],
+    mapping: &[usize],
+    model: Option<&HumanoidModel>,
+) -> ServiceResult<Prepared> {
+    let config = PolicyConfig {
+        dt: 1.0 / spec.tick_hz,
+        ..PolicyConfig::default()
+    };
+    let mut policy = Policy::new(pattern, &config)?;
+    let mut shadow = policy.clone();
+    let envelope = Envelope::of(pattern)?;
+    let targets = shadow.resolve(&spec.modulation)?;
+    check_limits(
+        &targets,
+        pattern.e0,
+        pattern.k0(),
+        &envelope,
+        limits,
+        mapping,
+    )?;
+    shadow.set_targets(&targets, 0.0)?;
+    policy.set_targets(&targets, 0.0)?;
+    let sim = model
+        .map(|m| HumanoidSim::new(m, &SimOptions::default(), 1.0 / spec.tick_hz))
+        .transpose()?;
+    Ok(Prepared {
+        policy,
+        shadow,
+        envelope,
+        targets,
+        sim,
+    })
+}
+
+/// Maps pattern DOFs onto robot joints: explicitly (DOFs not named map to
+/// the joint of the same name), or all by equal names.
+pub fn map_dofs(
+    pattern: &Pattern,
+    mapping: &[(String, String)],
+    limits: &[JointLimits],
+    robot: &str,
+) -> ServiceResult<Vec<usize>> {
+    let joint = |name: &str| limits.iter().position(|l| l.name == name);
+    if let Some((dof, _)) = mapping.iter().find(|(d, _)| !pattern.dof_names.contains(d)) {
+        return Err(ServiceError::invalid(
+            "mapping",
+            format!(
+                "the pattern has no DOF `{dof}` (its DOFs: {})",
+                pattern.dof_names.join(", ")
+            ),
+        ));
+    }
+    let mut unmapped = Vec::new();
+    let mut out = Vec::with_capacity(pattern.dofs());
+    for d in &pattern.dof_names {
+        let target = mapping
+            .iter()
+            .find(|(dof, _)| dof == d)
+            .map_or(d.as_str(), |(_, j)| j.as_str());
+        match joint(target) {
+            Some(j) => out.push(j),
+            None if target == d => unmapped.push(d.clone()),
+            None => {
+                return Err(ServiceError::invalid(
+                    "mapping",
+                    format!("robot `{robot}` has no joint `{target}` (for DOF `{d}`)"),
+                ));
+            }
+        }
+    }
+    if !unmapped.is_empty() {
+        return Err(ServiceError::invalid(
+            "mapping",
+            format!(
+                "robot `{robot}` has no joint named like the pattern DOF(s) {}; map them with DOF=JOINT",
+                unmapped
+                    .iter()
+                    .map(|d| format!("`{d}`"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        ));
+    }
+    let mut sorted = out.clone();
+    sorted.sort_unstable();
+    if let Some(w) = sorted.windows(2).find(|w| w[0] == w[1]) {
+        return Err(ServiceError::invalid(
+            "mapping",
+            format!("two DOFs drive joint `{}`", limits[w[0]].name),
+        ));
+    }
+    Ok(out)
+}
+
+/// `at` (an instant in the past or now) on the wall clock, ns since the
+/// Unix epoch.
+fn unix_ns_at(at: std::time::Instant) -> i64 {
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap_or_default();
+    now.saturating_sub(at.elapsed()).as_nanos() as i64
+}
+
+impl Sessions {
+    /// Starts a session (see the module docs); answers once the RT thread
+    /// runs.
+    pub async fn start(&self, robots: &Robots, spec: StartSpec) -> ServiceResult<SessionView> {
+        let robot = robots.resolve(&self.storage, &spec.robot).await?;
+        let record = library::resolve(&self.storage, &spec.pattern).await?;
+        let limits = robot.limits();
+        let mapping = map_dofs(&record.pattern, &spec.mapping, &limits, &robot.name)?;
+        let model = match &robot.kind {
+            RobotKind::Simulated(m) => Some(m.clone()),
+            RobotKind::Remote(_) => None,
+        };
+        let prepared = {
+            let (pattern, spec, limits, mapping) = (
+                record.pattern.clone(),
+                spec.clone(),
+                limits.clone(),
+                mapping.clone(),
+            );
+            tokio::task::spawn_blocking(move || {
+                prepare(&pattern, &spec, &limits, &mapping, model.as_deref())
+            })
+            .await
+            .map_err(|e| ServiceError::Internal(format!("session preparation: {e}")))??
+        };
+        let (backend, remote) = self.backend(&robot, &limits, prepared.sim).await?;
+        let joints: Vec<String> = mapping.iter().map(|&j| limits[j].name.clone()).collect();
+        let db_id = self
+            .storage
+            .insert_session(&NewSessionRow {
+                robot: &robot.name,
+                library: &record.library,
+                version: record.version,
+                tick_hz: spec.tick_hz,
+                dof_names: &record.pattern.dof_names,
+                joints: &joints,
+            })
+            .await?;
+        let id = format!("s{db_id}");
+        let remote_slot = match remote {
+            Some((slot, ends)) => {
+                if let Err(e) = slot.attach(&robot.name, &id, ends) {
+                    // Another start won the robot meanwhile.
+                    let _ = self.storage.end_session(db_id, "stopped", "{}").await;
+                    return Err(e);
+                }
+                Some(slot)
+            }
+            None => None,
+        };
+        let (backend, tracker) = tracked(backend, self.settings.watchdog_s);
+        let session_config = SessionConfig {
+            name: id.clone(),
+            mapping: mapping.clone(),
+            soft_start: spec.soft_start_s,
+            frame_every: (spec.tick_hz / FRAME_HZ).round().max(1.0) as u32,
+            realtime: true,
+            watchdog: self.settings.watchdog_s,
+            cpu: self.next_cpu(),
+            ..SessionConfig::default()
+        };
+        let pinned_to = session_config.cpu;
+        let clock = MonotonicClock::new();
+        let origin_unix_ns = unix_ns_at(clock.origin());
+        let handle = match spawn(prepared.policy, backend, clock, session_config) {
+            Ok(h) => h,
+            Err(e) => {
+                if let Some(slot) = &remote_slot {
+                    slot.detach(&id);
+                }
+                let _ = self.storage.end_session(db_id, "faulted", "{}").await;
+                return Err(e.into());
+            }
+        };
+        let (control, controls) = mpsc::channel(CONTROL_QUEUE);
+        let (samples, _) = broadcast::channel(BROADCAST);
+        let watchers = Arc::new(Mutex::new(Some(samples)));
+        let session = Arc::new(Session {
+            id: id.clone(),
+            db_id,
+            robot: robot.name.clone(),
+            library: record.library.clone(),
+            version: record.version,
+            tick_hz: spec.tick_hz,
+            dof_names: record.pattern.dof_names.clone(),
+            joints,
+            robot_joints: limits.iter().map(|l| l.name.clone()).collect(),
+            links: match &robot.kind {
+                RobotKind::Simulated(m) => m.links().to_vec(),
+                RobotKind::Remote(_) => Vec::new(),
+            },
+            simulated: matches!(robot.kind, RobotKind::Simulated(_)),
+            started_ms: crate::storage::unix_ms(),
+            origin_unix_ns,
+            control,
+            tracker: Mutex::new(Some(tracker)),
+            watchers: watchers.clone(),
+            snapshot: Mutex::new(Snapshot {
+                state: handle.state(),
+                stats: StatsView::from(&handle.stats()),
+                targets: prepared.targets.clone(),
+                stopping: false,
+            }),
+        });
+        self.live.locked().insert(id.clone(), session.clone());
+        let events = EventLog::start(self.storage.clone(), db_id, watchers);
+        events.record(
+            "started",
+            serde_json::json!({
+                "robot": robot.name,
+                "library": record.library,
+                "version": record.version,
+                "tick_hz": spec.tick_hz,
+                "soft_start_s": spec.soft_start_s,
+                "dofs": session.dof_names,
+                "joints": session.joints,
+                "e0": prepared.targets.e0,
+                "frequency_hz": prepared.targets.k / std::f64::consts::TAU,
+            }),
+        );
+        let actor = Actor {
+            session: session.clone(),
+            handle,
+            shadow: prepared.shadow,
+            pattern: record.pattern,
+            envelope: prepared.envelope,
+            limits,
+            mapping,
+            controls,
+            events,
+            storage: self.storage.clone(),
+            remote: remote_slot,
+            pinned_to,
+            registry: self.live.clone(),
+        };
+        tokio::spawn(actor.run());
+        tracing::info!(session = %id, robot = %robot.name, library = %record.library, version = record.version, tick_hz = spec.tick_hz, "session started");
+        Ok(session.view())
+    }
+
+    /// The robot's backend: a fresh physics world for a simulated robot; for
+    /// a remote robot, which must be linked, have reported a pose (the soft
+    /// start begins there) and be free, the RT side of its queues (the link
+    /// side goes into its slot).
+    async fn backend(
+        &self,
+        robot: &RobotDef,
+        limits: &[JointLimits],
+        sim: Option<HumanoidSim>,
+    ) -> ServiceResult<(Box<dyn Backend>, Option<(Arc<RemoteSlot>, RemoteLinkEnds)>)> {
+        match (&robot.kind, sim) {
+            (RobotKind::Simulated(_), Some(sim)) => Ok((Box::new(sim), None)),
+            (RobotKind::Remote(slot), _) => {
+                if !slot.connected() {
+                    return Err(ServiceError::FailedPrecondition(format!(
+                        "robot `{}` is not connected (no RobotService.Link open)",
+                        robot.name
+                    )));
+                }
+                if let Some(other) = slot.session_id() {
+                    return Err(ServiceError::FailedPrecondition(format!(
+                        "robot `{}` is driven by session `{other}`",
+                        robot.name
+                    )));
+                }
+                let pose = slot.first_pose(FIRST_STATE_WAIT).await.ok_or_else(|| {
+                    ServiceError::FailedPrecondition(format!(
+                        "robot `{}` has not reported a joint state within {} s of linking",
+                        robot.name,
+                        FIRST_STATE_WAIT.as_secs_f64()
+                    ))
+                })?;
+                let (be, ends) = remote_backend(limits.to_vec(), pose);
+                Ok((Box::new(be), Some((slot.clone(), ends))))
+            }
+            (RobotKind::Simulated(_), None) => Err(ServiceError::Internal(
+                "a simulated robot's world was not built".into(),
+            )),
+        }
+    }
+}
