@@ -61,6 +61,7 @@ fn start_req(library: &str, m: v1::Modulation) -> v1::StartSessionRequest {
         tick_hz: 1000.0,
         soft_start_s: Some(0.3),
         modulation: Some(m),
+        ..Default::default()
     }
 }
 

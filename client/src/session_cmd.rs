@@ -335,6 +335,7 @@ pub(crate) async fn cmd_session(r: &Remote, cmd: &SessionCmd) -> Result<()> {
                 tick_hz: *tick_hz,
                 soft_start_s: Some(*soft_start),
                 modulation: Some(knobs.wire(dofs)),
+                ..Default::default()
             };
             let s = c
                 .start_session(req)
@@ -558,6 +559,7 @@ pub(crate) async fn cmd_session(r: &Remote, cmd: &SessionCmd) -> Result<()> {
                 duration_s: *duration,
                 push_link: push.clone().unwrap_or_default(),
                 force_n: force.clone(),
+                ..Default::default()
             })
             .await
             .map_err(status)?;

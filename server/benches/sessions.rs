@@ -130,25 +130,9 @@ async fn run(kind: &str, n: usize, seconds: f64) {
     // sessions' RT threads; the probe goes where the first session goes.
     let config = motion_server::Config::with_database(dir.path().join("bench.db"));
     let probe_cpu = config.rt_cpus.first().copied();
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
-        .await
-        .expect("bind");
-    let addr = listener.local_addr().expect("addr");
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(motion_server::serve(config, listener, async {
-        let _ = stop_rx.await;
-    }));
-    let url = format!("http://{addr}");
-    let channel = loop {
-        if let Ok(c) = Channel::from_shared(url.clone())
-            .expect("url")
-            .connect()
-            .await
-        {
-            break c;
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    };
+    let daemon = motion_tests::Daemon::start_with(config).await;
+    let url = daemon.url.clone();
+    let channel = daemon.channel().await;
     PatternServiceClient::new(channel.clone())
         .import_pattern(v1::ImportPatternRequest {
             library: "gait".into(),
@@ -331,8 +315,7 @@ async fn run(kind: &str, n: usize, seconds: f64) {
             trips.len()
         );
     }
-    let _ = stop_tx.send(());
-    let _ = server.await;
+    daemon.stop().await;
 }
 
 fn main() {

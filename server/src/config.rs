@@ -10,6 +10,8 @@ use clap::parser::ValueSource;
 use clap::{CommandFactory, FromArgMatches, Parser, ValueEnum};
 use serde::{Deserialize, Serialize};
 
+pub use crate::auth::AuthMode;
+
 /// Log output format.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -35,7 +37,12 @@ pub struct Config {
     #[arg(long, env = "MOTION_LISTEN", default_value = "127.0.0.1:50051")]
     pub listen: SocketAddr,
     /// SQLite database file (created if missing).
-    #[arg(long, env = "MOTION_DATABASE", default_value = "motiond.db")]
+    #[arg(
+        long,
+        env = "MOTION_DATABASE",
+        default_value = "motiond.db",
+        global = true
+    )]
     pub database: PathBuf,
     /// Log format.
     #[arg(long, env = "MOTION_LOG_FORMAT", value_enum, default_value = "human")]
@@ -70,6 +77,93 @@ pub struct Config {
     /// them off CPU 0; empty: not pinned).
     #[arg(long, env = "MOTION_RT_CPUS", value_delimiter = ',')]
     pub rt_cpus: Vec<usize>,
+    /// gRPC address clients use to reach this daemon (shown in the fleet
+    /// view; default: the listen address).
+    #[arg(long, env = "MOTION_ADVERTISE")]
+    pub advertise: Option<String>,
+    /// Whether calls need an API token (`authorization: Bearer <token>`).
+    /// Default: `off` when listening on a loopback address only,
+    /// `required` otherwise.
+    #[arg(long, env = "MOTION_AUTH", value_enum)]
+    pub auth: Option<AuthMode>,
+    /// Allow `--auth off` on a non-loopback address (anyone who can reach
+    /// the port can drive the robots; a warning is logged at start and
+    /// every hour).
+    #[arg(long, env = "MOTION_INSECURE")]
+    pub insecure: bool,
+    /// TLS certificate chain of the daemon (PEM); with `--tls-key`, the
+    /// daemon serves only TLS (clients use https:// URLs).
+    #[arg(long, env = "MOTION_TLS_CERT")]
+    pub tls_cert: Option<PathBuf>,
+    /// Private key of `--tls-cert` (PEM).
+    #[arg(long, env = "MOTION_TLS_KEY")]
+    pub tls_key: Option<PathBuf>,
+    /// CA certificate(s) (PEM) that client certificates must chain to:
+    /// with it, every client needs a certificate (mutual TLS, e.g. for
+    /// robots).
+    #[arg(long, env = "MOTION_TLS_CLIENT_CA")]
+    pub tls_client_ca: Option<PathBuf>,
+    /// Offline work on the database instead of serving (e.g. bootstrap
+    /// the first admin token).
+    #[command(subcommand)]
+    #[serde(skip)]
+    pub command: Option<DaemonCommand>,
+}
+
+/// `motiond` subcommands: work on the database without serving.
+#[derive(Debug, Clone, clap::Subcommand)]
+pub enum DaemonCommand {
+    /// API tokens.
+    #[command(subcommand)]
+    Token(TokenCommand),
+}
+
+/// `motiond token ...`.
+#[derive(Debug, Clone, clap::Subcommand)]
+pub enum TokenCommand {
+    /// Create a token in the database (offline; e.g. the first admin
+    /// before any client connects). Prints the token alone on the last
+    /// line of standard output.
+    Create {
+        /// Role: viewer, operator, admin or robot.
+        #[arg(long)]
+        role: String,
+        /// Unique token name (1-128 of A-Z a-z 0-9 . _ -).
+        #[arg(long)]
+        name: String,
+        /// Limit a viewer or operator token to this robot (repeat for
+        /// several); a robot token names exactly one.
+        #[arg(long = "robot")]
+        robots: Vec<String>,
+        /// Lifetime, e.g. `90d`, `12h`, `30m`, `3600s` (default: never
+        /// expires).
+        #[arg(long)]
+        expires: Option<String>,
+    },
+}
+
+impl Config {
+    /// The address clients use for this daemon.
+    pub fn advertised(&self) -> String {
+        self.advertise.clone().unwrap_or_else(|| {
+            let scheme = if self.tls_cert.is_some() {
+                "https"
+            } else {
+                "http"
+            };
+            format!("{scheme}://{}", self.listen)
+        })
+    }
+
+    /// The auth mode in force: as configured, or by the listen address
+    /// (`off` on loopback, `required` otherwise).
+    pub fn auth_mode(&self) -> AuthMode {
+        self.auth.unwrap_or(if self.listen.ip().is_loopback() {
+            AuthMode::Off
+        } else {
+            AuthMode::Required
+        })
+    }
 }
 
 /// Why the configuration cannot be used.
@@ -181,6 +275,25 @@ impl Config {
                 "max_samples, max_dofs and max_values must be > 0".into(),
             );
         }
+        if self.auth_mode() == AuthMode::Off && !self.listen.ip().is_loopback() && !self.insecure {
+            return invalid(
+                "auth",
+                format!(
+                    "is off on {}, which is not a loopback address: anyone who can reach it could drive the robots; use --auth required (with tokens), or add --insecure if this network is trusted",
+                    self.listen
+                ),
+            );
+        }
+        if self.tls_cert.is_some() != self.tls_key.is_some() {
+            return invalid("tls_cert", "and tls_key go together".into());
+        }
+        if self.tls_client_ca.is_some() && self.tls_cert.is_none() {
+            return invalid(
+                "tls_client_ca",
+                "needs --tls-cert and --tls-key (client certificates are checked inside TLS)"
+                    .into(),
+            );
+        }
         if !self.rt_cpus.is_empty() {
             let usable = motion_engine::usable_cpus();
             if let Some(bad) = self.rt_cpus.iter().find(|c| !usable.contains(c)) {
@@ -274,7 +387,7 @@ mod tests {
         assert_eq!((c.max_dofs, c.rt_cpus.as_slice()), (17, &[0][..]));
         for arg in Config::command().get_arguments() {
             let id = arg.get_id().as_str();
-            if id == "config" || id == "sim_urdf" {
+            if id == "config" || arg.get_default_values().is_empty() {
                 continue; // optional values without a default are absent
             }
             assert!(table.contains_key(id), "flag `{id}` has no file key");
@@ -286,6 +399,50 @@ mod tests {
         assert_eq!(m.value_source("max_dofs"), Some(ValueSource::CommandLine));
         let c = Config::load(["motiond", "--config", p, "--max-dofs", "9"]).expect("loads");
         assert_eq!(c.max_dofs, 9);
+    }
+
+    #[test]
+    fn auth_is_off_on_loopback_only_and_off_elsewhere_needs_insecure() {
+        let mut c = Config::with_database("x.db".into());
+        assert_eq!(
+            c.auth_mode(),
+            AuthMode::Off,
+            "the quickstart stays as it is"
+        );
+        c.listen = "0.0.0.0:50051".parse().expect("addr");
+        assert_eq!(c.auth_mode(), AuthMode::Required);
+        assert!(c.check().is_ok());
+        c.auth = Some(AuthMode::Off);
+        let e = c.check().unwrap_err().to_string();
+        assert!(
+            e.contains("--insecure") && e.contains("0.0.0.0:50051"),
+            "{e}"
+        );
+        c.insecure = true;
+        assert!(c.check().is_ok());
+        c.tls_cert = Some("cert.pem".into());
+        assert!(c.check().unwrap_err().to_string().contains("tls_key"));
+    }
+
+    #[test]
+    fn the_token_bootstrap_parses_with_the_database_after_it() {
+        let c = Config::load([
+            "motiond",
+            "token",
+            "create",
+            "--database",
+            "/tmp/m.db",
+            "--role",
+            "admin",
+            "--name",
+            "root",
+        ])
+        .expect("parses");
+        assert_eq!(c.database, Path::new("/tmp/m.db"));
+        assert!(matches!(
+            c.command,
+            Some(DaemonCommand::Token(TokenCommand::Create { ref name, .. })) if name == "root"
+        ));
     }
 
     #[test]

@@ -132,7 +132,9 @@ impl DemonstrationService for DemonstrationApi {
         &self,
         request: Request<Streaming<v1::UploadDemonstrationRequest>>,
     ) -> Result<Response<v1::UploadDemonstrationResponse>, Status> {
+        let caller = crate::auth::caller(&request)?;
         let info = self.upload(request.into_inner()).await?;
+        caller.note(format!("demonstration {}", info.name), "");
         Ok(Response::new(v1::UploadDemonstrationResponse {
             demonstration: Some(info),
         }))
@@ -246,8 +248,10 @@ impl DemonstrationService for DemonstrationApi {
         &self,
         request: Request<v1::DeleteDemonstrationRequest>,
     ) -> Result<Response<v1::DeleteDemonstrationResponse>, Status> {
+        let caller = crate::auth::caller(&request)?;
         let name = request.into_inner().name;
         validate::name("name", &name)?;
+        caller.note(format!("demonstration {name}"), "");
         if !self
             .state
             .storage

@@ -8,10 +8,14 @@
 //! [`pattern_api`], [`robot_api`], [`session_api`]; wire ↔ domain in
 //! [`convert`], boundary checks in [`validate`]) ← [`serve`] ← `main.rs`.
 
+pub mod access_api;
+pub mod auth;
 pub mod config;
 pub mod convert;
 pub mod demonstration_api;
 pub mod error;
+pub mod fleet;
+pub mod fleet_api;
 pub mod library;
 pub mod link;
 pub mod paging;
@@ -30,10 +34,13 @@ use std::future::Future;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+use motion_proto::v1::audit_service_server::AuditServiceServer;
 use motion_proto::v1::demonstration_service_server::DemonstrationServiceServer;
+use motion_proto::v1::fleet_service_server::FleetServiceServer;
 use motion_proto::v1::pattern_service_server::PatternServiceServer;
 use motion_proto::v1::robot_service_server::RobotServiceServer;
 use motion_proto::v1::session_service_server::SessionServiceServer;
+use motion_proto::v1::token_service_server::TokenServiceServer;
 use thiserror::Error;
 use tokio::net::TcpListener;
 use tokio_stream::StreamExt;
@@ -71,6 +78,46 @@ pub enum ServeError {
     /// Reflection could not be built (a bug).
     #[error("reflection: {0}")]
     Reflection(#[from] tonic_reflection::server::Error),
+    /// The TLS files cannot be read.
+    #[error("TLS: {path}: {reason}")]
+    Tls {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// The TLS configuration from `--tls-cert`, `--tls-key` and
+/// `--tls-client-ca` (none without a certificate).
+fn tls_config(config: &Config) -> Result<Option<tonic::transport::ServerTlsConfig>, ServeError> {
+    use tonic::transport::{Certificate, Identity, ServerTlsConfig};
+    let (Some(cert), Some(key)) = (&config.tls_cert, &config.tls_key) else {
+        return Ok(None);
+    };
+    let read = |p: &std::path::Path| {
+        std::fs::read(p).map_err(|e| ServeError::Tls {
+            path: p.display().to_string(),
+            reason: e.to_string(),
+        })
+    };
+    let mut tls = ServerTlsConfig::new().identity(Identity::from_pem(read(cert)?, read(key)?));
+    if let Some(ca) = &config.tls_client_ca {
+        tls = tls.client_ca_root(Certificate::from_pem(read(ca)?));
+    }
+    Ok(Some(tls))
+}
+
+/// Warns at start and every hour that anyone on the network can drive
+/// the robots (auth off on a non-loopback address, `--insecure`).
+fn warn_insecure(listen: std::net::SocketAddr) {
+    tokio::spawn(async move {
+        let mut every = tokio::time::interval(std::time::Duration::from_secs(3600));
+        loop {
+            every.tick().await;
+            tracing::warn!(%listen, "auth is OFF on a non-loopback address (--insecure): anyone who can reach this port can drive the robots, remove them and delete patterns");
+        }
+    });
 }
 
 /// Runs the daemon on `listener` until `shutdown` completes, then stops
@@ -82,6 +129,7 @@ pub async fn serve(
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), ServeError> {
     config.check()?;
+    let tls = tls_config(&config)?;
     let builtin = builtin_robot(&config)?;
     let storage = Storage::open(&config.database)
         .await
@@ -114,6 +162,15 @@ pub async fn serve(
         )),
         robots: Arc::new(robots::Robots::new(builtin)),
     };
+    let auth = Arc::new(auth::Auth {
+        mode: config.auth_mode(),
+        tokens: auth::Tokens::new(storage.clone()),
+        audit: auth::AuditLog::start(storage.clone()),
+    });
+    if auth.mode == auth::AuthMode::Off && !config.listen.ip().is_loopback() {
+        warn_insecure(config.listen);
+    }
+    tracing::info!(auth = ?auth.mode, tls = tls.is_some(), client_certificates = config.tls_client_ca.is_some(), "access control");
     let max = config.max_message_bytes;
     let demos =
         DemonstrationServiceServer::new(demonstration_api::DemonstrationApi::new(state.clone()))
@@ -126,6 +183,10 @@ pub async fn serve(
     let robots = RobotServiceServer::new(robot_api::RobotApi::new(state.clone()))
         .max_decoding_message_size(max)
         .max_encoding_message_size(max);
+    let fleet = FleetServiceServer::new(fleet_api::FleetApi::new(state.clone()));
+    let access = access_api::AccessApi::new(state.clone(), auth.clone());
+    let tokens = TokenServiceServer::new(access.clone());
+    let audit = AuditServiceServer::new(access);
     let (health_reporter, health) = tonic_health::server::health_reporter();
     health_reporter
         .set_serving::<SessionServiceServer<session_api::SessionApi>>()
@@ -138,6 +199,15 @@ pub async fn serve(
         .await;
     health_reporter
         .set_serving::<RobotServiceServer<robot_api::RobotApi>>()
+        .await;
+    health_reporter
+        .set_serving::<FleetServiceServer<fleet_api::FleetApi>>()
+        .await;
+    health_reporter
+        .set_serving::<TokenServiceServer<access_api::AccessApi>>()
+        .await;
+    health_reporter
+        .set_serving::<AuditServiceServer<access_api::AccessApi>>()
         .await;
     let reflection = tonic_reflection::server::Builder::configure()
         .register_encoded_file_descriptor_set(motion_proto::FILE_DESCRIPTOR_SET)
@@ -158,15 +228,23 @@ pub async fn serve(
     let flag = shutting_down.clone();
     let stopping_sessions = state.sessions.clone();
     let (drained_tx, drained_rx) = tokio::sync::oneshot::channel::<()>();
-    let server = tonic::transport::Server::builder()
+    let mut builder = tonic::transport::Server::builder();
+    if let Some(tls) = tls {
+        builder = builder.tls_config(tls)?;
+    }
+    let server = builder
         .trace_fn(|req| tracing::info_span!("rpc", method = %req.uri().path()))
         .layer(tower::layer::layer_fn(rpc_log::layer))
+        .layer(auth::AuthLayer::new(auth.clone()))
         .add_service(health)
         .add_service(reflection)
         .add_service(demos)
         .add_service(patterns)
         .add_service(sessions)
         .add_service(robots)
+        .add_service(fleet)
+        .add_service(tokens)
+        .add_service(audit)
         .serve_with_incoming_shutdown(incoming, async move {
             shutdown.await;
             flag.store(true, Ordering::Relaxed);

@@ -15,6 +15,7 @@ use motion_proto::v1;
 use tokio::sync::mpsc;
 use tonic::{Status, Streaming};
 
+use crate::auth::{Caller, Role};
 use crate::convert::setpoint_to_wire;
 use crate::error::{ServiceError, ServiceResult};
 use crate::robots::{RemoteSlot, RobotKind, Robots};
@@ -44,6 +45,7 @@ pub struct Accepted {
 pub async fn accept(
     robots: &Robots,
     storage: &Storage,
+    caller: &Caller,
     inbound: &mut Streaming<v1::LinkRequest>,
 ) -> ServiceResult<Accepted> {
     let first = tokio::time::timeout(HELLO_TIMEOUT, inbound.message())
@@ -60,6 +62,15 @@ pub async fn accept(
         ));
     };
     validate::name("hello.robot", &hello.robot)?;
+    caller.note(format!("robot {}", hello.robot), &hello.robot);
+    if caller.role == Role::Robot && !caller.robots.iter().any(|r| *r == hello.robot) {
+        return Err(ServiceError::PermissionDenied(format!(
+            "token `{}` is bound to robot `{}`; it cannot link as `{}`",
+            caller.identity,
+            caller.robots.join(", "),
+            hello.robot
+        )));
+    }
     let def = robots.resolve(storage, &hello.robot).await?;
     let RobotKind::Remote(slot) = &def.kind else {
         return Err(ServiceError::FailedPrecondition(format!(
@@ -113,6 +124,7 @@ pub async fn run(
             msg = inbound.message() => match msg {
                 Ok(Some(v1::LinkRequest { msg: Some(v1::link_request::Msg::State(s)) })) => {
                     if let Err(e) = validate::joint_state(&s, joints) {
+                        slot.note_fault(format!("link ended: {e}"));
                         let _ = out.send(Err(e.into())).await;
                         break "invalid state";
                     }

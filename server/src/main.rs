@@ -1,7 +1,7 @@
 //! `motiond`: the motion service daemon.
 
 use motion_server::Config;
-use motion_server::config::LogFormat;
+use motion_server::config::{DaemonCommand, LogFormat, TokenCommand};
 use tracing_subscriber::EnvFilter;
 
 #[tokio::main]
@@ -24,6 +24,9 @@ async fn run() -> anyhow::Result<()> {
         Err(motion_server::config::ConfigError::Args(e)) => e.exit(),
         Err(e) => return Err(e.into()),
     };
+    if let Some(command) = &config.command {
+        return offline(&config, command).await;
+    }
     let filter = EnvFilter::try_from_env("MOTION_LOG").unwrap_or_else(|_| EnvFilter::new("info"));
     match config.log_format {
         LogFormat::Human => tracing_subscriber::fmt().with_env_filter(filter).init(),
@@ -36,6 +39,57 @@ async fn run() -> anyhow::Result<()> {
         .await
         .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e}", config.listen))?;
     motion_server::serve(config, listener, shutdown_signal()).await?;
+    Ok(())
+}
+
+/// `motiond token create ...`: works on the database, prints, exits.
+async fn offline(config: &Config, command: &DaemonCommand) -> anyhow::Result<()> {
+    let DaemonCommand::Token(TokenCommand::Create {
+        role,
+        name,
+        robots,
+        expires,
+    }) = command;
+    let role_parsed = motion_server::auth::Role::parse(role).ok_or_else(|| {
+        anyhow::anyhow!("--role `{role}`: expected viewer, operator, admin or robot")
+    })?;
+    let expires_in_s = match expires {
+        None => 0.0,
+        Some(d) => motion_server::convert::duration_s(d)
+            .map_err(|e| anyhow::anyhow!("--expires `{d}`: {e}"))?,
+    };
+    let spec = motion_server::convert::token_spec(name, Some(role_parsed), robots, expires_in_s)?;
+    let storage = motion_server::storage::Storage::open(&config.database)
+        .await
+        .map_err(|e| anyhow::anyhow!("database {}: {e}", config.database.display()))?;
+    for r in &spec.robots {
+        let known = r == &config.sim_robot || storage.get_robot(r).await?.is_some();
+        anyhow::ensure!(
+            known,
+            "robot `{r}` not found in {}",
+            config.database.display()
+        );
+    }
+    let tokens = motion_server::auth::Tokens::new(storage.clone());
+    let created = tokens
+        .create(&spec.name, spec.role, &spec.robots, spec.expires_in_s)
+        .await;
+    storage.close().await;
+    let (record, token) = created?;
+    let scope = if record.robots.is_empty() {
+        "all robots".to_owned()
+    } else {
+        format!("robots {}", record.robots.join(", "))
+    };
+    let expiry = match record.expires_ms {
+        None => "never expires".to_owned(),
+        Some(ms) => format!("expires at {ms} ms since the Unix epoch"),
+    };
+    println!(
+        "created token `{}` ({}, {scope}, {expiry}); it is shown once:",
+        record.name, record.role
+    );
+    println!("{token}");
     Ok(())
 }
 

@@ -48,9 +48,17 @@ impl PatternService for PatternApi {
         &self,
         request: Request<v1::FitPatternRequest>,
     ) -> Result<Response<FitStream>, Status> {
+        let caller = crate::auth::caller(&request)?;
         let req = request.into_inner();
         validate::name("demonstration", &req.demonstration)?;
         validate::name("library", &req.library)?;
+        caller.note(
+            format!(
+                "pattern {} from demonstration {}",
+                req.library, req.demonstration
+            ),
+            "",
+        );
         let params = req.parameters.unwrap_or_default();
         let opts = fit_options(&params)?;
         let permit = self.state.fits.clone().try_acquire_owned().map_err(|_| {
@@ -165,8 +173,10 @@ impl PatternService for PatternApi {
         &self,
         request: Request<v1::DeletePatternRequest>,
     ) -> Result<Response<v1::DeletePatternResponse>, Status> {
+        let caller = crate::auth::caller(&request)?;
         let req = request.into_inner();
         let sel = convert::pattern_sel(req.pattern.as_ref(), "pattern")?;
+        caller.note(format!("pattern {sel}"), "");
         let deleted = library::delete(&self.state.storage, &sel, req.all_versions).await?;
         tracing::info!(pattern = %sel, deleted, "pattern deleted");
         Ok(Response::new(v1::DeletePatternResponse { deleted }))
@@ -189,8 +199,10 @@ impl PatternService for PatternApi {
         &self,
         request: Request<v1::ImportPatternRequest>,
     ) -> Result<Response<v1::ImportPatternResponse>, Status> {
+        let caller = crate::auth::caller(&request)?;
         let req = request.into_inner();
         validate::name("library", &req.library)?;
+        caller.note(format!("pattern {}", req.library), "");
         let pattern = Pattern::from_json(&req.pattern_json)
             .map_err(|e| ServiceError::invalid("pattern_json", e.to_string()))?;
         let record = self

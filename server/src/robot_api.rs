@@ -6,6 +6,7 @@ use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status, Streaming};
 
+use crate::auth::caller;
 use crate::convert;
 use crate::link;
 use crate::state::AppState;
@@ -33,7 +34,9 @@ impl RobotService for RobotApi {
         &self,
         request: Request<v1::AddRobotRequest>,
     ) -> Result<Response<v1::AddRobotResponse>, Status> {
+        let caller = caller(&request)?;
         let new = convert::new_robot(request.get_ref())?;
+        caller.note(format!("robot {}", new.name), &new.name);
         let def = self.state.robots.add(&self.state.storage, new).await?;
         tracing::info!(robot = %def.name, joints = def.joints.len(), "robot added");
         Ok(Response::new(v1::AddRobotResponse {
@@ -43,11 +46,16 @@ impl RobotService for RobotApi {
 
     async fn list_robots(
         &self,
-        _request: Request<v1::ListRobotsRequest>,
+        request: Request<v1::ListRobotsRequest>,
     ) -> Result<Response<v1::ListRobotsResponse>, Status> {
+        let caller = caller(&request)?;
         let robots = self.state.robots.list(&self.state.storage).await?;
         Ok(Response::new(v1::ListRobotsResponse {
-            robots: robots.iter().map(Into::into).collect(),
+            robots: robots
+                .iter()
+                .filter(|r| caller.in_scope(&r.name))
+                .map(Into::into)
+                .collect(),
         }))
     }
 
@@ -55,8 +63,10 @@ impl RobotService for RobotApi {
         &self,
         request: Request<v1::GetRobotRequest>,
     ) -> Result<Response<v1::GetRobotResponse>, Status> {
+        let caller = caller(&request)?;
         let name = &request.get_ref().name;
         validate::name("name", name)?;
+        caller.require_robot(name)?;
         let def = self.state.robots.resolve(&self.state.storage, name).await?;
         Ok(Response::new(v1::GetRobotResponse {
             robot: Some((&def).into()),
@@ -68,8 +78,10 @@ impl RobotService for RobotApi {
         &self,
         request: Request<v1::RemoveRobotRequest>,
     ) -> Result<Response<v1::RemoveRobotResponse>, Status> {
+        let caller = caller(&request)?;
         let name = &request.get_ref().name;
         validate::name("name", name)?;
+        caller.note(format!("robot {name}"), name);
         let in_use = self.state.sessions.running_on(name);
         self.state
             .robots
@@ -86,8 +98,15 @@ impl RobotService for RobotApi {
         &self,
         request: Request<Streaming<v1::LinkRequest>>,
     ) -> Result<Response<LinkStream>, Status> {
+        let caller = caller(&request)?;
         let mut inbound = request.into_inner();
-        let accepted = link::accept(&self.state.robots, &self.state.storage, &mut inbound).await?;
+        let accepted = link::accept(
+            &self.state.robots,
+            &self.state.storage,
+            &caller,
+            &mut inbound,
+        )
+        .await?;
         let (tx, rx) = mpsc::channel(link::OUTBOUND);
         let hello = v1::LinkResponse {
             msg: Some(v1::link_response::Msg::Accepted(v1::LinkAccepted {

@@ -2,15 +2,17 @@
 //! (validate and convert the request, call the domain, convert back).
 
 use std::pin::Pin;
+use std::sync::Arc;
 
 use motion_proto::v1::{self, session_service_server::SessionService};
 use tokio_stream::{Stream, StreamExt, wrappers::ReceiverStream};
 use tonic::{Request, Response, Status, Streaming};
 
+use crate::auth::{Caller, caller};
 use crate::convert;
 use crate::error::{ServiceError, ServiceResult};
 use crate::paging::page_size;
-use crate::sessions::{FRAME_HZ, SessionFilter};
+use crate::sessions::{FRAME_HZ, Session, SessionFilter};
 use crate::state::AppState;
 use crate::validate;
 
@@ -26,10 +28,21 @@ impl SessionApi {
         Self { state }
     }
 
+    /// The live session `id`, if `caller` may control it: its robot in
+    /// the token's scope, and the caller its owner (or an admin).
+    async fn controlled(&self, caller: &Caller, id: &str) -> ServiceResult<Arc<Session>> {
+        let session = self.state.sessions.live(id).await?;
+        caller.note(format!("session {id}"), session.robot());
+        caller.require_robot(session.robot())?;
+        caller.require_control(id, session.owner())?;
+        Ok(session)
+    }
+
     /// Serves one external-measurement feed: the first message names the
     /// session and joints, every message may carry positions.
     async fn feed(
         &self,
+        caller: &Caller,
         mut inbound: Streaming<v1::FeedMeasurementsRequest>,
     ) -> ServiceResult<v1::FeedMeasurementsResponse> {
         let first = inbound
@@ -37,7 +50,7 @@ impl SessionApi {
             .await
             .map_err(|e| ServiceError::invalid("stream", e.message().to_owned()))?
             .ok_or_else(|| ServiceError::invalid("id", "empty stream"))?;
-        let session = self.state.sessions.live(&first.id).await?;
+        let session = self.controlled(caller, &first.id).await?;
         let mut feed = session.open_feed(&first.joints)?;
         let mut message = Some(first);
         while let Some(m) = message {
@@ -65,6 +78,7 @@ impl SessionApi {
 }
 
 type WatchStream = Pin<Box<dyn Stream<Item = Result<v1::WatchSessionResponse, Status>> + Send>>;
+type AliveStream = ReceiverStream<Result<v1::KeepSessionAliveResponse, Status>>;
 
 #[tonic::async_trait]
 impl SessionService for SessionApi {
@@ -73,8 +87,15 @@ impl SessionService for SessionApi {
         &self,
         request: Request<v1::StartSessionRequest>,
     ) -> Result<Response<v1::StartSessionResponse>, Status> {
-        let spec = convert::start_spec(request.get_ref())?;
-        let view = self.state.sessions.start(&self.state.robots, spec).await?;
+        let caller = caller(&request)?;
+        let spec = convert::start_spec(request.get_ref(), &caller.identity)?;
+        caller.note(format!("robot {}", spec.robot), &spec.robot);
+        caller.require_robot(&spec.robot)?;
+        let (view, took_over) = self.state.sessions.start(&self.state.robots, spec).await?;
+        caller.note(format!("session {}", view.id), &view.robot);
+        if let Some(t) = took_over {
+            caller.note_detail(format!("took over {t}"));
+        }
         Ok(Response::new(v1::StartSessionResponse {
             session: Some((&view).into()),
         }))
@@ -85,9 +106,10 @@ impl SessionService for SessionApi {
         &self,
         request: Request<v1::StopSessionRequest>,
     ) -> Result<Response<v1::StopSessionResponse>, Status> {
+        let caller = caller(&request)?;
         let req = request.into_inner();
         let mode = convert::stop_mode(req.mode, req.decay_s)?;
-        let view = self.state.sessions.live(&req.id).await?.stop(mode).await?;
+        let view = self.controlled(&caller, &req.id).await?.stop(mode).await?;
         Ok(Response::new(v1::StopSessionResponse {
             session: Some((&view).into()),
         }))
@@ -97,7 +119,9 @@ impl SessionService for SessionApi {
         &self,
         request: Request<v1::GetSessionRequest>,
     ) -> Result<Response<v1::GetSessionResponse>, Status> {
+        let caller = caller(&request)?;
         let view = self.state.sessions.view(&request.get_ref().id).await?;
+        caller.require_robot(&view.robot)?;
         Ok(Response::new(v1::GetSessionResponse {
             session: Some((&view).into()),
         }))
@@ -107,9 +131,11 @@ impl SessionService for SessionApi {
         &self,
         request: Request<v1::ListSessionsRequest>,
     ) -> Result<Response<v1::ListSessionsResponse>, Status> {
+        let caller = caller(&request)?;
         let req = request.into_inner();
         if !req.robot.is_empty() {
             validate::name("robot", &req.robot)?;
+            caller.require_robot(&req.robot)?;
         }
         let before = match req.page_token.as_str() {
             "" => None,
@@ -127,7 +153,12 @@ impl SessionService for SessionApi {
             .list(&filter, before, page_size(req.page_size))
             .await?;
         Ok(Response::new(v1::ListSessionsResponse {
-            sessions: page.items.iter().map(Into::into).collect(),
+            sessions: page
+                .items
+                .iter()
+                .filter(|v| caller.in_scope(&v.robot))
+                .map(Into::into)
+                .collect(),
             next_page_token: page.next_token,
         }))
     }
@@ -139,6 +170,7 @@ impl SessionService for SessionApi {
         &self,
         request: Request<v1::WatchSessionRequest>,
     ) -> Result<Response<WatchStream>, Status> {
+        let caller = caller(&request)?;
         let req = request.into_inner();
         let rate = if req.rate_hz == 0.0 {
             50.0
@@ -150,7 +182,9 @@ impl SessionService for SessionApi {
                 ServiceError::invalid("rate_hz", format!("must lie in (0, {FRAME_HZ}]")).into(),
             );
         }
-        let rx = self.state.sessions.live(&req.id).await?.watch(rate)?;
+        let session = self.state.sessions.live(&req.id).await?;
+        caller.require_robot(session.robot())?;
+        let rx = session.watch(rate)?;
         let stream = ReceiverStream::new(rx).map(|s| Ok((&s).into()));
         Ok(Response::new(Box::pin(stream)))
     }
@@ -160,9 +194,10 @@ impl SessionService for SessionApi {
         &self,
         request: Request<v1::ModulateSessionRequest>,
     ) -> Result<Response<v1::ModulateSessionResponse>, Status> {
+        let caller = caller(&request)?;
         let req = request.into_inner();
         let modulation = convert::modulation(&req.modulation.unwrap_or_default())?;
-        let session = self.state.sessions.live(&req.id).await?;
+        let session = self.controlled(&caller, &req.id).await?;
         let targets = session.modulate(modulation, req.allow_clamping).await?;
         Ok(Response::new(v1::ModulateSessionResponse {
             parameters: Some(convert::params_to_wire(&targets)),
@@ -174,9 +209,10 @@ impl SessionService for SessionApi {
         &self,
         request: Request<v1::PerturbSessionRequest>,
     ) -> Result<Response<v1::PerturbSessionResponse>, Status> {
+        let caller = caller(&request)?;
         let req = request.into_inner();
         let perturbation = convert::perturbation(&req)?;
-        let session = self.state.sessions.live(&req.id).await?;
+        let session = self.controlled(&caller, &req.id).await?;
         session.perturb(perturbation).await?;
         Ok(Response::new(v1::PerturbSessionResponse {}))
     }
@@ -186,17 +222,75 @@ impl SessionService for SessionApi {
         &self,
         request: Request<Streaming<v1::FeedMeasurementsRequest>>,
     ) -> Result<Response<v1::FeedMeasurementsResponse>, Status> {
-        Ok(Response::new(self.feed(request.into_inner()).await?))
+        let caller = caller(&request)?;
+        Ok(Response::new(
+            self.feed(&caller, request.into_inner()).await?,
+        ))
     }
 
     async fn list_session_events(
         &self,
         request: Request<v1::ListSessionEventsRequest>,
     ) -> Result<Response<v1::ListSessionEventsResponse>, Status> {
+        let caller = caller(&request)?;
         let id = &request.get_ref().id;
+        caller.require_robot(&self.state.sessions.view(id).await?.robot)?;
         let events = self.state.sessions.events(id).await?;
         Ok(Response::new(v1::ListSessionEventsResponse {
             events: events.iter().map(Into::into).collect(),
         }))
+    }
+
+    type KeepSessionAliveStream = AliveStream;
+
+    #[tracing::instrument(skip_all)]
+    async fn keep_session_alive(
+        &self,
+        request: Request<Streaming<v1::KeepSessionAliveRequest>>,
+    ) -> Result<Response<AliveStream>, Status> {
+        let caller = caller(&request)?;
+        let mut inbound = request.into_inner();
+        let first = inbound
+            .message()
+            .await
+            .map_err(|e| ServiceError::invalid("stream", e.message().to_owned()))?
+            .ok_or_else(|| ServiceError::invalid("id", "empty stream"))?;
+        let session = self.controlled(&caller, &first.id).await?;
+        let state = session.beat()?;
+        let (tx, rx) = tokio::sync::mpsc::channel(4);
+        let answer = move |state, phase| v1::KeepSessionAliveResponse {
+            state: convert::state_to_wire(crate::sessions::ViewState::Engine(state)) as i32,
+            phase,
+        };
+        let _ = tx.try_send(Ok(answer(state, session.view().stats.phase)));
+        tokio::spawn(async move {
+            // Every beat pushes the deadline; the end of the stream (the
+            // client left, was killed, or its connection broke) stops the
+            // session at once.
+            loop {
+                match inbound.message().await {
+                    Ok(Some(m)) if m.id == session.id() => match session.beat() {
+                        Ok(state) => {
+                            let _ = tx.try_send(Ok(answer(state, session.view().stats.phase)));
+                        }
+                        Err(e) => {
+                            let _ = tx.try_send(Err(e.into()));
+                            break;
+                        }
+                    },
+                    Ok(Some(_)) => {
+                        let _ = tx.try_send(Err(ServiceError::invalid(
+                            "id",
+                            "every beat names the same session",
+                        )
+                        .into()));
+                        break;
+                    }
+                    Ok(None) | Err(_) => break,
+                }
+            }
+            session.client_gone();
+        });
+        Ok(Response::new(ReceiverStream::new(rx)))
     }
 }

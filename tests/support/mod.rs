@@ -1,5 +1,8 @@
-//! Helpers for the integration tests: start a real daemon on an ephemeral
-//! port with its own SQLite file, and stop it cleanly.
+//! The one daemon harness of the workspace's tests and benches: a real
+//! `motiond` on an ephemeral loopback port with its own SQLite file,
+//! started in-process ([`Daemon`], for async tests) or on its own runtime
+//! thread ([`BlockingDaemon`], for tests that run the CLI binaries), and
+//! stopped cleanly. A daemon that fails or panics fails the test.
 #![allow(missing_docs, clippy::unwrap_used)]
 
 use std::path::{Path, PathBuf};
@@ -27,7 +30,12 @@ impl Daemon {
 
     pub async fn start_with(config: Config) -> Self {
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let url = format!("http://{}", listener.local_addr().unwrap());
+        let scheme = if config.tls_cert.is_some() {
+            "https"
+        } else {
+            "http"
+        };
+        let url = format!("{scheme}://{}", listener.local_addr().unwrap());
         let (tx, rx) = oneshot::channel();
         let task = tokio::spawn(async move {
             motion_server::serve(config, listener, async {
@@ -74,6 +82,82 @@ impl Daemon {
             t.await.unwrap();
         }
     }
+}
+
+/// A daemon on its own runtime thread, for synchronous tests (the CLI
+/// tests run the real binaries against it). Stopped when dropped; a
+/// daemon that returned an error or panicked fails the test then.
+pub struct BlockingDaemon {
+    pub url: String,
+    stop: Option<oneshot::Sender<()>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl BlockingDaemon {
+    /// Starts motiond on 127.0.0.1:0 with the database at `db`.
+    pub fn start(db: &Path) -> Self {
+        Self::start_with(Config::with_database(db.to_path_buf()))
+    }
+
+    /// Starts motiond with `config` (its `listen` is replaced by an
+    /// ephemeral loopback port).
+    pub fn start_with(config: Config) -> Self {
+        let (tx, rx) = oneshot::channel::<()>();
+        let (addr_tx, addr_rx) = std::sync::mpsc::channel();
+        let scheme = if config.tls_cert.is_some() {
+            "https"
+        } else {
+            "http"
+        };
+        let thread = std::thread::spawn(move || {
+            let rt = tokio::runtime::Runtime::new().expect("runtime");
+            rt.block_on(async move {
+                let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+                    .await
+                    .expect("bind");
+                addr_tx
+                    .send(listener.local_addr().expect("addr"))
+                    .expect("send addr");
+                motion_server::serve(config, listener, async {
+                    let _ = rx.await;
+                })
+                .await
+                .expect("motiond failed");
+            });
+        });
+        let addr = addr_rx.recv().expect("daemon started");
+        Self {
+            url: format!("{scheme}://{addr}"),
+            stop: Some(tx),
+            thread: Some(thread),
+        }
+    }
+}
+
+impl Drop for BlockingDaemon {
+    fn drop(&mut self) {
+        if let Some(s) = self.stop.take() {
+            let _ = s.send(());
+        }
+        if let Some(t) = self.thread.take()
+            && t.join().is_err()
+            && !std::thread::panicking()
+        {
+            panic!("the daemon thread panicked (see its message above)");
+        }
+    }
+}
+
+/// Creates a token directly in the database at `db` (as `motiond token
+/// create` does); returns the token string.
+pub async fn create_token(db: &Path, name: &str, role: &str, robots: &[&str]) -> String {
+    let storage = motion_server::storage::Storage::open(db).await.unwrap();
+    let tokens = motion_server::auth::Tokens::new(storage.clone());
+    let role = motion_server::auth::Role::parse(role).unwrap();
+    let robots: Vec<String> = robots.iter().map(|r| r.to_string()).collect();
+    let (_, token) = tokens.create(name, role, &robots, None).await.unwrap();
+    storage.close().await;
+    token
 }
 
 /// A temp directory and a database path inside it.

@@ -1,56 +1,10 @@
-//! What the CLI's integration tests share: a real daemon on 127.0.0.1:0
-//! and the real `motionctl` binary.
+//! What the CLI's integration tests share: the workspace's daemon harness
+//! (`motion_tests`) and the real `motionctl` binary.
 
-use std::path::Path;
 use std::process::{Command, Output};
 
-/// Runs motiond (in-process, on its own runtime thread) until dropped.
-pub(crate) struct Daemon {
-    pub(crate) url: String,
-    stop: Option<tokio::sync::oneshot::Sender<()>>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-impl Daemon {
-    pub(crate) fn start(db: &Path) -> Self {
-        let config = motion_server::Config::with_database(db.to_path_buf());
-        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-        let (addr_tx, addr_rx) = std::sync::mpsc::channel();
-        let thread = std::thread::spawn(move || {
-            let rt = tokio::runtime::Runtime::new().expect("runtime");
-            rt.block_on(async move {
-                let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
-                    .await
-                    .expect("bind");
-                addr_tx
-                    .send(listener.local_addr().expect("addr"))
-                    .expect("send addr");
-                motion_server::serve(config, listener, async {
-                    let _ = rx.await;
-                })
-                .await
-                .expect("serve");
-            });
-        });
-        let addr = addr_rx.recv().expect("daemon started");
-        Self {
-            url: format!("http://{addr}"),
-            stop: Some(tx),
-            thread: Some(thread),
-        }
-    }
-}
-
-impl Drop for Daemon {
-    fn drop(&mut self) {
-        if let Some(s) = self.stop.take() {
-            let _ = s.send(());
-        }
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
+/// The workspace's one daemon harness, on its own runtime thread.
+pub(crate) use motion_tests::BlockingDaemon as Daemon;
 
 /// Runs `motionctl --server SERVER ARGS...`.
 pub(crate) fn motionctl(server: &str, args: &[&str]) -> Output {

@@ -79,6 +79,8 @@ pub struct RemoteSlot {
     gaps: AtomicU64,
     stale: AtomicU64,
     dropped: AtomicU64,
+    /// The link's last fault: (ms since the Unix epoch, what).
+    fault: Mutex<Option<(i64, String)>>,
 }
 
 /// How long a rate window lasts.
@@ -231,6 +233,16 @@ impl RemoteSlot {
             }
             tokio::time::sleep(Duration::from_millis(5)).await;
         }
+    }
+
+    /// Records a fault of the link (a robot that broke the protocol).
+    pub fn note_fault(&self, what: String) {
+        *self.fault.locked() = Some((crate::storage::unix_ms(), what));
+    }
+
+    /// The link's last fault.
+    pub fn last_fault(&self) -> Option<(i64, String)> {
+        self.fault.locked().clone()
     }
 
     /// The link's figures now.

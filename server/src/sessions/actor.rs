@@ -48,6 +48,11 @@ pub(super) enum Control {
         duration: f64,
         reply: oneshot::Sender<ServiceResult<()>>,
     },
+    /// Another identity takes the robot over: stop with a hold.
+    TakeOver {
+        by: String,
+        reply: oneshot::Sender<ServiceResult<()>>,
+    },
 }
 
 /// Everything the actor task owns.
@@ -70,6 +75,10 @@ pub(super) struct Actor {
     pub(super) pinned_to: Option<usize>,
     /// The registry to leave at the end.
     pub(super) registry: Arc<Mutex<BTreeMap<String, Arc<Session>>>>,
+    /// Last faults per robot (for the fleet view).
+    pub(super) faults: Arc<Mutex<std::collections::HashMap<String, (i64, String)>>>,
+    /// The dead-man switch fired (the stop is on its way).
+    pub(super) released: bool,
 }
 
 impl Actor {
@@ -103,6 +112,7 @@ impl Actor {
                 (true, _) => SessionState::Stopped,
                 (false, s) => s,
             };
+            self.check_keepalive();
             if !reported && self.handle.stats().ticks > 0 {
                 reported = true;
                 self.report_rt_grant();
@@ -121,6 +131,49 @@ impl Actor {
             }
         }
         self.finish().await;
+    }
+
+    /// An attached session whose client is gone or silent stops with a
+    /// hold (once).
+    fn check_keepalive(&mut self) {
+        use super::session::KeepAliveState;
+        let Some(k) = &self.session.keepalive else {
+            return;
+        };
+        if self.released {
+            return;
+        }
+        let reason = match *k.state.locked() {
+            KeepAliveState::Gone => "the attached client's stream ended",
+            KeepAliveState::Until(t) if std::time::Instant::now() > t => {
+                "no beat from the attached client within its keep-alive window"
+            }
+            KeepAliveState::Until(_) => return,
+        };
+        self.released = true;
+        self.events.record(
+            "client_lost",
+            serde_json::json!({"reason": reason, "keepalive_s": k.window.as_secs_f64()}),
+        );
+        tracing::warn!(session = %self.session.id, reason, "attached session released: stopping with a hold");
+        // An RT thread that ended already needs no stop.
+        let _ = self.stop(StopMode::Hold);
+    }
+
+    fn stop(&mut self, mode: StopMode) -> ServiceResult<()> {
+        self.events.record(
+            "stop_requested",
+            serde_json::json!({"mode": format!("{mode:?}")}),
+        );
+        let r = self.send(Command::Stop(mode));
+        if r.is_ok() {
+            let mut s = self.session.snapshot.locked();
+            s.stopping = true;
+            if s.state != SessionState::Stopped && s.state != SessionState::Faulted {
+                s.state = SessionState::Stopping;
+            }
+        }
+        r
     }
 
     /// Moves the RT thread's frames to the watchers.
@@ -181,6 +234,13 @@ impl Actor {
         let stats = self.handle.stats();
         let end = if self.handle.state() == SessionState::Faulted {
             tracing::error!(session = %self.session.id, ticks = stats.ticks, "the RT thread failed (panicked): session faulted, no more setpoints");
+            self.faults.locked().insert(
+                self.session.robot.clone(),
+                (
+                    crate::storage::unix_ms(),
+                    format!("session `{}` faulted", self.session.id),
+                ),
+            );
             "faulted"
         } else {
             "stopped"
@@ -209,19 +269,13 @@ impl Actor {
                 let _ = reply.send(self.modulate(&modulation, allow_clamping));
             }
             Control::Stop { mode, reply } => {
-                self.events.record(
-                    "stop_requested",
-                    serde_json::json!({"mode": format!("{mode:?}")}),
-                );
-                let r = self.send(Command::Stop(mode));
-                if r.is_ok() {
-                    let mut s = self.session.snapshot.locked();
-                    s.stopping = true;
-                    if s.state != SessionState::Stopped && s.state != SessionState::Faulted {
-                        s.state = SessionState::Stopping;
-                    }
-                }
-                let _ = reply.send(r);
+                let _ = reply.send(self.stop(mode));
+            }
+            Control::TakeOver { by, reply } => {
+                self.events
+                    .record("taken_over", serde_json::json!({"by": by}));
+                tracing::warn!(session = %self.session.id, by = %by, "session taken over: stopping with a hold");
+                let _ = reply.send(self.stop(StopMode::Hold));
             }
             Control::Push {
                 link,

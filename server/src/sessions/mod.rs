@@ -32,7 +32,7 @@ use motion_engine::{SessionState, StopMode};
 
 pub use envelope::{Envelope, check_limits};
 pub use events::{EventLog, StatsView};
-pub use session::{FRAME_HZ, Feed, Perturbation, Session, SessionView, ViewState};
+pub use session::{FIRST_BEAT_S, FRAME_HZ, Feed, Perturbation, Session, SessionView, ViewState};
 pub use start::{StartSpec, map_dofs};
 pub use watch::{WATCH_BUFFER, WatchSample};
 
@@ -63,6 +63,8 @@ pub struct SessionFilter {
 #[derive(Debug)]
 pub struct Sessions {
     live: Arc<Mutex<BTreeMap<String, Arc<Session>>>>,
+    /// Last fault per robot: (ms since the Unix epoch, what).
+    faults: Arc<Mutex<std::collections::HashMap<String, (i64, String)>>>,
     storage: Storage,
     settings: SessionSettings,
     /// Round-robin position in `rt_cpus`.
@@ -79,6 +81,7 @@ impl Sessions {
     pub fn new(storage: Storage, settings: SessionSettings) -> Self {
         Self {
             live: Arc::default(),
+            faults: Arc::default(),
             storage,
             settings,
             next_cpu: AtomicUsize::new(0),
@@ -172,6 +175,17 @@ impl Sessions {
         Ok(self.storage.list_events(row).await?)
     }
 
+    /// Every live session.
+    pub fn all_live(&self) -> Vec<Arc<Session>> {
+        self.live.locked().values().cloned().collect()
+    }
+
+    /// The last fault of a session on `robot`: (ms since the Unix epoch,
+    /// what).
+    pub fn last_fault(&self, robot: &str) -> Option<(i64, String)> {
+        self.faults.locked().get(robot).cloned()
+    }
+
     /// Whether a live session drives `robot`.
     pub fn running_on(&self, robot: &str) -> bool {
         self.live
@@ -222,6 +236,9 @@ fn view_of_row(r: &SessionRow) -> SessionView {
         joints: r.joints.clone(),
         started_ms: r.started_ms,
         ended_ms: r.ended_ms,
+        owner: r.owner.clone(),
+        group: r.group.clone(),
+        keepalive_s: None,
     }
 }
 
@@ -253,6 +270,8 @@ mod tests {
             ),
             dof_names: vec!["a".into()],
             joints: vec!["l_knee".into()],
+            owner: "alice".into(),
+            group: String::new(),
         };
         let v = view_of_row(&row);
         assert_eq!((v.id.as_str(), v.state), ("s7", ViewState::Aborted));

@@ -58,6 +58,12 @@ pub struct SessionView {
     pub started_ms: i64,
     /// End time, ms since the Unix epoch (`None` while running).
     pub ended_ms: Option<i64>,
+    /// Identity that started it.
+    pub owner: String,
+    /// Group it plays for (empty: none).
+    pub group: String,
+    /// Keep-alive window of an attached session, s (`None`: not attached).
+    pub keepalive_s: Option<f64>,
 }
 
 /// A perturbation of a simulated robot, by name (resolved by the session).
@@ -120,9 +126,68 @@ pub struct Session {
     /// Taken (set to `None`) when the session ends, which ends every watch.
     pub(super) watchers: Arc<Mutex<Option<broadcast::Sender<Watched>>>>,
     pub(super) snapshot: Mutex<Snapshot>,
+    pub(super) owner: String,
+    pub(super) group: String,
+    /// Keep-alive of an attached session.
+    pub(super) keepalive: Option<KeepAlive>,
 }
 
+/// The dead-man switch of an attached session: the client's beats push
+/// the deadline; the actor stops the session with a hold when it passes
+/// or when the client's stream ends.
+#[derive(Debug)]
+pub(super) struct KeepAlive {
+    pub(super) window: std::time::Duration,
+    pub(super) state: Mutex<KeepAliveState>,
+}
+
+/// Where an attached session's client is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) enum KeepAliveState {
+    /// Beating; the session stops if no beat arrives before this.
+    Until(std::time::Instant),
+    /// The client's stream ended.
+    Gone,
+}
+
+/// How long the first beat of an attached session may take, s (the
+/// client starts its stream right after the start answers).
+pub const FIRST_BEAT_S: f64 = 2.0;
+
 impl Session {
+    /// Identity that started it.
+    pub fn owner(&self) -> &str {
+        &self.owner
+    }
+
+    /// A beat from the attached client: the session lives for another
+    /// keep-alive window. FAILED_PRECONDITION for a session that is not
+    /// attached.
+    pub fn beat(&self) -> ServiceResult<SessionState> {
+        let k = self.keepalive.as_ref().ok_or_else(|| {
+            ServiceError::FailedPrecondition(format!(
+                "session `{}` is not attached (start it with keepalive_s > 0)",
+                self.id
+            ))
+        })?;
+        let mut st = k.state.locked();
+        if *st == KeepAliveState::Gone {
+            return Err(ServiceError::FailedPrecondition(format!(
+                "session `{}` lost its client and is stopping",
+                self.id
+            )));
+        }
+        *st = KeepAliveState::Until(std::time::Instant::now() + k.window);
+        Ok(self.snapshot.locked().state)
+    }
+
+    /// The attached client's stream ended: the session stops now.
+    pub fn client_gone(&self) {
+        if let Some(k) = &self.keepalive {
+            *k.state.locked() = KeepAliveState::Gone;
+        }
+    }
+
     /// `s<row id>`.
     pub fn id(&self) -> &str {
         &self.id
@@ -154,6 +219,9 @@ impl Session {
             joints: self.joints.clone(),
             started_ms: self.started_ms,
             ended_ms: None,
+            owner: self.owner.clone(),
+            group: self.group.clone(),
+            keepalive_s: self.keepalive.as_ref().map(|k| k.window.as_secs_f64()),
         }
     }
 
@@ -261,6 +329,13 @@ impl Session {
     pub async fn stop(&self, mode: StopMode) -> ServiceResult<SessionView> {
         self.request(|reply| Control::Stop { mode, reply }).await?;
         Ok(self.view())
+    }
+
+    /// Stops the session because `by` takes its robot over (an event for
+    /// its watchers, then a hold).
+    pub async fn take_over(&self, by: &str) -> ServiceResult<()> {
+        let by = by.to_owned();
+        self.request(|reply| Control::TakeOver { by, reply }).await
     }
 
     /// A new watcher at `rate_hz` (validated: in (0, [`FRAME_HZ`]]).

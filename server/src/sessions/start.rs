@@ -26,10 +26,14 @@ use super::Sessions;
 use super::actor::Actor;
 use super::envelope::{Envelope, check_limits};
 use super::events::{EventLog, StatsView};
-use super::session::{FRAME_HZ, Session, SessionView, Snapshot};
+use super::session::{
+    FIRST_BEAT_S, FRAME_HZ, KeepAlive, KeepAliveState, Session, SessionView, Snapshot,
+};
 
 /// How long a start waits for a just-linked remote robot's first state.
 const FIRST_STATE_WAIT: Duration = Duration::from_secs(1);
+/// How long a take-over waits for the previous session to let go.
+const TAKE_OVER_WAIT: Duration = Duration::from_secs(3);
 /// Control messages queued per session.
 const CONTROL_QUEUE: usize = 16;
 /// Frames and events buffered for watchers (each watcher has its own
@@ -51,6 +55,12 @@ pub struct StartSpec {
     pub soft_start_s: f64,
     /// Initial modulation.
     pub modulation: Modulation,
+    /// Identity starting it (the session's owner).
+    pub owner: String,
+    /// Take over a remote robot another session drives.
+    pub take_over: bool,
+    /// Keep-alive window of an attached session, s (validated: [0.05, 10]).
+    pub keepalive_s: Option<f64>,
 }
 
 /// What the blocking pool prepares.
@@ -170,8 +180,13 @@ fn unix_ns_at(at: std::time::Instant) -> i64 {
 
 impl Sessions {
     /// Starts a session (see the module docs); answers once the RT thread
-    /// runs.
-    pub async fn start(&self, robots: &Robots, spec: StartSpec) -> ServiceResult<SessionView> {
+    /// runs, with the session it took the robot over from (`s3 of alice`),
+    /// if any.
+    pub async fn start(
+        &self,
+        robots: &Robots,
+        spec: StartSpec,
+    ) -> ServiceResult<(SessionView, Option<String>)> {
         let robot = robots.resolve(&self.storage, &spec.robot).await?;
         let record = library::resolve(&self.storage, &spec.pattern).await?;
         let limits = robot.limits();
@@ -193,6 +208,12 @@ impl Sessions {
             .await
             .map_err(|e| ServiceError::Internal(format!("session preparation: {e}")))??
         };
+        let mut took_over = None;
+        if spec.take_over
+            && let RobotKind::Remote(slot) = &robot.kind
+        {
+            took_over = self.take_over(slot, &spec.owner).await?;
+        }
         let (backend, remote) = self.backend(&robot, &limits, prepared.sim).await?;
         let joints: Vec<String> = mapping.iter().map(|&j| limits[j].name.clone()).collect();
         let db_id = self
@@ -204,6 +225,8 @@ impl Sessions {
                 tick_hz: spec.tick_hz,
                 dof_names: &record.pattern.dof_names,
                 joints: &joints,
+                owner: &spec.owner,
+                group: "",
             })
             .await?;
         let id = format!("s{db_id}");
@@ -265,6 +288,14 @@ impl Sessions {
             control,
             tracker: Mutex::new(Some(tracker)),
             watchers: watchers.clone(),
+            owner: spec.owner.clone(),
+            group: String::new(),
+            keepalive: spec.keepalive_s.map(|w| KeepAlive {
+                window: Duration::from_secs_f64(w),
+                state: Mutex::new(KeepAliveState::Until(
+                    std::time::Instant::now() + Duration::from_secs_f64(w.max(FIRST_BEAT_S)),
+                )),
+            }),
             snapshot: Mutex::new(Snapshot {
                 state: handle.state(),
                 stats: StatsView::from(&handle.stats()),
@@ -302,10 +333,38 @@ impl Sessions {
             remote: remote_slot,
             pinned_to,
             registry: self.live.clone(),
+            faults: self.faults.clone(),
+            released: false,
         };
         tokio::spawn(actor.run());
         tracing::info!(session = %id, robot = %robot.name, library = %record.library, version = record.version, tick_hz = spec.tick_hz, "session started");
-        Ok(session.view())
+        Ok((session.view(), took_over))
+    }
+
+    /// Stops the session driving a remote robot on behalf of `by` and
+    /// waits (up to [`TAKE_OVER_WAIT`]) until it has let go of the robot.
+    async fn take_over(&self, slot: &RemoteSlot, by: &str) -> ServiceResult<Option<String>> {
+        let Some(other) = slot.session_id() else {
+            return Ok(None);
+        };
+        let mut taken = format!("{other}");
+        let live = self.live.locked().get(&other).cloned();
+        if let Some(s) = live {
+            taken = format!("{other} of {}", s.owner());
+            // A session that ended meanwhile needs no stop.
+            let _ = s.take_over(by).await;
+        }
+        let deadline = tokio::time::Instant::now() + TAKE_OVER_WAIT;
+        while slot.session_id().as_deref() == Some(other.as_str()) {
+            if tokio::time::Instant::now() >= deadline {
+                return Err(ServiceError::FailedPrecondition(format!(
+                    "session `{other}` did not let go of the robot within {} s",
+                    TAKE_OVER_WAIT.as_secs_f64()
+                )));
+            }
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+        Ok(Some(taken))
     }
 
     /// The robot's backend: a fresh physics world for a simulated robot; for
@@ -328,8 +387,14 @@ impl Sessions {
                     )));
                 }
                 if let Some(other) = slot.session_id() {
+                    let owner = self
+                        .live
+                        .locked()
+                        .get(&other)
+                        .map(|s| s.owner().to_owned())
+                        .unwrap_or_default();
                     return Err(ServiceError::FailedPrecondition(format!(
-                        "robot `{}` is driven by session `{other}`",
+                        "robot `{}` is driven by session `{other}` of `{owner}`; stop it, or start with take_over",
                         robot.name
                     )));
                 }

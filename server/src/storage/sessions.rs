@@ -10,7 +10,7 @@ macro_rules! select_sessions {
     ($tail:literal) => {
         concat!(
             "SELECT id, robot, library, version, tick_hz, started_ms, ended_ms,
-                    final_state, stats_json, dof_names, joints FROM sessions ",
+                    final_state, stats_json, dof_names, joints, owner, group_name FROM sessions ",
             $tail
         )
     };
@@ -31,6 +31,10 @@ pub struct NewSessionRow<'a> {
     pub dof_names: &'a [String],
     /// Robot joint of each DOF.
     pub joints: &'a [String],
+    /// Identity that started it.
+    pub owner: &'a str,
+    /// Group it plays for ('' for none).
+    pub group: &'a str,
 }
 
 /// A stored session.
@@ -58,6 +62,10 @@ pub struct SessionRow {
     pub dof_names: Vec<String>,
     /// Robot joint of each DOF.
     pub joints: Vec<String>,
+    /// Identity that started it ('' for sessions before owners existed).
+    pub owner: String,
+    /// Group it played for ('' for none).
+    pub group: String,
 }
 
 fn session_row(r: &sqlx::sqlite::SqliteRow) -> Result<SessionRow> {
@@ -74,6 +82,8 @@ fn session_row(r: &sqlx::sqlite::SqliteRow) -> Result<SessionRow> {
         // One unreadable list never breaks a listing.
         dof_names: json_list(r.try_get("dof_names")?).unwrap_or_default(),
         joints: json_list(r.try_get("joints")?).unwrap_or_default(),
+        owner: r.try_get("owner")?,
+        group: r.try_get("group_name")?,
     })
 }
 
@@ -92,8 +102,8 @@ impl Storage {
     /// Records a session start; returns its numeric id.
     pub async fn insert_session(&self, row: &NewSessionRow<'_>) -> Result<i64> {
         let r = sqlx::query(
-            "INSERT INTO sessions (robot, library, version, tick_hz, started_ms, dof_names, joints)
-             VALUES (?, ?, ?, ?, ?, ?, ?)",
+            "INSERT INTO sessions (robot, library, version, tick_hz, started_ms, dof_names, joints, owner, group_name)
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
         )
         .bind(row.robot)
         .bind(row.library)
@@ -102,6 +112,8 @@ impl Storage {
         .bind(now_ms())
         .bind(to_json(row.dof_names))
         .bind(to_json(row.joints))
+        .bind(row.owner)
+        .bind(row.group)
         .execute(self.pool())
         .await?;
         Ok(r.last_insert_rowid())
