@@ -9,24 +9,37 @@
 
 mod backend;
 mod clock;
+mod command;
+mod config;
+mod error;
+mod frame;
+mod handle;
+mod mode;
 mod probe;
 mod remote;
+mod rt;
+mod rt_loop;
 mod safety;
 mod session;
+mod state;
 mod stats;
 mod tracker;
 
 pub use backend::{Backend, KinematicRobot, MAX_BLOCKS};
 pub use clock::{Clock, MonotonicClock, SimulatedClock};
+pub use command::{Command, StopMode};
+pub use config::SessionConfig;
+pub use error::EngineError;
+pub use frame::Frame;
+pub use handle::{SessionHandle, SessionStats};
 pub use probe::{ProbeReport, probe_jitter};
 pub use remote::{
     MEASUREMENT_SLOTS, RemoteBackend, RemoteCounters, RemoteLinkEnds, SETPOINT_SLOTS, Setpoint,
     remote_backend,
 };
+pub use rt::{RT_PRIORITY, usable_cpus};
 pub use safety::{JointLimits, SafetyFilter};
-pub use session::{
-    Command, EngineError, Frame, RT_PRIORITY, SessionConfig, SessionHandle, SessionState,
-    SessionStats, StopMode, spawn, usable_cpus,
-};
+pub use session::spawn;
+pub use state::SessionState;
 pub use stats::{Histogram, Summary};
 pub use tracker::{TRACKER_SLOTS, Tracked, TrackerFeed, tracked};

@@ -7,7 +7,7 @@
 use std::time::Duration;
 
 use crate::clock::{Clock, MonotonicClock};
-use crate::session::{pin_to, request_realtime};
+use crate::rt;
 use crate::stats::{Histogram, Summary};
 
 /// What a [`probe_jitter`] run measured.
@@ -40,10 +40,9 @@ pub fn probe_jitter(
     std::thread::Builder::new()
         .name("motion-probe".into())
         .spawn(move || {
-            let cpu = cpu.filter(|&c| pin_to(c));
-            let granted = realtime && request_realtime();
+            let grant = rt::schedule_current(realtime, cpu);
             let mut clock = MonotonicClock::new();
-            clock.realtime_granted(granted);
+            clock.realtime_granted(grant.realtime);
             let lateness = Histogram::default();
             let mut missed = 0;
             let mut k = 0;
@@ -58,8 +57,8 @@ pub fn probe_jitter(
             ProbeReport {
                 lateness: lateness.summary(),
                 missed,
-                realtime: granted,
-                cpu,
+                realtime: grant.realtime,
+                cpu: grant.cpu,
             }
         })?
         .join()

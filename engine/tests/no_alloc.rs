@@ -1,100 +1,108 @@
-//! The RT loop does not allocate inside a tick: a counting global
-//! allocator (a test double over the system allocator) counts allocations
-//! made on the RT thread while a probe backend marks the steady state.
-#![allow(unsafe_code)]
+//! The RT loop does not allocate inside a tick. The shared counting
+//! allocator of `motion-testkit` counts heap operations made inside a
+//! counting window, which the test backend opens and closes on the RT thread
+//! itself (at fixed ticks, so every step of the ticks in between is
+//! covered). A window that never opened would count nothing and prove
+//! nothing, so each test also checks that the window opened once and saw
+//! the ticks it should, and a control test injects an allocation inside a
+//! tick and sees it counted.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::f64::consts::TAU;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 
 use motion_engine::*;
 use motion_policy::{Demonstration, FitOptions, Frequency, Modulation, Policy, PolicyConfig, fit};
-
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-static RT_ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-struct CountingAlloc;
-
-// SAFETY: forwards every call to the system allocator unchanged.
-unsafe impl GlobalAlloc for CountingAlloc {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.with(Cell::get) {
-            RT_ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        if COUNTING.with(Cell::get) {
-            RT_ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.with(Cell::get) {
-            RT_ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
+use motion_testkit::CountingAllocator;
 
 #[global_allocator]
-static GLOBAL: CountingAlloc = CountingAlloc;
+static ALLOC: CountingAllocator = CountingAllocator::new();
 
-/// Marks ticks 100..4400 of the RT thread as counted (a test probe).
-struct FakeProbe {
+/// The counters are process-wide: tests that read them run one at a time.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+/// The window opens at the read of this tick...
+const OPEN_AT: u64 = 100;
+/// ...and closes at the write of this one.
+const CLOSE_AT: u64 = 3400;
+/// The robot is silent (watchdog hold, then resume) in this window, s.
+const SILENT: std::ops::Range<f64> = 1.6..1.9;
+
+/// A test probe around a kinematic robot: opens and closes the counting
+/// window on the RT thread, counts the ticks it saw inside it, goes silent
+/// for a while, and can allocate inside one tick (the positive control).
+struct FakeWindowProbe {
     inner: KinematicRobot,
+    inject_at: Option<u64>,
+    ticks_in_window: Arc<AtomicU64>,
 }
 
-impl Backend for FakeProbe {
+fn tick_of(t: f64) -> u64 {
+    (t * 1e3).round() as u64
+}
+
+impl Backend for FakeWindowProbe {
     fn joints(&self) -> &[JointLimits] {
         self.inner.joints()
     }
     fn read(&mut self, t: f64, m: &mut [f64]) -> bool {
-        if (0.0999..0.1001).contains(&t) {
-            COUNTING.with(|c| c.set(true));
+        let k = tick_of(t);
+        if k == OPEN_AT && t > 0.0 {
+            ALLOC.open_window();
         }
-        self.inner.read(t, m)
+        if (OPEN_AT..=CLOSE_AT).contains(&k) {
+            self.ticks_in_window.fetch_add(1, Ordering::Relaxed);
+        }
+        if self.inject_at == Some(k) {
+            std::hint::black_box(vec![k; 4]);
+        }
+        self.inner.read(t, m) && !SILENT.contains(&t)
     }
     fn write(&mut self, t: f64, p: &[f64], v: &[f64]) {
         self.inner.write(t, p, v);
-        if t >= 4.4 {
-            COUNTING.with(|c| c.set(false));
+        if tick_of(t) == CLOSE_AT {
+            ALLOC.close_window();
         }
+    }
+    fn block(&mut self, start: f64, end: f64, mask: Vec<bool>) -> Result<(), Vec<bool>> {
+        self.inner.block(start, end, mask)
     }
 }
 
-#[test]
-fn the_rt_loop_allocates_nothing_in_steady_state() {
+/// What one counted session saw.
+struct Counted {
+    allocations: u64,
+    windows: u64,
+    ticks_in_window: u64,
+    stats: SessionStats,
+    frames: usize,
+}
+
+fn policy() -> Policy {
     let times: Vec<f64> = (0..=4000).map(|i| i as f64 * 1e-3).collect();
     let rows = times
         .iter()
         .map(|&t| vec![(TAU * t).sin(), (TAU * t).cos()])
         .collect();
     let demo = Demonstration::new(vec!["a".into(), "b".into()], times, rows).expect("demo");
-    let pattern = fit(
-        &demo,
-        &FitOptions {
-            frequency_hz: Some(1.0),
-            ..FitOptions::default()
-        },
-    )
-    .expect("fit")
-    .pattern;
-    let policy = Policy::new(
-        &pattern,
-        &PolicyConfig {
-            alpha_u: 10.0,
-            alpha_y: 5.0,
-            ..PolicyConfig::default()
-        },
-    )
-    .expect("policy");
+    let opts = FitOptions {
+        frequency_hz: Some(1.0),
+        ..FitOptions::default()
+    };
+    let pattern = fit(&demo, &opts).expect("fit").pattern;
+    let config = PolicyConfig {
+        alpha_u: 10.0,
+        alpha_y: 5.0,
+        ..PolicyConfig::default()
+    };
+    Policy::new(&pattern, &config).expect("policy")
+}
+
+/// One session through a soft start, a modulation, a block, a watchdog
+/// hold and resume and `stop`, counted between ticks `OPEN_AT` and
+/// `CLOSE_AT`.
+fn counted_session(stop: StopMode, inject_at: Option<u64>) -> Counted {
+    let policy = policy();
     let targets = policy
         .resolve(&Modulation {
             amplitude_scale: Some(0.8),
@@ -104,7 +112,7 @@ fn the_rt_loop_allocates_nothing_in_steady_state() {
             ..Modulation::default()
         })
         .expect("targets");
-    let joints = (0..2)
+    let joints = (0..3)
         .map(|i| JointLimits {
             name: format!("j{i}"),
             lower: -2.0,
@@ -112,27 +120,32 @@ fn the_rt_loop_allocates_nothing_in_steady_state() {
             max_velocity: 20.0,
         })
         .collect();
+    let block = Command::Block {
+        start_in: 0.1,
+        duration: 0.2,
+        mask: vec![true, false, false],
+    };
     let config = SessionConfig {
-        mapping: vec![0, 1],
+        mapping: vec![0, 2],
         soft_start: 0.5,
         frame_every: 1,
         frame_capacity: 100,
-        max_ticks: Some(5000),
+        max_ticks: Some(4000),
         schedule: vec![
             (1000, Command::SetTargets { targets, ramp: 0.5 }),
-            (4000, Command::Stop(StopMode::Decay { seconds: 0.5 })),
+            (1200, block),
+            (3000, Command::Stop(stop)),
         ],
         ..SessionConfig::default()
     };
-    let mut handle = spawn(
-        policy,
-        FakeProbe {
-            inner: KinematicRobot::new(joints, vec![0.0, 0.0]),
-        },
-        SimulatedClock::new(),
-        config,
-    )
-    .expect("spawn");
+    let ticks_in_window = Arc::new(AtomicU64::new(0));
+    let robot = FakeWindowProbe {
+        inner: KinematicRobot::new(joints, vec![0.0; 3]),
+        inject_at,
+        ticks_in_window: ticks_in_window.clone(),
+    };
+    let (in_windows, windows) = (ALLOC.in_windows(), ALLOC.windows());
+    let mut handle = spawn(policy, robot, SimulatedClock::new(), config).expect("spawn");
     // Nobody drains frames: the watcher queue fills and frames are dropped
     // (counted), which must not allocate either.
     while !handle.is_finished() {
@@ -142,19 +155,50 @@ fn the_rt_loop_allocates_nothing_in_steady_state() {
     let mut frames = Vec::new();
     handle.drain_frames(&mut frames);
     handle.join();
-    assert!(stats.ticks > 4500, "{}", stats.ticks);
-    assert_eq!(
-        frames.len(),
-        100,
-        "the first frames, then the full queue dropped the rest"
-    );
+    Counted {
+        allocations: ALLOC.in_windows() - in_windows,
+        windows: ALLOC.windows() - windows,
+        ticks_in_window: ticks_in_window.load(Ordering::Relaxed),
+        stats,
+        frames: frames.len(),
+    }
+}
+
+#[test]
+fn the_rt_loop_allocates_nothing_in_steady_state() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    for stop in [
+        StopMode::Hold,
+        StopMode::EndOfCycle,
+        StopMode::Decay { seconds: 0.5 },
+    ] {
+        let c = counted_session(stop, None);
+        assert_eq!(c.windows, 1, "{stop:?}: the window opened once");
+        assert_eq!(
+            c.ticks_in_window,
+            CLOSE_AT - OPEN_AT + 1,
+            "{stop:?}: the window saw every tick it spans"
+        );
+        assert_eq!(c.frames, 100, "the first frames, then the full queue");
+        assert!(c.stats.dropped_frames > 0, "the slow watcher path ran");
+        assert!(c.stats.stale_ticks >= 200, "the watchdog hold ran");
+        assert_eq!(
+            c.allocations, 0,
+            "{stop:?}: allocations on the RT thread inside ticks {OPEN_AT}..={CLOSE_AT}"
+        );
+    }
+}
+
+#[test]
+fn an_allocation_inside_a_tick_is_counted() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let c = counted_session(StopMode::Hold, Some(2000));
+    assert_eq!(c.windows, 1);
     assert!(
-        stats.dropped_frames > 0,
-        "the slow watcher path was exercised"
+        c.allocations >= 1,
+        "the injected allocation at tick 2000 was counted: {}",
+        c.allocations
     );
-    assert_eq!(
-        RT_ALLOCATIONS.load(Ordering::Relaxed),
-        0,
-        "allocations on the RT thread in steady state"
-    );
+    let outside = counted_session(StopMode::Hold, Some(OPEN_AT - 50));
+    assert_eq!(outside.allocations, 0, "one before the window is not");
 }

@@ -1,0 +1,183 @@
+//! The async side's handle on a session, and the atomics it shares with the
+//! RT thread. Everything here runs off the RT thread; what the RT thread
+//! writes into [`Shared`] is relaxed atomics (reports, not synchronisation).
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::thread::JoinHandle;
+
+use rtrb::{Consumer, Producer};
+
+use crate::command::Command;
+use crate::error::EngineError;
+use crate::frame::{Frame, FrameLayout};
+use crate::state::{SessionState, StatusCell};
+use crate::stats::{Histogram, Summary};
+
+/// Counters and histograms of a session.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SessionStats {
+    /// Ticks executed.
+    pub ticks: u64,
+    /// Deadlines missed (late by a period or more).
+    pub missed: u64,
+    /// Joint setpoints clamped by the safety filter.
+    pub clamped: u64,
+    /// State frames dropped because the watcher side was slow.
+    pub dropped_frames: u64,
+    /// Ticks without a fresh measurement.
+    pub stale_ticks: u64,
+    /// Start lateness.
+    pub lateness: Summary,
+    /// Compute time per tick.
+    pub compute: Summary,
+    /// Phase at the last tick, rad.
+    pub phase: f64,
+    /// The RT thread runs with real-time scheduling.
+    pub realtime: bool,
+    /// CPU the RT thread is pinned to (`None`: not pinned, or pinning
+    /// was refused).
+    pub cpu: Option<usize>,
+    /// Largest |measured − previous setpoint| over the driven joints, on
+    /// fresh measurements, rad.
+    pub tracking_max: f64,
+    /// Root mean square of that error over the session, rad.
+    pub tracking_rms: f64,
+}
+
+/// What the RT thread reports and the handle reads.
+#[derive(Debug, Default)]
+pub(crate) struct Shared {
+    /// Pinned CPU + 1 (0 = not pinned).
+    pub(crate) cpu: AtomicU64,
+    pub(crate) tracking_max: AtomicU64,
+    pub(crate) tracking_rms: AtomicU64,
+    pub(crate) state: StatusCell,
+    pub(crate) ticks: AtomicU64,
+    pub(crate) missed: AtomicU64,
+    pub(crate) clamped: AtomicU64,
+    pub(crate) dropped: AtomicU64,
+    pub(crate) stale: AtomicU64,
+    pub(crate) phase: AtomicU64,
+    pub(crate) lateness: Histogram,
+    pub(crate) compute: Histogram,
+    /// Set by the handle: end at the next tick.
+    pub(crate) abort: AtomicBool,
+    pub(crate) realtime: AtomicBool,
+}
+
+/// The async side's handle on a session.
+#[derive(Debug)]
+pub struct SessionHandle {
+    commands: Producer<Command>,
+    garbage: Consumer<Command>,
+    frames: Consumer<f64>,
+    layout: FrameLayout,
+    /// One frame record, reused by `drain_frames`.
+    record: Vec<f64>,
+    shared: Arc<Shared>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl SessionHandle {
+    pub(crate) fn new(
+        commands: Producer<Command>,
+        garbage: Consumer<Command>,
+        frames: Consumer<f64>,
+        layout: FrameLayout,
+        shared: Arc<Shared>,
+        thread: JoinHandle<()>,
+    ) -> Self {
+        Self {
+            commands,
+            garbage,
+            frames,
+            layout,
+            record: Vec::with_capacity(layout.len()),
+            shared,
+            thread: Some(thread),
+        }
+    }
+
+    /// Queues a command for the next tick (never blocks).
+    pub fn send(&mut self, command: Command) -> Result<(), EngineError> {
+        while self.garbage.pop().is_ok() {}
+        if self.is_finished() {
+            return Err(EngineError::Ended);
+        }
+        self.commands
+            .push(command)
+            .map_err(|_| EngineError::QueueFull)
+    }
+
+    /// Moves the frames published so far into `out`.
+    pub fn drain_frames(&mut self, out: &mut Vec<Frame>) {
+        while let Ok(chunk) = self.frames.read_chunk(self.layout.len()) {
+            let (a, b) = chunk.as_slices();
+            self.record.clear();
+            self.record.extend_from_slice(a);
+            self.record.extend_from_slice(b);
+            chunk.commit_all();
+            out.push(self.layout.decode(&self.record));
+        }
+    }
+
+    /// Current state.
+    pub fn state(&self) -> SessionState {
+        self.shared.state.load()
+    }
+
+    /// Current statistics.
+    pub fn stats(&self) -> SessionStats {
+        let s = &self.shared;
+        let f = |a: &AtomicU64| f64::from_bits(a.load(Ordering::Relaxed));
+        SessionStats {
+            ticks: s.ticks.load(Ordering::Relaxed),
+            missed: s.missed.load(Ordering::Relaxed),
+            clamped: s.clamped.load(Ordering::Relaxed),
+            dropped_frames: s.dropped.load(Ordering::Relaxed),
+            stale_ticks: s.stale.load(Ordering::Relaxed),
+            tracking_max: f(&s.tracking_max),
+            tracking_rms: f(&s.tracking_rms),
+            lateness: s.lateness.summary(),
+            compute: s.compute.summary(),
+            phase: f(&s.phase),
+            realtime: s.realtime.load(Ordering::Relaxed),
+            cpu: s
+                .cpu
+                .load(Ordering::Relaxed)
+                .checked_sub(1)
+                .map(|c| c as usize),
+        }
+    }
+
+    /// True once the RT thread has ended.
+    pub fn is_finished(&self) -> bool {
+        self.thread.as_ref().is_none_or(JoinHandle::is_finished)
+    }
+
+    /// Ends the loop at the next tick without a smooth stop (for shutdown
+    /// after a stop command timed out), and waits for the thread.
+    pub fn abort(mut self) {
+        self.shared.abort.store(true, Ordering::Relaxed);
+        self.join_thread();
+    }
+
+    /// Waits for the RT thread to end (after a stop or `max_ticks`).
+    pub fn join(mut self) {
+        self.join_thread();
+    }
+
+    fn join_thread(&mut self) {
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for SessionHandle {
+    fn drop(&mut self) {
+        self.shared.abort.store(true, Ordering::Relaxed);
+        self.join_thread();
+    }
+}

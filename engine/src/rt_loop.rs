@@ -1,0 +1,472 @@
+//! The RT loop: one session's ticks on its own thread, as a short sequence
+//! of named steps (see [`RtLoop::tick`]). The timing contract and the
+//! states are described in [`session`](crate::session); the state machine
+//! itself is [`Mode`].
+
+use std::iter::Peekable;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use motion_policy::Policy;
+use rtrb::{Consumer, Producer};
+
+use crate::backend::Backend;
+use crate::clock::Clock;
+use crate::command::Command;
+use crate::config::SessionConfig;
+use crate::frame::{FrameLayout, FrameSource};
+use crate::handle::Shared;
+use crate::mode::{Blend, Mode, RESUME_BLEND, STOPPED_SPEED, StopStep, plan_deceleration};
+use crate::safety::SafetyFilter;
+
+/// The RT side of a session's queues.
+pub(crate) struct Queues {
+    /// Commands from the handle.
+    pub(crate) commands: Consumer<Command>,
+    /// Consumed commands, back to the handle to be freed there.
+    pub(crate) garbage: Producer<Command>,
+    /// Frame records to the handle.
+    pub(crate) frames: Producer<f64>,
+}
+
+/// Working buffers, allocated once before the first tick. Per backend
+/// joint unless said otherwise.
+struct Buffers {
+    /// Measured positions as read, rad.
+    joint_meas: Vec<f64>,
+    /// Measured positions per pattern DOF, rad.
+    measured: Vec<f64>,
+    /// The plan of this tick before the safety filter: positions (rad) and
+    /// velocities (rad/s).
+    desired: Vec<f64>,
+    desired_v: Vec<f64>,
+    /// The filtered output of the last tick: positions (rad) and velocities
+    /// (rad/s).
+    out_pos: Vec<f64>,
+    out_vel: Vec<f64>,
+    /// Where the blend in progress started, rad.
+    blend_from: Vec<f64>,
+    /// A hold stop's setpoint speed (rad/s) and its decay factor per tick.
+    hold_vel: Vec<f64>,
+    hold_decay: Vec<f64>,
+    /// Joint ranges `(lower, upper)`, rad.
+    bounds: Vec<(f64, f64)>,
+    /// One frame record.
+    record: Vec<f64>,
+}
+
+/// What a tick's measurements said.
+#[derive(Debug, Clone, Copy)]
+struct Input {
+    /// A fresh, finite measurement arrived this tick.
+    fresh: bool,
+    /// No fresh measurement for longer than the watchdog.
+    stale: bool,
+}
+
+/// A mode change that starts from this tick's output, applied after the
+/// write.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum After {
+    Nothing,
+    Decelerate,
+}
+
+/// Tracking error accumulators over fresh ticks and driven joints, rad.
+#[derive(Debug, Default)]
+struct Tracking {
+    max: f64,
+    sum_sq: f64,
+    samples: u64,
+}
+
+/// One session's loop state, owned by its RT thread.
+pub(crate) struct RtLoop<B, C> {
+    policy: Policy,
+    backend: B,
+    clock: C,
+    config: SessionConfig,
+    schedule: Peekable<std::vec::IntoIter<(u64, Command)>>,
+    queues: Queues,
+    shared: Arc<Shared>,
+    safety: SafetyFilter,
+    mode: Mode,
+    buf: Buffers,
+    layout: FrameLayout,
+    tracking: Tracking,
+    /// Session time of the last fresh measurement, seconds.
+    last_fresh: f64,
+    /// Tick length, seconds and nanoseconds.
+    dt: f64,
+    dt_ns: u64,
+}
+
+impl<B: Backend, C: Clock> RtLoop<B, C> {
+    /// Allocates the loop's buffers and reads the robot's pose (the soft
+    /// start begins there). Not a tick: may allocate.
+    pub(crate) fn new(
+        policy: Policy,
+        mut backend: B,
+        clock: C,
+        mut config: SessionConfig,
+        queues: Queues,
+        shared: Arc<Shared>,
+    ) -> Self {
+        let dt = policy.dt();
+        let (n, m) = (policy.dofs(), backend.joints().len());
+        let limits = backend.joints().to_vec();
+        let bounds = limits.iter().map(|l| (l.lower, l.upper)).collect();
+        let mut joint_meas = vec![0.0; m];
+        backend.read(0.0, &mut joint_meas);
+        let safety = SafetyFilter::new(limits, &joint_meas, dt);
+        let last = safety.last().to_vec();
+        let layout = FrameLayout::new(n);
+        let buf = Buffers {
+            joint_meas,
+            measured: vec![0.0; n],
+            desired: last.clone(),
+            desired_v: vec![0.0; m],
+            out_pos: last.clone(),
+            out_vel: vec![0.0; m],
+            blend_from: last,
+            hold_vel: vec![0.0; m],
+            hold_decay: vec![0.0; m],
+            bounds,
+            record: vec![0.0; layout.len()],
+        };
+        let schedule = std::mem::take(&mut config.schedule).into_iter().peekable();
+        let mode = Mode::start(config.soft_start);
+        shared.state.store(mode.state());
+        Self {
+            policy,
+            backend,
+            clock,
+            config,
+            schedule,
+            queues,
+            shared,
+            safety,
+            mode,
+            buf,
+            layout,
+            tracking: Tracking::default(),
+            last_fresh: 0.0,
+            dt,
+            dt_ns: (dt * 1e9).round() as u64,
+        }
+    }
+
+    /// Ticks at absolute deadlines until stopped, aborted or `max_ticks`.
+    pub(crate) fn run(mut self) {
+        let mut k = 0;
+        while let Some((tick, started)) = self.wait_for_tick(k) {
+            self.tick(tick);
+            let spent = self.clock.now().saturating_sub(started).as_nanos() as u64;
+            self.shared.compute.record(spent);
+            k = tick + 1;
+            let done = self.mode == Mode::Stopped
+                || self.shared.abort.load(Ordering::Relaxed)
+                || self.config.max_ticks.is_some_and(|max| k >= max);
+            if done {
+                break;
+            }
+        }
+        self.shared.state.store(crate::SessionState::Stopped);
+    }
+
+    /// Sleeps until tick `k`'s deadline and records the lateness. A wake-up
+    /// a period or more late counts the missed deadlines and moves on to the
+    /// current one; returns that tick and when it started, or `None` when
+    /// the stall ran past the last tick (no tick runs then).
+    fn wait_for_tick(&mut self, k: u64) -> Option<(u64, Duration)> {
+        let deadline = Duration::from_nanos(k * self.dt_ns);
+        self.clock.sleep_until(deadline);
+        let started = self.clock.now();
+        let late = started.saturating_sub(deadline).as_nanos() as u64;
+        self.shared.lateness.record(late);
+        if late < self.dt_ns {
+            return Some((k, started));
+        }
+        let missed = late / self.dt_ns;
+        if let Some(max) = self.config.max_ticks
+            && k + missed >= max
+        {
+            // Those deadlines are missed and no tick runs (ticks + missed = max).
+            self.shared.missed.fetch_add(max - k, Ordering::Relaxed);
+            return None;
+        }
+        self.shared.missed.fetch_add(missed, Ordering::Relaxed);
+        Some((k + missed, started))
+    }
+
+    /// One tick: take commands, read measurements, plan by mode, filter and
+    /// write, publish. Allocation-, lock- and log-free.
+    pub(crate) fn tick(&mut self, k: u64) {
+        let t = k as f64 * self.dt;
+        self.take_commands(k, t);
+        let input = self.read_measurements(t);
+        let after = self.plan(t, input);
+        self.filter_and_write(t);
+        if after == After::Decelerate {
+            self.enter_deceleration();
+        }
+        self.publish(t, k);
+    }
+
+    /// Applies the commands scheduled up to tick `k`, then the queued ones;
+    /// each goes back to the handle to be freed there.
+    fn take_commands(&mut self, k: u64, t: f64) {
+        while self.schedule.peek().is_some_and(|(at, _)| *at <= k) {
+            if let Some((_, mut c)) = self.schedule.next() {
+                self.apply(&mut c, t);
+                let _ = self.queues.garbage.push(c);
+            }
+        }
+        while let Ok(mut c) = self.queues.commands.pop() {
+            self.apply(&mut c, t);
+            let _ = self.queues.garbage.push(c);
+        }
+    }
+
+    fn apply(&mut self, c: &mut Command, t: f64) {
+        match c {
+            Command::Block {
+                start_in,
+                duration,
+                mask,
+            } => {
+                let taken = std::mem::take(mask);
+                let (start, end) = (t + *start_in, t + *start_in + *duration);
+                if let Err(back) = self.backend.block(start, end, taken) {
+                    // Refused: hand the mask back so it is freed off-thread.
+                    *mask = back;
+                }
+            }
+            Command::Push {
+                start_in,
+                duration,
+                link,
+                force,
+            } => {
+                let start = t + *start_in;
+                let _ = self.backend.push(start, start + *duration, *link, *force);
+            }
+            Command::SetTargets { targets, ramp } => {
+                // Rejected targets were validated off-thread; a failure
+                // here leaves the parameters as they were.
+                let _ = self.policy.set_targets(targets, *ramp);
+            }
+            Command::Stop(stop) => match self.mode.on_stop(*stop, t, self.policy.phase()) {
+                StopStep::Keep => {}
+                StopStep::Become(mode) => self.mode = mode,
+                StopStep::Decelerate => self.enter_deceleration(),
+            },
+        }
+    }
+
+    /// Reads the backend. A non-finite measurement never reaches the
+    /// policy: the tick counts as stale and the last safe setpoint stands in
+    /// for it.
+    fn read_measurements(&mut self, t: f64) -> Input {
+        let b = &mut self.buf;
+        let mut fresh = self.backend.read(t, &mut b.joint_meas);
+        for (m, &q) in b.joint_meas.iter_mut().zip(self.safety.last()) {
+            if !m.is_finite() {
+                *m = q;
+                fresh = false;
+            }
+        }
+        if fresh {
+            self.last_fresh = t;
+            let tr = &mut self.tracking;
+            for &j in &self.config.mapping {
+                let e = b.joint_meas[j] - self.safety.last()[j];
+                tr.max = tr.max.max(e.abs());
+                tr.sum_sq += e * e;
+            }
+            tr.samples += self.config.mapping.len() as u64;
+        } else {
+            self.shared.stale.fetch_add(1, Ordering::Relaxed);
+        }
+        for (mj, &j) in b.measured.iter_mut().zip(&self.config.mapping) {
+            *mj = b.joint_meas[j];
+        }
+        Input {
+            fresh,
+            stale: t - self.last_fresh > self.config.watchdog,
+        }
+    }
+
+    /// Plans this tick's desired setpoints by mode, switching modes on the
+    /// watchdog and its end.
+    fn plan(&mut self, t: f64, input: Input) -> After {
+        match self.mode {
+            Mode::Decelerating => {
+                self.coast();
+                After::Nothing
+            }
+            Mode::Stopped => {
+                self.hold();
+                After::Nothing
+            }
+            Mode::Holding if input.fresh && !input.stale => {
+                // Back from a hold: blend from where we held.
+                self.buf.blend_from.copy_from_slice(self.safety.last());
+                self.mode = Mode::Blending(Blend::new(RESUME_BLEND));
+                self.play(t, input)
+            }
+            Mode::Holding => {
+                self.hold();
+                After::Nothing
+            }
+            _ if input.stale => {
+                // A finishing stop ends where the watchdog holds it.
+                self.mode = if self.mode.is_finishing() {
+                    Mode::Stopped
+                } else {
+                    Mode::Holding
+                };
+                self.hold();
+                After::Nothing
+            }
+            _ => self.play(t, input),
+        }
+    }
+
+    /// Steps the policy and plans the pattern's setpoints (scaled by a
+    /// decaying stop, blended while a blend is in progress).
+    fn play(&mut self, t: f64, input: Input) -> After {
+        debug_assert!(self.mode.is_playing());
+        // No coupling while blending onto the pattern (soft start, resume
+        // after a hold): the robot is off the plan on purpose there, and
+        // eq 7 would read that as a block and stall the rhythm until the
+        // blend ends.
+        let blending = self.mode.blend_mut().is_some();
+        let couple = self.config.coupling && input.fresh && !blending;
+        if !(couple && self.policy.step_measured(&self.buf.measured).is_ok()) {
+            self.policy.step();
+        }
+        let b = &mut self.buf;
+        let (y, yd, ym) = (
+            self.policy.position(),
+            self.policy.velocity(),
+            self.policy.midpoint(),
+        );
+        // A decaying stop scales y − y_m down to zero in output space
+        // (shrinking E0 to ~0 instead would make the oscillator stiff).
+        let (a, a_rate) = self.mode.amplitude(t);
+        for (j, &joint) in self.config.mapping.iter().enumerate() {
+            b.desired[joint] = ym[j] + a * (y[j] - ym[j]);
+            b.desired_v[joint] = a * yd[j] + a_rate * (y[j] - ym[j]);
+        }
+        if let Some(blend) = self.mode.blend_mut() {
+            let s = blend.advance(self.dt);
+            for ((d, v), &f) in b
+                .desired
+                .iter_mut()
+                .zip(&mut b.desired_v)
+                .zip(&b.blend_from)
+            {
+                *d = f + s * (*d - f);
+                *v *= s;
+            }
+            if s >= 1.0 {
+                self.mode.end_blend();
+            }
+        }
+        if self.mode.finish_reached(t, self.policy.phase()) {
+            After::Decelerate
+        } else {
+            After::Nothing
+        }
+    }
+
+    /// Holds the last safe setpoint at zero speed.
+    fn hold(&mut self) {
+        self.buf.desired.copy_from_slice(self.safety.last());
+        self.buf.desired_v.fill(0.0);
+    }
+
+    /// Starts a hold stop from the last output's position and speed.
+    fn enter_deceleration(&mut self) {
+        let b = &mut self.buf;
+        b.hold_vel.copy_from_slice(&b.out_vel);
+        plan_deceleration(
+            &b.hold_vel,
+            self.safety.last(),
+            &b.bounds,
+            self.dt,
+            &mut b.hold_decay,
+        );
+        self.mode = Mode::Decelerating;
+    }
+
+    /// One tick of a hold stop: the speed decays, the setpoint coasts; the
+    /// session stops once every joint stands still.
+    fn coast(&mut self) {
+        let b = &mut self.buf;
+        let mut moving = false;
+        for (((d, v), &q), &decay) in b
+            .desired
+            .iter_mut()
+            .zip(&mut b.hold_vel)
+            .zip(self.safety.last())
+            .zip(&b.hold_decay)
+        {
+            *v *= decay;
+            *d = q + *v * self.dt;
+            moving |= v.abs() > STOPPED_SPEED;
+        }
+        b.desired_v.copy_from_slice(&b.hold_vel);
+        if !moving {
+            self.mode = Mode::Stopped;
+        }
+    }
+
+    /// Every setpoint goes through the safety filter, then to the robot.
+    fn filter_and_write(&mut self, t: f64) {
+        let b = &mut self.buf;
+        self.safety
+            .apply(&b.desired, &b.desired_v, &mut b.out_pos, &mut b.out_vel);
+        self.backend.write(t, &b.out_pos, &b.out_vel);
+    }
+
+    /// Publishes a frame every `frame_every` ticks (dropped and counted when
+    /// the handle is behind) and the statistics.
+    fn publish(&mut self, t: f64, k: u64) {
+        let state = self.mode.state();
+        if k.is_multiple_of(u64::from(self.config.frame_every.max(1))) {
+            let src = FrameSource {
+                t,
+                tick: k,
+                state,
+                policy: &self.policy,
+                measured: &self.buf.measured,
+                setpoint: &self.buf.out_pos,
+                mapping: &self.config.mapping,
+            };
+            self.layout.encode(&src, &mut self.buf.record);
+            match self.queues.frames.write_chunk_uninit(self.layout.len()) {
+                Ok(chunk) => {
+                    chunk.fill_from_iter(self.buf.record.iter().copied());
+                }
+                Err(_) => {
+                    self.shared.dropped.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        }
+        let s = &self.shared;
+        s.clamped.store(self.safety.clamped(), Ordering::Relaxed);
+        s.phase
+            .store(self.policy.phase().to_bits(), Ordering::Relaxed);
+        s.state.store(state);
+        s.ticks.fetch_add(1, Ordering::Relaxed);
+        let tr = &self.tracking;
+        s.tracking_max.store(tr.max.to_bits(), Ordering::Relaxed);
+        if tr.samples > 0 {
+            let rms = (tr.sum_sq / tr.samples as f64).sqrt();
+            s.tracking_rms.store(rms.to_bits(), Ordering::Relaxed);
+        }
+    }
+}
