@@ -28,6 +28,14 @@ pub trait Backend: Send + 'static {
     fn push(&mut self, _start: f64, _end: f64, _link: usize, _force: [f64; 3]) -> bool {
         false
     }
+    /// True when the link to the robot is down, or went down and came back
+    /// up since the previous call (so a reconnect between two ticks still
+    /// counts as a loss). The loop calls it once per tick, before
+    /// [`read`](Self::read), and holds at once while it is true instead of
+    /// waiting for the watchdog. Default: false (a local robot has no link).
+    fn link_lost(&mut self) -> bool {
+        false
+    }
 }
 
 impl Backend for Box<dyn Backend> {
@@ -45,6 +53,9 @@ impl Backend for Box<dyn Backend> {
     }
     fn push(&mut self, start: f64, end: f64, link: usize, force: [f64; 3]) -> bool {
         (**self).push(start, end, link, force)
+    }
+    fn link_lost(&mut self) -> bool {
+        (**self).link_lost()
     }
 }
 

@@ -8,7 +8,7 @@ use std::ops::Range;
 
 use motion_policy::{EffectiveParams, Policy};
 
-use crate::state::SessionState;
+use crate::state::{HoldCause, SessionState, SessionStatus};
 
 /// One published state frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -23,6 +23,8 @@ pub struct Frame {
     pub energy: f64,
     /// Session state.
     pub state: SessionState,
+    /// Why it holds (`Some` exactly when `state` is `Holding`).
+    pub hold_cause: Option<HoldCause>,
     /// Policy positions per pattern DOF.
     pub y: Vec<f64>,
     /// Policy velocities per pattern DOF.
@@ -44,6 +46,7 @@ enum Scalar {
     Phase,
     Energy,
     State,
+    HoldCause,
     E0,
     K,
     AlphaU,
@@ -71,7 +74,7 @@ const BLOCKS: usize = Block::Midpoint as usize + 1;
 pub(crate) struct FrameSource<'a> {
     pub(crate) t: f64,
     pub(crate) tick: u64,
-    pub(crate) state: SessionState,
+    pub(crate) status: SessionStatus,
     pub(crate) policy: &'a Policy,
     /// Measured positions per pattern DOF, rad.
     pub(crate) measured: &'a [f64],
@@ -112,7 +115,11 @@ impl FrameLayout {
             (Scalar::Tick, src.tick as f64),
             (Scalar::Phase, p.phase()),
             (Scalar::Energy, p.energy()),
-            (Scalar::State, f64::from(src.state as u8)),
+            (Scalar::State, f64::from(src.status.state as u8)),
+            (
+                Scalar::HoldCause,
+                f64::from(src.status.hold_cause.map_or(0, |c| c as u8)),
+            ),
             (Scalar::E0, e0),
             (Scalar::K, k),
             (Scalar::AlphaU, alpha_u),
@@ -140,6 +147,7 @@ impl FrameLayout {
             phase: s(Scalar::Phase),
             energy: s(Scalar::Energy),
             state: SessionState::from_code(s(Scalar::State) as u8),
+            hold_cause: HoldCause::from_code(s(Scalar::HoldCause) as u8),
             y: b(Block::Y),
             ydot: b(Block::Ydot),
             measured: b(Block::Measured),
@@ -187,7 +195,10 @@ mod tests {
         let src = FrameSource {
             t: 0.123,
             tick: 123,
-            state: SessionState::Holding,
+            status: SessionStatus {
+                state: SessionState::Holding,
+                hold_cause: Some(HoldCause::LinkLost),
+            },
             policy: &policy,
             measured: &[0.25, -0.5],
             setpoint: &[9.0, 0.75, 8.0, -0.125],
@@ -197,6 +208,7 @@ mod tests {
         assert!(record.iter().all(|v| v.is_finite()), "every slot written");
         let f = layout.decode(&record);
         assert_eq!((f.t, f.tick, f.state), (0.123, 123, SessionState::Holding));
+        assert_eq!(f.hold_cause, Some(HoldCause::LinkLost));
         assert_eq!((f.phase, f.energy), (policy.phase(), policy.energy()));
         assert_eq!(
             (f.y.as_slice(), f.ydot.as_slice()),

@@ -11,7 +11,7 @@ use rtrb::{Consumer, Producer};
 use crate::command::Command;
 use crate::error::EngineError;
 use crate::frame::{Frame, FrameLayout};
-use crate::state::{SessionState, StatusCell};
+use crate::state::{HoldCause, SessionState, SessionStatus, StatusCell};
 use crate::stats::{Histogram, Summary};
 
 /// Counters and histograms of a session.
@@ -124,6 +124,18 @@ impl SessionHandle {
 
     /// Current state.
     pub fn state(&self) -> SessionState {
+        self.shared.state.load().state
+    }
+
+    /// Why the session holds: `Some` while its state is `Holding`
+    /// (lock-free; for the state and the cause from the same instant use
+    /// [`status`](Self::status)).
+    pub fn hold_cause(&self) -> Option<HoldCause> {
+        self.shared.state.load().hold_cause
+    }
+
+    /// State and hold cause from one atomic load.
+    pub fn status(&self) -> SessionStatus {
         self.shared.state.load()
     }
 

@@ -40,6 +40,6 @@ pub use remote::{
 pub use rt::{RT_PRIORITY, usable_cpus};
 pub use safety::{JointLimits, SafetyFilter};
 pub use session::spawn;
-pub use state::SessionState;
+pub use state::{HoldCause, SessionState, SessionStatus};
 pub use stats::{Histogram, Summary};
 pub use tracker::{TRACKER_SLOTS, Tracked, TrackerFeed, tracked};

@@ -5,9 +5,10 @@
 //! ```text
 //!            soft start                    blend done
 //!  spawn ──► Blending ───────────────────────► Running
-//!              │  ▲  stale                      │ stale
+//!              │  ▲  link lost / silent         │ link lost / silent
 //!              │  └──── Holding ◄───────────────┘
-//!              │         fresh: blend back      any stop: Stopped at once
+//!              │   fresh on an open link:       any stop: Stopped at once
+//!              │   blend back
 //!   stop(EndOfCycle)                           stop(Decay)
 //!              ▼                                 ▼
 //!         EndingCycle ──phase wraps──►   Decaying ──time up──►
@@ -23,7 +24,7 @@
 //! further `Hold` stop decelerates at once; other stop modes are ignored.
 
 use crate::command::StopMode;
-use crate::state::SessionState;
+use crate::state::{HoldCause, SessionState, SessionStatus};
 
 /// Time constant of the deceleration to a hold, seconds.
 pub(crate) const HOLD_TAU: f64 = 0.05;
@@ -70,9 +71,10 @@ pub(crate) enum Mode {
     Blending(Blend),
     /// Playing the pattern.
     Running,
-    /// No fresh measurement within the watchdog: the setpoint holds the
-    /// last safe output and the policy is not stepped (its phase pauses).
-    Holding,
+    /// The link is lost, or no fresh measurement came within the
+    /// watchdog: the setpoint holds the last safe output and the policy is
+    /// not stepped (its phase pauses).
+    Holding(HoldCause),
     /// An end-of-cycle stop: playing until the phase wraps to 0.
     EndingCycle {
         /// Cycle phase after the previous tick, rad.
@@ -124,11 +126,22 @@ impl Mode {
             | Self::EndingCycle { blend: Some(_), .. }
             | Self::Decaying { blend: Some(_), .. } => SessionState::Starting,
             Self::Running => SessionState::Running,
-            Self::Holding => SessionState::Holding,
+            Self::Holding(_) => SessionState::Holding,
             Self::EndingCycle { .. } | Self::Decaying { .. } | Self::Decelerating => {
                 SessionState::Stopping
             }
             Self::Stopped => SessionState::Stopped,
+        }
+    }
+
+    /// The status reported for this mode.
+    pub(crate) fn status(&self) -> SessionStatus {
+        SessionStatus {
+            state: self.state(),
+            hold_cause: match self {
+                Self::Holding(cause) => Some(*cause),
+                _ => None,
+            },
         }
     }
 
@@ -167,7 +180,7 @@ impl Mode {
     pub(crate) fn on_stop(&self, stop: StopMode, t: f64, phase: f64) -> StopStep {
         let blend = match self {
             Self::Stopped | Self::Decelerating => return StopStep::Keep,
-            Self::Holding => return StopStep::Become(Self::Stopped),
+            Self::Holding(_) => return StopStep::Become(Self::Stopped),
             _ if stop == StopMode::Hold => return StopStep::Decelerate,
             Self::EndingCycle { .. } | Self::Decaying { .. } => return StopStep::Keep,
             Self::Blending(b) => Some(*b),
@@ -308,7 +321,7 @@ mod tests {
         assert_eq!(finishing.on_stop(StopMode::EndOfCycle, 1.5, 0.3), Keep);
         assert_eq!(finishing.on_stop(StopMode::Hold, 1.5, 0.3), Decelerate);
         assert_eq!(
-            Mode::Holding.on_stop(decay, 1.0, 0.3),
+            Mode::Holding(HoldCause::Silent).on_stop(decay, 1.0, 0.3),
             Become(Mode::Stopped)
         );
         assert_eq!(Mode::Decelerating.on_stop(StopMode::Hold, 1.0, 0.3), Keep);
@@ -329,7 +342,7 @@ mod tests {
         let cases = [
             (Mode::Blending(Blend::new(1.0)), SessionState::Starting),
             (Mode::Running, SessionState::Running),
-            (Mode::Holding, SessionState::Holding),
+            (Mode::Holding(HoldCause::LinkLost), SessionState::Holding),
             (
                 Mode::EndingCycle {
                     prev_phase: 0.0,

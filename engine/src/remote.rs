@@ -7,8 +7,16 @@
 //! setpoint when the link side is not draining (counted). The link side
 //! ([`RemoteLinkEnds`]) is owned by whichever network connection currently
 //! serves the robot: on a reconnect the new connection takes the same ends,
-//! so the session survives a dropped link (the engine's watchdog holds the
-//! robot meanwhile).
+//! so the session survives a dropped link.
+//!
+//! The link side says when its link ends or fails
+//! ([`RemoteLinkEnds::report_link_lost`]) and when a new one is up
+//! ([`RemoteLinkEnds::report_link_up`]); the state crosses to the RT thread
+//! in one atomic (an epoch: odd while lost, bumped on every change), so the
+//! session holds at its next tick instead of after the watchdog, and a loss
+//! and reconnect between two ticks still hold for one tick. The session
+//! resumes (through the soft-start blend) at the first fresh measurement of
+//! the new link.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -34,6 +42,14 @@ pub struct RemoteCounters {
     pub dropped_setpoints: AtomicU64,
 }
 
+/// What both ends share.
+#[derive(Debug, Default)]
+struct Shared {
+    counters: RemoteCounters,
+    /// Link epoch: odd while the link is lost; +1 on every change.
+    link: AtomicU64,
+}
+
 /// The RT thread's side.
 #[derive(Debug)]
 pub struct RemoteBackend {
@@ -44,7 +60,9 @@ pub struct RemoteBackend {
     /// Sequence number of the newest measurement taken (0 = none yet).
     seq: u64,
     tick: u64,
-    counters: Arc<RemoteCounters>,
+    /// The link epoch seen at the previous tick.
+    seen_link: u64,
+    shared: Arc<Shared>,
 }
 
 /// One setpoint as the link side reads it.
@@ -68,11 +86,11 @@ pub struct RemoteLinkEnds {
     joints: usize,
     measurements: Producer<f64>,
     setpoints: Consumer<f64>,
-    counters: Arc<RemoteCounters>,
+    shared: Arc<Shared>,
 }
 
 /// Both sides of a remote robot whose last known pose is `initial` (rad;
-/// the soft start begins there).
+/// the soft start begins there). The link starts up.
 pub fn remote_backend(
     joints: Vec<JointLimits>,
     initial: Vec<f64>,
@@ -80,7 +98,7 @@ pub fn remote_backend(
     let m = joints.len();
     let (mp, mc) = RingBuffer::new((1 + m) * MEASUREMENT_SLOTS);
     let (sp, sc) = RingBuffer::new((3 + 2 * m) * SETPOINT_SLOTS);
-    let counters = Arc::new(RemoteCounters::default());
+    let shared = Arc::new(Shared::default());
     let mut latest = initial;
     latest.resize(m, 0.0);
     (
@@ -91,13 +109,14 @@ pub fn remote_backend(
             latest,
             seq: 0,
             tick: 0,
-            counters: counters.clone(),
+            seen_link: 0,
+            shared: shared.clone(),
         },
         RemoteLinkEnds {
             joints: m,
             measurements: mp,
             setpoints: sc,
-            counters,
+            shared,
         },
     )
 }
@@ -105,6 +124,13 @@ pub fn remote_backend(
 impl Backend for RemoteBackend {
     fn joints(&self) -> &[JointLimits] {
         &self.joints
+    }
+
+    fn link_lost(&mut self) -> bool {
+        let epoch = self.shared.link.load(Ordering::Acquire);
+        let lost = epoch & 1 == 1 || epoch != self.seen_link;
+        self.seen_link = epoch;
+        lost
     }
 
     fn read(&mut self, _t: f64, measured: &mut [f64]) -> bool {
@@ -122,7 +148,10 @@ impl Backend for RemoteBackend {
             chunk.commit_all();
             self.seq = seq;
             fresh = true;
-            self.counters.measurements.fetch_add(1, Ordering::Relaxed);
+            self.shared
+                .counters
+                .measurements
+                .fetch_add(1, Ordering::Relaxed);
         }
         measured.copy_from_slice(&self.latest);
         fresh
@@ -133,7 +162,8 @@ impl Backend for RemoteBackend {
         let tick = self.tick;
         self.tick += 1;
         let Ok(mut chunk) = self.setpoints.write_chunk(stride) else {
-            self.counters
+            self.shared
+                .counters
                 .dropped_setpoints
                 .fetch_add(1, Ordering::Relaxed);
             return;
@@ -163,7 +193,8 @@ impl RemoteLinkEnds {
             return false;
         }
         let Ok(mut chunk) = self.measurements.write_chunk(stride) else {
-            self.counters
+            self.shared
+                .counters
                 .dropped_measurements
                 .fetch_add(1, Ordering::Relaxed);
             return false;
@@ -219,7 +250,40 @@ impl RemoteLinkEnds {
 
     /// The shared counters.
     pub fn counters(&self) -> &RemoteCounters {
-        &self.counters
+        &self.shared.counters
+    }
+
+    /// Tells the session that the robot's link ended or failed (stream
+    /// closed, reset, error): it holds at its next tick, with the cause
+    /// [`HoldCause::LinkLost`](crate::HoldCause::LinkLost). Idempotent;
+    /// lock-free (one atomic), callable from any thread.
+    pub fn report_link_lost(&self) {
+        self.change_link(1);
+    }
+
+    /// Tells the session that a new link serves the robot (after
+    /// [`discard_setpoints`](Self::discard_setpoints)): it resumes, through
+    /// the soft-start blend, at the first fresh measurement pushed from now
+    /// on. Idempotent; lock-free.
+    pub fn report_link_up(&self) {
+        self.change_link(0);
+    }
+
+    /// False between [`report_link_lost`](Self::report_link_lost) and the
+    /// next [`report_link_up`](Self::report_link_up).
+    pub fn is_link_up(&self) -> bool {
+        self.shared.link.load(Ordering::Acquire) & 1 == 0
+    }
+
+    /// Moves the epoch to the next value with parity `parity` (no change
+    /// when it already has it).
+    fn change_link(&self, parity: u64) {
+        let _ = self
+            .shared
+            .link
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |e| {
+                (e & 1 != parity).then_some(e + 1)
+            });
     }
 }
 
@@ -271,6 +335,30 @@ mod tests {
         assert!(link.pop_setpoint(&mut s));
         assert_eq!(s.tick, 1);
         assert!(!link.pop_setpoint(&mut s));
+    }
+
+    #[test]
+    fn a_lost_link_is_seen_at_the_next_call_and_a_quick_reconnect_too() {
+        let (mut be, link) = remote_backend(limits(1), vec![0.0]);
+        assert!(link.is_link_up());
+        assert!(!be.link_lost(), "starts up");
+        link.report_link_lost();
+        link.report_link_lost();
+        assert!(!link.is_link_up());
+        assert!(be.link_lost());
+        assert!(be.link_lost(), "still lost");
+        link.report_link_up();
+        assert!(link.is_link_up());
+        assert!(
+            be.link_lost(),
+            "the change since the last tick still counts once"
+        );
+        assert!(!be.link_lost());
+        // Lost and back between two ticks: one tick sees the loss.
+        link.report_link_lost();
+        link.report_link_up();
+        assert!(be.link_lost());
+        assert!(!be.link_lost());
     }
 
     #[test]

@@ -19,6 +19,7 @@ use crate::frame::{FrameLayout, FrameSource};
 use crate::handle::Shared;
 use crate::mode::{Blend, Mode, RESUME_BLEND, STOPPED_SPEED, StopStep, plan_deceleration};
 use crate::safety::SafetyFilter;
+use crate::state::{HoldCause, SessionState};
 
 /// The RT side of a session's queues.
 pub(crate) struct Queues {
@@ -56,13 +57,17 @@ struct Buffers {
     record: Vec<f64>,
 }
 
-/// What a tick's measurements said.
+/// What a tick's measurements and the link said.
 #[derive(Debug, Clone, Copy)]
 struct Input {
     /// A fresh, finite measurement arrived this tick.
     fresh: bool,
-    /// No fresh measurement for longer than the watchdog.
-    stale: bool,
+    /// Nothing fresh for longer than the watchdog since the later of the
+    /// last fresh measurement and the link coming up.
+    silent: bool,
+    /// The backend reports its link lost (or lost and back since the last
+    /// tick).
+    link_lost: bool,
 }
 
 /// A mode change that starts from this tick's output, applied after the
@@ -97,6 +102,10 @@ pub(crate) struct RtLoop<B, C> {
     tracking: Tracking,
     /// Session time of the last fresh measurement, seconds.
     last_fresh: f64,
+    /// Session time the link last came back up, seconds (0: never lost).
+    link_up_at: f64,
+    /// The link was lost at the previous tick.
+    link_was_lost: bool,
     /// Tick length, seconds and nanoseconds.
     dt: f64,
     dt_ns: u64,
@@ -137,7 +146,7 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
         };
         let schedule = std::mem::take(&mut config.schedule).into_iter().peekable();
         let mode = Mode::start(config.soft_start);
-        shared.state.store(mode.state());
+        shared.state.store(mode.status());
         Self {
             policy,
             backend,
@@ -152,6 +161,8 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
             layout,
             tracking: Tracking::default(),
             last_fresh: 0.0,
+            link_up_at: 0.0,
+            link_was_lost: false,
             dt,
             dt_ns: (dt * 1e9).round() as u64,
         }
@@ -172,7 +183,7 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
                 break;
             }
         }
-        self.shared.state.store(crate::SessionState::Stopped);
+        self.shared.state.set_state(SessionState::Stopped);
     }
 
     /// Sleeps until tick `k`'s deadline and records the lateness. A wake-up
@@ -265,10 +276,15 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
         }
     }
 
-    /// Reads the backend. A non-finite measurement never reaches the
-    /// policy: the tick counts as stale and the last safe setpoint stands in
-    /// for it.
+    /// Asks the backend about its link, then reads it. A non-finite
+    /// measurement never reaches the policy: the tick counts as stale and
+    /// the last safe setpoint stands in for it.
     fn read_measurements(&mut self, t: f64) -> Input {
+        let link_lost = self.backend.link_lost();
+        if self.link_was_lost && !link_lost {
+            self.link_up_at = t;
+        }
+        self.link_was_lost = link_lost;
         let b = &mut self.buf;
         let mut fresh = self.backend.read(t, &mut b.joint_meas);
         for (m, &q) in b.joint_meas.iter_mut().zip(self.safety.last()) {
@@ -294,12 +310,13 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
         }
         Input {
             fresh,
-            stale: t - self.last_fresh > self.config.watchdog,
+            silent: t - self.last_fresh.max(self.link_up_at) > self.config.watchdog,
+            link_lost,
         }
     }
 
-    /// Plans this tick's desired setpoints by mode, switching modes on the
-    /// watchdog and its end.
+    /// Plans this tick's desired setpoints by mode, switching modes on link
+    /// loss, the watchdog and their end.
     fn plan(&mut self, t: f64, input: Input) -> After {
         match self.mode {
             Mode::Decelerating => {
@@ -310,27 +327,30 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
                 self.hold();
                 After::Nothing
             }
-            Mode::Holding if input.fresh && !input.stale => {
+            Mode::Holding(_) if input.fresh && !input.link_lost => {
                 // Back from a hold: blend from where we held.
                 self.buf.blend_from.copy_from_slice(self.safety.last());
                 self.mode = Mode::Blending(Blend::new(RESUME_BLEND));
                 self.play(t, input)
             }
-            Mode::Holding => {
+            Mode::Holding(cause) => {
+                self.mode = Mode::Holding(hold_cause(input).unwrap_or(cause));
                 self.hold();
                 After::Nothing
             }
-            _ if input.stale => {
-                // A finishing stop ends where the watchdog holds it.
-                self.mode = if self.mode.is_finishing() {
-                    Mode::Stopped
-                } else {
-                    Mode::Holding
-                };
-                self.hold();
-                After::Nothing
-            }
-            _ => self.play(t, input),
+            _ => match hold_cause(input) {
+                Some(cause) => {
+                    // A finishing stop ends where it is held.
+                    self.mode = if self.mode.is_finishing() {
+                        Mode::Stopped
+                    } else {
+                        Mode::Holding(cause)
+                    };
+                    self.hold();
+                    After::Nothing
+                }
+                None => self.play(t, input),
+            },
         }
     }
 
@@ -435,12 +455,12 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
     /// Publishes a frame every `frame_every` ticks (dropped and counted when
     /// the handle is behind) and the statistics.
     fn publish(&mut self, t: f64, k: u64) {
-        let state = self.mode.state();
+        let status = self.mode.status();
         if k.is_multiple_of(u64::from(self.config.frame_every.max(1))) {
             let src = FrameSource {
                 t,
                 tick: k,
-                state,
+                status,
                 policy: &self.policy,
                 measured: &self.buf.measured,
                 setpoint: &self.buf.out_pos,
@@ -460,7 +480,7 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
         s.clamped.store(self.safety.clamped(), Ordering::Relaxed);
         s.phase
             .store(self.policy.phase().to_bits(), Ordering::Relaxed);
-        s.state.store(state);
+        s.state.store(status);
         s.ticks.fetch_add(1, Ordering::Relaxed);
         let tr = &self.tracking;
         s.tracking_max.store(tr.max.to_bits(), Ordering::Relaxed);
@@ -468,5 +488,17 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
             let rms = (tr.sum_sq / tr.samples as f64).sqrt();
             s.tracking_rms.store(rms.to_bits(), Ordering::Relaxed);
         }
+    }
+}
+
+/// Why this tick must hold, if it must: a lost link first (it is known at
+/// once), then silence past the watchdog.
+fn hold_cause(input: Input) -> Option<HoldCause> {
+    if input.link_lost {
+        Some(HoldCause::LinkLost)
+    } else if input.silent {
+        Some(HoldCause::Silent)
+    } else {
+        None
     }
 }

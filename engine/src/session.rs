@@ -89,7 +89,7 @@ struct FaultGuard(Arc<Shared>);
 impl Drop for FaultGuard {
     fn drop(&mut self) {
         if std::thread::panicking() {
-            self.0.state.store(SessionState::Faulted);
+            self.0.state.set_state(SessionState::Faulted);
         }
     }
 }

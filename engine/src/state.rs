@@ -1,7 +1,8 @@
-//! The session's lifecycle as the async side sees it, and its encoding in
-//! one atomic so the RT thread publishes it without a lock.
+//! The session's lifecycle as the async side sees it (state, and why it
+//! holds), and its encoding in one atomic so the RT thread publishes it
+//! without a lock and the async side reads a consistent pair.
 
-use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::atomic::{AtomicU32, Ordering};
 
 /// Session lifecycle state.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -11,7 +12,8 @@ pub enum SessionState {
     Starting = 0,
     /// Playing the pattern.
     Running = 1,
-    /// Holding because measurements stopped (watchdog).
+    /// Holding the last setpoint, phase paused: the link to the robot was
+    /// lost, or measurements stopped for the watchdog (see [`HoldCause`]).
     Holding = 2,
     /// Decelerating to a stop.
     Stopping = 3,
@@ -36,17 +38,103 @@ impl SessionState {
     }
 }
 
-/// The state published by the RT thread (relaxed: it is a report, nothing
-/// else is ordered by it).
-#[derive(Debug, Default)]
-pub(crate) struct StatusCell(AtomicU8);
+/// Why a session holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum HoldCause {
+    /// The link to the robot ended or failed (reported by the link side):
+    /// held at the next tick, without waiting for the watchdog. Event name
+    /// `link_lost`.
+    LinkLost = 1,
+    /// No fresh measurement for longer than the watchdog on an open link
+    /// (counted from the later of the last fresh measurement and the link
+    /// coming up). Event name `silent`.
+    Silent = 2,
+}
 
-impl StatusCell {
-    pub(crate) fn store(&self, state: SessionState) {
-        self.0.store(state as u8, Ordering::Relaxed);
+impl HoldCause {
+    /// The event name for this cause (`link_lost`, `silent`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::LinkLost => "link_lost",
+            Self::Silent => "silent",
+        }
     }
 
-    pub(crate) fn load(&self) -> SessionState {
-        SessionState::from_code(self.0.load(Ordering::Relaxed))
+    pub(crate) fn from_code(v: u8) -> Option<Self> {
+        match v {
+            1 => Some(Self::LinkLost),
+            2 => Some(Self::Silent),
+            _ => None,
+        }
+    }
+}
+
+/// A consistent snapshot of what the RT thread reports about its session
+/// (one atomic load).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SessionStatus {
+    /// Lifecycle state.
+    pub state: SessionState,
+    /// Why it holds; `Some` exactly when `state` is `Holding`.
+    pub hold_cause: Option<HoldCause>,
+}
+
+impl SessionStatus {
+    fn encode(self) -> u32 {
+        u32::from(self.state as u8) | u32::from(self.hold_cause.map_or(0, |c| c as u8)) << 8
+    }
+
+    fn decode(v: u32) -> Self {
+        let byte = |shift: u32| (v >> shift) as u8;
+        Self {
+            state: SessionState::from_code(byte(0)),
+            hold_cause: HoldCause::from_code(byte(8)),
+        }
+    }
+}
+
+/// The status published by the RT thread (relaxed: it is a report, nothing
+/// else is ordered by it).
+#[derive(Debug, Default)]
+pub(crate) struct StatusCell(AtomicU32);
+
+impl StatusCell {
+    pub(crate) fn store(&self, status: SessionStatus) {
+        self.0.store(status.encode(), Ordering::Relaxed);
+    }
+
+    /// Sets the state alone (no hold cause).
+    pub(crate) fn set_state(&self, state: SessionState) {
+        self.store(SessionStatus {
+            state,
+            hold_cause: None,
+        });
+    }
+
+    pub(crate) fn load(&self) -> SessionStatus {
+        SessionStatus::decode(self.0.load(Ordering::Relaxed))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_status_round_trips_through_its_cell() {
+        let cell = StatusCell::default();
+        assert_eq!(cell.load().state, SessionState::Starting, "zero: starting");
+        for hold_cause in [None, Some(HoldCause::LinkLost), Some(HoldCause::Silent)] {
+            let status = SessionStatus {
+                state: SessionState::Holding,
+                hold_cause,
+            };
+            cell.store(status);
+            assert_eq!(cell.load(), status);
+        }
+        cell.set_state(SessionState::Faulted);
+        assert_eq!(cell.load().hold_cause, None);
+        assert_eq!(cell.load().state, SessionState::Faulted);
     }
 }

@@ -110,6 +110,10 @@ impl<B: Backend> Backend for Tracked<B> {
     fn push(&mut self, start: f64, end: f64, link: usize, force: [f64; 3]) -> bool {
         self.inner.push(start, end, link, force)
     }
+
+    fn link_lost(&mut self) -> bool {
+        self.inner.link_lost()
+    }
 }
 
 #[cfg(test)]

@@ -7,6 +7,8 @@
 //! the ticks it should, and a control test injects an allocation inside a
 //! tick and sees it counted.
 
+mod support;
+
 use std::f64::consts::TAU;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -14,6 +16,7 @@ use std::sync::{Arc, Mutex};
 use motion_engine::*;
 use motion_policy::{Demonstration, FitOptions, Frequency, Modulation, Policy, PolicyConfig, fit};
 use motion_testkit::CountingAllocator;
+use support::{FakeLoopbackRobot, LinkScript, tick_of};
 
 #[global_allocator]
 static ALLOC: CountingAllocator = CountingAllocator::new();
@@ -28,17 +31,15 @@ const CLOSE_AT: u64 = 3400;
 /// The robot is silent (watchdog hold, then resume) in this window, s.
 const SILENT: std::ops::Range<f64> = 1.6..1.9;
 
-/// A test probe around a kinematic robot: opens and closes the counting
-/// window on the RT thread, counts the ticks it saw inside it, goes silent
-/// for a while, and can allocate inside one tick (the positive control).
+/// A test probe around a robot: opens and closes the counting window on
+/// the RT thread, counts the ticks it saw inside it, goes silent for a
+/// while, and can allocate inside one tick (the positive control).
 struct FakeWindowProbe {
-    inner: KinematicRobot,
+    inner: Box<dyn Backend>,
     inject_at: Option<u64>,
     ticks_in_window: Arc<AtomicU64>,
-}
-
-fn tick_of(t: f64) -> u64 {
-    (t * 1e3).round() as u64
+    /// Ticks that saw the link lost.
+    lost_ticks: Arc<AtomicU64>,
 }
 
 impl Backend for FakeWindowProbe {
@@ -67,6 +68,23 @@ impl Backend for FakeWindowProbe {
     fn block(&mut self, start: f64, end: f64, mask: Vec<bool>) -> Result<(), Vec<bool>> {
         self.inner.block(start, end, mask)
     }
+    fn link_lost(&mut self) -> bool {
+        let lost = self.inner.link_lost();
+        if lost {
+            self.lost_ticks.fetch_add(1, Ordering::Relaxed);
+        }
+        lost
+    }
+}
+
+/// The robots a counted session can drive.
+#[derive(Debug, Clone, Copy)]
+enum Robot {
+    /// A kinematic robot.
+    Kinematic,
+    /// A remote robot (the loopback double) whose link is lost inside the
+    /// window and comes back.
+    Remote,
 }
 
 /// What one counted session saw.
@@ -74,6 +92,7 @@ struct Counted {
     allocations: u64,
     windows: u64,
     ticks_in_window: u64,
+    lost_ticks: u64,
     stats: SessionStats,
     frames: usize,
 }
@@ -99,9 +118,9 @@ fn policy() -> Policy {
 }
 
 /// One session through a soft start, a modulation, a block, a watchdog
-/// hold and resume and `stop`, counted between ticks `OPEN_AT` and
-/// `CLOSE_AT`.
-fn counted_session(stop: StopMode, inject_at: Option<u64>) -> Counted {
+/// hold and resume (and for a remote robot a link loss and a new link) and
+/// `stop`, counted between ticks `OPEN_AT` and `CLOSE_AT`.
+fn counted_session(robot: Robot, stop: StopMode, inject_at: Option<u64>) -> Counted {
     let policy = policy();
     let targets = policy
         .resolve(&Modulation {
@@ -112,7 +131,7 @@ fn counted_session(stop: StopMode, inject_at: Option<u64>) -> Counted {
             ..Modulation::default()
         })
         .expect("targets");
-    let joints = (0..3)
+    let joints: Vec<JointLimits> = (0..3)
         .map(|i| JointLimits {
             name: format!("j{i}"),
             lower: -2.0,
@@ -120,6 +139,16 @@ fn counted_session(stop: StopMode, inject_at: Option<u64>) -> Counted {
             max_velocity: 20.0,
         })
         .collect();
+    let inner: Box<dyn Backend> = match robot {
+        Robot::Kinematic => Box::new(KinematicRobot::new(joints, vec![0.0; 3])),
+        Robot::Remote => {
+            let script = LinkScript {
+                lost: Some((2200, 2400)),
+                ..LinkScript::default()
+            };
+            Box::new(FakeLoopbackRobot::new(joints, vec![0.0; 3], script))
+        }
+    };
     let block = Command::Block {
         start_in: 0.1,
         duration: 0.2,
@@ -139,10 +168,12 @@ fn counted_session(stop: StopMode, inject_at: Option<u64>) -> Counted {
         ..SessionConfig::default()
     };
     let ticks_in_window = Arc::new(AtomicU64::new(0));
+    let lost_ticks = Arc::new(AtomicU64::new(0));
     let robot = FakeWindowProbe {
-        inner: KinematicRobot::new(joints, vec![0.0; 3]),
+        inner,
         inject_at,
         ticks_in_window: ticks_in_window.clone(),
+        lost_ticks: lost_ticks.clone(),
     };
     let (in_windows, windows) = (ALLOC.in_windows(), ALLOC.windows());
     let mut handle = spawn(policy, robot, SimulatedClock::new(), config).expect("spawn");
@@ -159,6 +190,7 @@ fn counted_session(stop: StopMode, inject_at: Option<u64>) -> Counted {
         allocations: ALLOC.in_windows() - in_windows,
         windows: ALLOC.windows() - windows,
         ticks_in_window: ticks_in_window.load(Ordering::Relaxed),
+        lost_ticks: lost_ticks.load(Ordering::Relaxed),
         stats,
         frames: frames.len(),
     }
@@ -167,12 +199,13 @@ fn counted_session(stop: StopMode, inject_at: Option<u64>) -> Counted {
 #[test]
 fn the_rt_loop_allocates_nothing_in_steady_state() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    for stop in [
-        StopMode::Hold,
-        StopMode::EndOfCycle,
-        StopMode::Decay { seconds: 0.5 },
+    for (robot, stop) in [
+        (Robot::Kinematic, StopMode::Hold),
+        (Robot::Kinematic, StopMode::EndOfCycle),
+        (Robot::Kinematic, StopMode::Decay { seconds: 0.5 }),
+        (Robot::Remote, StopMode::Hold),
     ] {
-        let c = counted_session(stop, None);
+        let c = counted_session(robot, stop, None);
         assert_eq!(c.windows, 1, "{stop:?}: the window opened once");
         assert_eq!(
             c.ticks_in_window,
@@ -182,6 +215,11 @@ fn the_rt_loop_allocates_nothing_in_steady_state() {
         assert_eq!(c.frames, 100, "the first frames, then the full queue");
         assert!(c.stats.dropped_frames > 0, "the slow watcher path ran");
         assert!(c.stats.stale_ticks >= 200, "the watchdog hold ran");
+        if let Robot::Remote = robot {
+            // Down after tick 2200 until tick 2400 wrote, plus the tick
+            // that sees the new link's epoch.
+            assert_eq!(c.lost_ticks, 201, "the link-loss hold ran");
+        }
         assert_eq!(
             c.allocations, 0,
             "{stop:?}: allocations on the RT thread inside ticks {OPEN_AT}..={CLOSE_AT}"
@@ -192,13 +230,13 @@ fn the_rt_loop_allocates_nothing_in_steady_state() {
 #[test]
 fn an_allocation_inside_a_tick_is_counted() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let c = counted_session(StopMode::Hold, Some(2000));
+    let c = counted_session(Robot::Kinematic, StopMode::Hold, Some(2000));
     assert_eq!(c.windows, 1);
     assert!(
         c.allocations >= 1,
         "the injected allocation at tick 2000 was counted: {}",
         c.allocations
     );
-    let outside = counted_session(StopMode::Hold, Some(OPEN_AT - 50));
+    let outside = counted_session(Robot::Kinematic, StopMode::Hold, Some(OPEN_AT - 50));
     assert_eq!(outside.allocations, 0, "one before the window is not");
 }

@@ -1,0 +1,115 @@
+//! Test doubles shared by the engine's integration tests.
+// Each test crate uses its own subset.
+#![allow(dead_code)]
+
+use motion_engine::{
+    Backend, JointLimits, KinematicRobot, RemoteBackend, RemoteLinkEnds, Setpoint, remote_backend,
+};
+
+/// Tick index of session time `t` at 1 kHz.
+pub(crate) fn tick_of(t: f64) -> u64 {
+    (t * 1e3).round() as u64
+}
+
+/// When a [`FakeLoopbackRobot`]'s link misbehaves, in ticks at 1 kHz.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct LinkScript {
+    /// `(from, to)`: the link side reports the link lost after tick `from`
+    /// has written (the daemon saw the stream end then), sends nothing
+    /// while it is down, and reports a new link up after tick `to` has
+    /// written (discarding the setpoints queued meanwhile).
+    pub(crate) lost: Option<(u64, u64)>,
+    /// `[from, to)`: no state is sent on the open link (silence).
+    pub(crate) silent: Option<(u64, u64)>,
+}
+
+/// A remote robot and the daemon's link task played on the RT thread (a
+/// test double, so it keeps up with simulated time): the session drives a
+/// real [`RemoteBackend`]; each tick the double forwards the queued
+/// setpoints to a kinematic robot and sends its pose back as a joint state,
+/// as the link would, misbehaving as its [`LinkScript`] says.
+pub(crate) struct FakeLoopbackRobot {
+    backend: RemoteBackend,
+    ends: RemoteLinkEnds,
+    robot: KinematicRobot,
+    script: LinkScript,
+    setpoint: Setpoint,
+    pose: Vec<f64>,
+    seq: u64,
+    /// Setpoints that reached the robot.
+    pub(crate) forwarded: u64,
+}
+
+impl FakeLoopbackRobot {
+    /// A robot with `joints`, at `initial` (rad).
+    pub(crate) fn new(joints: Vec<JointLimits>, initial: Vec<f64>, script: LinkScript) -> Self {
+        let m = joints.len();
+        let (backend, ends) = remote_backend(joints.clone(), initial.clone());
+        Self {
+            backend,
+            ends,
+            robot: KinematicRobot::new(joints, initial),
+            script,
+            setpoint: Setpoint {
+                position: Vec::with_capacity(m),
+                velocity: Vec::with_capacity(m),
+                ..Setpoint::default()
+            },
+            pose: vec![0.0; m],
+            seq: 0,
+            forwarded: 0,
+        }
+    }
+
+    fn link_down_at(&self, k: u64) -> bool {
+        self.script
+            .lost
+            .is_some_and(|(from, to)| k > from && k <= to)
+    }
+
+    fn silent_at(&self, k: u64) -> bool {
+        self.script
+            .silent
+            .is_some_and(|(from, to)| (from..to).contains(&k))
+    }
+}
+
+impl Backend for FakeLoopbackRobot {
+    fn joints(&self) -> &[JointLimits] {
+        self.backend.joints()
+    }
+
+    fn read(&mut self, t: f64, measured: &mut [f64]) -> bool {
+        let k = tick_of(t);
+        if t > 0.0 && !self.link_down_at(k) && !self.silent_at(k) {
+            self.robot.read(t, &mut self.pose);
+            self.seq += 1;
+            self.ends.push_measurement(self.seq, &self.pose);
+        }
+        self.backend.read(t, measured)
+    }
+
+    fn write(&mut self, t: f64, positions: &[f64], velocities: &[f64]) {
+        self.backend.write(t, positions, velocities);
+        let k = tick_of(t);
+        if !self.link_down_at(k) {
+            while self.ends.pop_setpoint(&mut self.setpoint) {
+                self.robot
+                    .write(t, &self.setpoint.position, &self.setpoint.velocity);
+                self.forwarded += 1;
+            }
+        }
+        match self.script.lost {
+            Some((from, _)) if k == from => self.ends.report_link_lost(),
+            Some((_, to)) if k == to => {
+                self.ends.discard_setpoints();
+                self.ends.report_link_up();
+            }
+            _ => {}
+        }
+    }
+
+    fn link_lost(&mut self) -> bool {
+        self.backend.link_lost()
+    }
+}
