@@ -21,6 +21,7 @@ mod rt;
 mod rt_loop;
 mod safety;
 mod session;
+mod signal;
 mod state;
 mod stats;
 mod tracker;
@@ -40,6 +41,7 @@ pub use remote::{
 pub use rt::{RT_PRIORITY, usable_cpus};
 pub use safety::{JointLimits, SafetyFilter};
 pub use session::spawn;
+pub use signal::LinkSignal;
 pub use state::{HoldCause, SessionState, SessionStatus};
 pub use stats::{Histogram, Summary};
 pub use tracker::{TRACKER_SLOTS, Tracked, TrackerFeed, tracked};

@@ -17,6 +17,11 @@
 //! and reconnect between two ticks still hold for one tick. The session
 //! resumes (through the soft-start blend) at the first fresh measurement of
 //! the new link.
+//!
+//! After each setpoint it writes, the RT side wakes the link side through
+//! the pair's [`LinkSignal`] (an `eventfd` on Linux), so the link task
+//! forwards it at once instead of at its next poll; the signal belongs to
+//! the pair, so a reconnecting link keeps using it.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -25,6 +30,7 @@ use rtrb::{Consumer, Producer, RingBuffer};
 
 use crate::backend::Backend;
 use crate::safety::JointLimits;
+use crate::signal::LinkSignal;
 
 /// Measurements the queue holds (at 1 kHz: 64 ms of backlog).
 pub const MEASUREMENT_SLOTS: usize = 64;
@@ -50,6 +56,9 @@ struct Shared {
     link: AtomicU64,
 }
 
+/// The pair's wake-up, when the platform has one.
+type Signal = Option<Arc<LinkSignal>>;
+
 /// The RT thread's side.
 #[derive(Debug)]
 pub struct RemoteBackend {
@@ -63,6 +72,7 @@ pub struct RemoteBackend {
     /// The link epoch seen at the previous tick.
     seen_link: u64,
     shared: Arc<Shared>,
+    signal: Signal,
 }
 
 /// One setpoint as the link side reads it.
@@ -87,10 +97,13 @@ pub struct RemoteLinkEnds {
     measurements: Producer<f64>,
     setpoints: Consumer<f64>,
     shared: Arc<Shared>,
+    signal: Signal,
 }
 
 /// Both sides of a remote robot whose last known pose is `initial` (rad;
-/// the soft start begins there). The link starts up.
+/// the soft start begins there). The link starts up. The pair gets a
+/// [`LinkSignal`] when the platform has one and a file descriptor is free
+/// (see [`RemoteLinkEnds::signal`]).
 pub fn remote_backend(
     joints: Vec<JointLimits>,
     initial: Vec<f64>,
@@ -99,6 +112,7 @@ pub fn remote_backend(
     let (mp, mc) = RingBuffer::new((1 + m) * MEASUREMENT_SLOTS);
     let (sp, sc) = RingBuffer::new((3 + 2 * m) * SETPOINT_SLOTS);
     let shared = Arc::new(Shared::default());
+    let signal = LinkSignal::new().ok().map(Arc::new);
     let mut latest = initial;
     latest.resize(m, 0.0);
     (
@@ -111,12 +125,14 @@ pub fn remote_backend(
             tick: 0,
             seen_link: 0,
             shared: shared.clone(),
+            signal: signal.clone(),
         },
         RemoteLinkEnds {
             joints: m,
             measurements: mp,
             setpoints: sc,
             shared,
+            signal,
         },
     )
 }
@@ -175,6 +191,9 @@ impl Backend for RemoteBackend {
             *slot = *v;
         }
         chunk.commit_all();
+        if let Some(signal) = &self.signal {
+            signal.notify();
+        }
     }
 }
 
@@ -246,6 +265,15 @@ impl RemoteLinkEnds {
             chunk.commit_all();
         }
         n
+    }
+
+    /// The wake-up the RT thread notifies after each setpoint it queues:
+    /// await it (e.g. `tokio::io::unix::AsyncFd` on a clone of the `Arc`),
+    /// [`LinkSignal::drain`] it, then [`pop_setpoint`](Self::pop_setpoint)
+    /// until empty. `None` off Linux or when no file descriptor was free:
+    /// then poll the setpoint ring.
+    pub fn signal(&self) -> Option<&Arc<LinkSignal>> {
+        self.signal.as_ref()
     }
 
     /// The shared counters.
@@ -359,6 +387,21 @@ mod tests {
         link.report_link_up();
         assert!(be.link_lost());
         assert!(!be.link_lost());
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn each_setpoint_written_wakes_the_link_side() {
+        let (mut be, mut link) = remote_backend(limits(1), vec![0.0]);
+        let signal = link.signal().expect("eventfd on Linux").clone();
+        assert_eq!(signal.drain(), 0);
+        be.write(0.0, &[0.1], &[0.0]);
+        be.write(0.001, &[0.2], &[0.0]);
+        assert!(signal.wait(std::time::Duration::ZERO).expect("poll"));
+        assert_eq!(signal.drain(), 2, "one notify per setpoint");
+        let mut s = Setpoint::default();
+        assert!(link.pop_setpoint(&mut s) && link.pop_setpoint(&mut s));
+        assert!(!signal.wait(std::time::Duration::ZERO).expect("poll"));
     }
 
     #[test]

@@ -93,6 +93,8 @@ struct Counted {
     windows: u64,
     ticks_in_window: u64,
     lost_ticks: u64,
+    /// Link-signal notifications the link side drained (remote robot).
+    notified: u64,
     stats: SessionStats,
     frames: usize,
 }
@@ -139,6 +141,7 @@ fn counted_session(robot: Robot, stop: StopMode, inject_at: Option<u64>) -> Coun
             max_velocity: 20.0,
         })
         .collect();
+    let mut notified = Arc::new(AtomicU64::new(0));
     let inner: Box<dyn Backend> = match robot {
         Robot::Kinematic => Box::new(KinematicRobot::new(joints, vec![0.0; 3])),
         Robot::Remote => {
@@ -146,7 +149,9 @@ fn counted_session(robot: Robot, stop: StopMode, inject_at: Option<u64>) -> Coun
                 lost: Some((2200, 2400)),
                 ..LinkScript::default()
             };
-            Box::new(FakeLoopbackRobot::new(joints, vec![0.0; 3], script))
+            let remote = FakeLoopbackRobot::new(joints, vec![0.0; 3], script);
+            notified = remote.notified();
+            Box::new(remote)
         }
     };
     let block = Command::Block {
@@ -191,6 +196,7 @@ fn counted_session(robot: Robot, stop: StopMode, inject_at: Option<u64>) -> Coun
         windows: ALLOC.windows() - windows,
         ticks_in_window: ticks_in_window.load(Ordering::Relaxed),
         lost_ticks: lost_ticks.load(Ordering::Relaxed),
+        notified: notified.load(Ordering::Relaxed),
         stats,
         frames: frames.len(),
     }
@@ -219,6 +225,10 @@ fn the_rt_loop_allocates_nothing_in_steady_state() {
             // Down after tick 2200 until tick 2400 wrote, plus the tick
             // that sees the new link's epoch.
             assert_eq!(c.lost_ticks, 201, "the link-loss hold ran");
+            assert_eq!(
+                c.notified, c.stats.ticks,
+                "the link signal was notified after every setpoint"
+            );
         }
         assert_eq!(
             c.allocations, 0,

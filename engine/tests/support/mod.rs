@@ -2,6 +2,9 @@
 // Each test crate uses its own subset.
 #![allow(dead_code)]
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
 use motion_engine::{
     Backend, JointLimits, KinematicRobot, RemoteBackend, RemoteLinkEnds, Setpoint, remote_backend,
 };
@@ -36,8 +39,8 @@ pub(crate) struct FakeLoopbackRobot {
     setpoint: Setpoint,
     pose: Vec<f64>,
     seq: u64,
-    /// Setpoints that reached the robot.
-    pub(crate) forwarded: u64,
+    /// Notifications of the pair's link signal the link side drained.
+    notified: Arc<AtomicU64>,
 }
 
 impl FakeLoopbackRobot {
@@ -57,8 +60,15 @@ impl FakeLoopbackRobot {
             },
             pose: vec![0.0; m],
             seq: 0,
-            forwarded: 0,
+            notified: Arc::new(AtomicU64::new(0)),
         }
+    }
+
+    /// The count of link-signal notifications drained by the link side so
+    /// far (it drains after every tick while the link is up, before taking
+    /// the setpoints, as the daemon does).
+    pub(crate) fn notified(&self) -> Arc<AtomicU64> {
+        self.notified.clone()
     }
 
     fn link_down_at(&self, k: u64) -> bool {
@@ -93,10 +103,12 @@ impl Backend for FakeLoopbackRobot {
         self.backend.write(t, positions, velocities);
         let k = tick_of(t);
         if !self.link_down_at(k) {
+            if let Some(signal) = self.ends.signal() {
+                self.notified.fetch_add(signal.drain(), Ordering::Relaxed);
+            }
             while self.ends.pop_setpoint(&mut self.setpoint) {
                 self.robot
                     .write(t, &self.setpoint.position, &self.setpoint.velocity);
-                self.forwarded += 1;
             }
         }
         match self.script.lost {
