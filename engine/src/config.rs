@@ -3,6 +3,7 @@
 
 use crate::command::Command;
 use crate::error::EngineError;
+use crate::safety::JointLimits;
 
 /// Static settings of a session.
 #[derive(Debug, Clone)]
@@ -56,10 +57,13 @@ impl Default for SessionConfig {
 }
 
 impl SessionConfig {
-    /// Checks the settings against a policy of `dofs` DOFs and a backend of
-    /// `joints` joints.
-    pub(crate) fn check(&self, dofs: usize, joints: usize) -> Result<(), EngineError> {
-        check_mapping(&self.mapping, dofs, joints)?;
+    /// Checks the settings against a policy of `dofs` DOFs and a backend's
+    /// `joints` (whose limits must be valid too).
+    pub(crate) fn check(&self, dofs: usize, joints: &[JointLimits]) -> Result<(), EngineError> {
+        check_mapping(&self.mapping, dofs, joints.len())?;
+        for j in joints {
+            j.check().map_err(EngineError::InvalidConfig)?;
+        }
         for (what, v) in [("soft_start", self.soft_start), ("watchdog", self.watchdog)] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(EngineError::InvalidConfig(format!(

@@ -8,7 +8,7 @@ use std::ops::Range;
 
 use motion_policy::{EffectiveParams, Policy};
 
-use crate::state::{HoldCause, SessionState, SessionStatus};
+use crate::state::{Fault, HoldCause, SessionState, SessionStatus};
 
 /// One published state frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -25,6 +25,8 @@ pub struct Frame {
     pub state: SessionState,
     /// Why it holds (`Some` exactly when `state` is `Holding`).
     pub hold_cause: Option<HoldCause>,
+    /// The fault, from the tick it was detected.
+    pub fault: Option<Fault>,
     /// Policy positions per pattern DOF.
     pub y: Vec<f64>,
     /// Policy velocities per pattern DOF.
@@ -47,6 +49,7 @@ enum Scalar {
     Energy,
     State,
     HoldCause,
+    Fault,
     E0,
     K,
     AlphaU,
@@ -120,6 +123,10 @@ impl FrameLayout {
                 Scalar::HoldCause,
                 f64::from(src.status.hold_cause.map_or(0, |c| c as u8)),
             ),
+            (
+                Scalar::Fault,
+                f64::from(src.status.fault.map_or(0, |f| f as u8)),
+            ),
             (Scalar::E0, e0),
             (Scalar::K, k),
             (Scalar::AlphaU, alpha_u),
@@ -148,6 +155,7 @@ impl FrameLayout {
             energy: s(Scalar::Energy),
             state: SessionState::from_code(s(Scalar::State) as u8),
             hold_cause: HoldCause::from_code(s(Scalar::HoldCause) as u8),
+            fault: Fault::from_code(s(Scalar::Fault) as u8),
             y: b(Block::Y),
             ydot: b(Block::Ydot),
             measured: b(Block::Measured),
@@ -198,6 +206,7 @@ mod tests {
             status: SessionStatus {
                 state: SessionState::Holding,
                 hold_cause: Some(HoldCause::LinkLost),
+                fault: Some(Fault::NonFinitePolicy),
             },
             policy: &policy,
             measured: &[0.25, -0.5],
@@ -209,6 +218,7 @@ mod tests {
         let f = layout.decode(&record);
         assert_eq!((f.t, f.tick, f.state), (0.123, 123, SessionState::Holding));
         assert_eq!(f.hold_cause, Some(HoldCause::LinkLost));
+        assert_eq!(f.fault, Some(Fault::NonFinitePolicy));
         assert_eq!((f.phase, f.energy), (policy.phase(), policy.energy()));
         assert_eq!(
             (f.y.as_slice(), f.ydot.as_slice()),

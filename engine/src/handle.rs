@@ -11,7 +11,7 @@ use rtrb::{Consumer, Producer};
 use crate::command::Command;
 use crate::error::EngineError;
 use crate::frame::{Frame, FrameLayout};
-use crate::state::{HoldCause, SessionState, SessionStatus, StatusCell};
+use crate::state::{Fault, HoldCause, SessionState, SessionStatus, StatusCell};
 use crate::stats::{Histogram, Summary};
 
 /// Counters and histograms of a session.
@@ -27,11 +27,16 @@ pub struct SessionStats {
     pub dropped_frames: u64,
     /// Ticks without a fresh measurement.
     pub stale_ticks: u64,
+    /// Joint measurements discarded as implausible: finite but outside the
+    /// joint's range by more than the plausibility margin
+    /// ([`JointLimits::plausible_range`](crate::JointLimits::plausible_range)),
+    /// counted per joint and tick.
+    pub implausible: u64,
     /// Start lateness.
     pub lateness: Summary,
     /// Compute time per tick.
     pub compute: Summary,
-    /// Phase at the last tick, rad.
+    /// Phase at the last tick with a finite policy state, rad.
     pub phase: f64,
     /// The RT thread runs with real-time scheduling.
     pub realtime: bool,
@@ -58,6 +63,7 @@ pub(crate) struct Shared {
     pub(crate) clamped: AtomicU64,
     pub(crate) dropped: AtomicU64,
     pub(crate) stale: AtomicU64,
+    pub(crate) implausible: AtomicU64,
     pub(crate) phase: AtomicU64,
     pub(crate) lateness: Histogram,
     pub(crate) compute: Histogram,
@@ -134,7 +140,12 @@ impl SessionHandle {
         self.shared.state.load().hold_cause
     }
 
-    /// State and hold cause from one atomic load.
+    /// What faulted the session, from the tick it was detected (lock-free).
+    pub fn fault(&self) -> Option<Fault> {
+        self.shared.state.load().fault
+    }
+
+    /// State, hold cause and fault from one atomic load.
     pub fn status(&self) -> SessionStatus {
         self.shared.state.load()
     }
@@ -149,6 +160,7 @@ impl SessionHandle {
             clamped: s.clamped.load(Ordering::Relaxed),
             dropped_frames: s.dropped.load(Ordering::Relaxed),
             stale_ticks: s.stale.load(Ordering::Relaxed),
+            implausible: s.implausible.load(Ordering::Relaxed),
             tracking_max: f(&s.tracking_max),
             tracking_rms: f(&s.tracking_rms),
             lateness: s.lateness.summary(),

@@ -11,6 +11,7 @@ mod backend;
 mod clock;
 mod command;
 mod config;
+mod cost;
 mod error;
 mod frame;
 mod handle;
@@ -30,6 +31,7 @@ pub use backend::{Backend, KinematicRobot, MAX_BLOCKS};
 pub use clock::{Clock, MonotonicClock, SimulatedClock};
 pub use command::{Command, StopMode};
 pub use config::SessionConfig;
+pub use cost::{MAX_COST_TICKS, TickCost, measure_tick_cost};
 pub use error::EngineError;
 pub use frame::Frame;
 pub use handle::{SessionHandle, SessionStats};
@@ -39,9 +41,9 @@ pub use remote::{
     remote_backend,
 };
 pub use rt::{RT_PRIORITY, usable_cpus};
-pub use safety::{JointLimits, SafetyFilter};
+pub use safety::{JointLimits, PLAUSIBLE_MARGIN_FRACTION, PLAUSIBLE_MARGIN_MIN, SafetyFilter};
 pub use session::spawn;
 pub use signal::LinkSignal;
-pub use state::{HoldCause, SessionState, SessionStatus};
+pub use state::{Fault, HoldCause, SessionState, SessionStatus};
 pub use stats::{Histogram, Summary};
 pub use tracker::{TRACKER_SLOTS, Tracked, TrackerFeed, tracked};

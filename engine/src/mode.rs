@@ -142,6 +142,7 @@ impl Mode {
                 Self::Holding(cause) => Some(*cause),
                 _ => None,
             },
+            fault: None,
         }
     }
 

@@ -18,8 +18,8 @@ use crate::config::SessionConfig;
 use crate::frame::{FrameLayout, FrameSource};
 use crate::handle::Shared;
 use crate::mode::{Blend, Mode, RESUME_BLEND, STOPPED_SPEED, StopStep, plan_deceleration};
-use crate::safety::SafetyFilter;
-use crate::state::{HoldCause, SessionState};
+use crate::safety::{JointLimits, SafetyFilter};
+use crate::state::{Fault, HoldCause, SessionState, SessionStatus};
 
 /// The RT side of a session's queues.
 pub(crate) struct Queues {
@@ -53,6 +53,10 @@ struct Buffers {
     hold_decay: Vec<f64>,
     /// Joint ranges `(lower, upper)`, rad.
     bounds: Vec<(f64, f64)>,
+    /// Plausible measurement ranges `(lower, upper)`, rad.
+    plausible: Vec<(f64, f64)>,
+    /// The joint's measurement this tick was finite and plausible.
+    joint_ok: Vec<bool>,
     /// One frame record.
     record: Vec<f64>,
 }
@@ -106,6 +110,8 @@ pub(crate) struct RtLoop<B, C> {
     link_up_at: f64,
     /// The link was lost at the previous tick.
     link_was_lost: bool,
+    /// What faulted the session (it then decelerates and ends `Faulted`).
+    fault: Option<Fault>,
     /// Tick length, seconds and nanoseconds.
     dt: f64,
     dt_ns: u64,
@@ -126,6 +132,7 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
         let (n, m) = (policy.dofs(), backend.joints().len());
         let limits = backend.joints().to_vec();
         let bounds = limits.iter().map(|l| (l.lower, l.upper)).collect();
+        let plausible = limits.iter().map(JointLimits::plausible_range).collect();
         let mut joint_meas = vec![0.0; m];
         backend.read(0.0, &mut joint_meas);
         let safety = SafetyFilter::new(limits, &joint_meas, dt);
@@ -142,6 +149,8 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
             hold_vel: vec![0.0; m],
             hold_decay: vec![0.0; m],
             bounds,
+            plausible,
+            joint_ok: vec![true; m],
             record: vec![0.0; layout.len()],
         };
         let schedule = std::mem::take(&mut config.schedule).into_iter().peekable();
@@ -163,6 +172,7 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
             last_fresh: 0.0,
             link_up_at: 0.0,
             link_was_lost: false,
+            fault: None,
             dt,
             dt_ns: (dt * 1e9).round() as u64,
         }
@@ -183,7 +193,11 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
                 break;
             }
         }
-        self.shared.state.set_state(SessionState::Stopped);
+        self.shared.state.end(if self.fault.is_some() {
+            SessionState::Faulted
+        } else {
+            SessionState::Stopped
+        });
     }
 
     /// Sleeps until tick `k`'s deadline and records the lateness. A wake-up
@@ -276,35 +290,18 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
         }
     }
 
-    /// Asks the backend about its link, then reads it. A non-finite
-    /// measurement never reaches the policy: the tick counts as stale and
-    /// the last safe setpoint stands in for it.
+    /// Asks the backend about its link, reads it and screens what it read.
     fn read_measurements(&mut self, t: f64) -> Input {
-        let link_lost = self.backend.link_lost();
-        if self.link_was_lost && !link_lost {
-            self.link_up_at = t;
-        }
-        self.link_was_lost = link_lost;
-        let b = &mut self.buf;
-        let mut fresh = self.backend.read(t, &mut b.joint_meas);
-        for (m, &q) in b.joint_meas.iter_mut().zip(self.safety.last()) {
-            if !m.is_finite() {
-                *m = q;
-                fresh = false;
-            }
-        }
+        let link_lost = self.check_link(t);
+        let fresh = self.backend.read(t, &mut self.buf.joint_meas);
+        let fresh = self.screen_measurements() && fresh;
         if fresh {
             self.last_fresh = t;
-            let tr = &mut self.tracking;
-            for &j in &self.config.mapping {
-                let e = b.joint_meas[j] - self.safety.last()[j];
-                tr.max = tr.max.max(e.abs());
-                tr.sum_sq += e * e;
-            }
-            tr.samples += self.config.mapping.len() as u64;
+            self.track();
         } else {
             self.shared.stale.fetch_add(1, Ordering::Relaxed);
         }
+        let b = &mut self.buf;
         for (mj, &j) in b.measured.iter_mut().zip(&self.config.mapping) {
             *mj = b.joint_meas[j];
         }
@@ -312,6 +309,62 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
             fresh,
             silent: t - self.last_fresh.max(self.link_up_at) > self.config.watchdog,
             link_lost,
+        }
+    }
+
+    /// The backend's link state at this tick; notes when it came back up.
+    fn check_link(&mut self, t: f64) -> bool {
+        let lost = self.backend.link_lost();
+        if self.link_was_lost && !lost {
+            self.link_up_at = t;
+        }
+        self.link_was_lost = lost;
+        lost
+    }
+
+    /// Replaces every measurement that must not reach the policy by the
+    /// last safe setpoint (so the coupling sees no error there). A
+    /// non-finite one makes the tick stale (the record is corrupt); a
+    /// finite one outside its joint's plausible range
+    /// ([`JointLimits::plausible_range`]) is counted and is not fresh for
+    /// that joint. Returns false when the tick cannot count as fresh: a
+    /// non-finite value, or no driven joint left.
+    fn screen_measurements(&mut self) -> bool {
+        let b = &mut self.buf;
+        let (mut finite, mut implausible) = (true, 0);
+        for (((m, ok), &q), &(lo, hi)) in b
+            .joint_meas
+            .iter_mut()
+            .zip(&mut b.joint_ok)
+            .zip(self.safety.last())
+            .zip(&b.plausible)
+        {
+            *ok = m.is_finite() && *m >= lo && *m <= hi;
+            if !*ok {
+                finite &= m.is_finite();
+                implausible += u64::from(m.is_finite());
+                *m = q;
+            }
+        }
+        if implausible > 0 {
+            self.shared
+                .implausible
+                .fetch_add(implausible, Ordering::Relaxed);
+        }
+        finite && self.config.mapping.iter().any(|&j| b.joint_ok[j])
+    }
+
+    /// Tracking error |measured − previous setpoint| over the driven joints
+    /// whose measurement was good.
+    fn track(&mut self) {
+        let (b, tr) = (&self.buf, &mut self.tracking);
+        for &j in &self.config.mapping {
+            if b.joint_ok[j] {
+                let e = b.joint_meas[j] - self.safety.last()[j];
+                tr.max = tr.max.max(e.abs());
+                tr.sum_sq += e * e;
+                tr.samples += 1;
+            }
         }
     }
 
@@ -367,6 +420,9 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
         if !(couple && self.policy.step_measured(&self.buf.measured).is_ok()) {
             self.policy.step();
         }
+        if !self.policy_is_finite() {
+            return self.fail(Fault::NonFinitePolicy);
+        }
         let b = &mut self.buf;
         let (y, yd, ym) = (
             self.policy.position(),
@@ -400,6 +456,40 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
         } else {
             After::Nothing
         }
+    }
+
+    /// Every position, velocity and oscillator state of the policy is finite.
+    fn policy_is_finite(&self) -> bool {
+        let osc = self.policy.oscillator();
+        osc.u.is_finite()
+            && osc.z.is_finite()
+            && self
+                .policy
+                .position()
+                .iter()
+                .chain(self.policy.velocity())
+                .all(|v| v.is_finite())
+    }
+
+    /// A fault: the policy is not stepped again; the setpoint decelerates
+    /// from the last safe one like a hold stop, then the session ends
+    /// `Faulted`.
+    fn fail(&mut self, fault: Fault) -> After {
+        self.fault = Some(fault);
+        self.enter_deceleration();
+        self.coast();
+        After::Nothing
+    }
+
+    /// The status to publish: the mode's, with the fault; a faulted
+    /// session's end reads `Faulted`.
+    fn status(&self) -> SessionStatus {
+        let mut status = self.mode.status();
+        status.fault = self.fault;
+        if self.fault.is_some() && status.state == SessionState::Stopped {
+            status.state = SessionState::Faulted;
+        }
+        status
     }
 
     /// Holds the last safe setpoint at zero speed.
@@ -455,7 +545,7 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
     /// Publishes a frame every `frame_every` ticks (dropped and counted when
     /// the handle is behind) and the statistics.
     fn publish(&mut self, t: f64, k: u64) {
-        let status = self.mode.status();
+        let status = self.status();
         if k.is_multiple_of(u64::from(self.config.frame_every.max(1))) {
             let src = FrameSource {
                 t,
@@ -478,8 +568,10 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
         }
         let s = &self.shared;
         s.clamped.store(self.safety.clamped(), Ordering::Relaxed);
-        s.phase
-            .store(self.policy.phase().to_bits(), Ordering::Relaxed);
+        let phase = self.policy.phase();
+        if phase.is_finite() {
+            s.phase.store(phase.to_bits(), Ordering::Relaxed);
+        }
         s.state.store(status);
         s.ticks.fetch_add(1, Ordering::Relaxed);
         let tr = &self.tracking;

@@ -37,7 +37,7 @@ use crate::frame::FrameLayout;
 use crate::handle::{SessionHandle, Shared};
 use crate::rt;
 use crate::rt_loop::{Queues, RtLoop};
-use crate::state::SessionState;
+use crate::state::Fault;
 
 /// Capacity of the command queues.
 const COMMANDS: usize = 64;
@@ -49,7 +49,7 @@ pub fn spawn<B: Backend, C: Clock>(
     mut clock: C,
     config: SessionConfig,
 ) -> Result<SessionHandle, EngineError> {
-    config.check(policy.dofs(), backend.joints().len())?;
+    config.check(policy.dofs(), backend.joints())?;
     let layout = FrameLayout::new(policy.dofs());
     let (commands, rt_commands) = RingBuffer::new(COMMANDS);
     let (rt_garbage, garbage) = RingBuffer::new(COMMANDS + config.schedule.len());
@@ -89,7 +89,7 @@ struct FaultGuard(Arc<Shared>);
 impl Drop for FaultGuard {
     fn drop(&mut self) {
         if std::thread::panicking() {
-            self.0.state.set_state(SessionState::Faulted);
+            self.0.state.fault(Fault::Panic);
         }
     }
 }

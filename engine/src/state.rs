@@ -1,5 +1,5 @@
-//! The session's lifecycle as the async side sees it (state, and why it
-//! holds), and its encoding in one atomic so the RT thread publishes it
+//! The session's lifecycle as the async side sees it (state, why it holds,
+//! what fault ended it), and its encoding in one atomic so the RT thread publishes it
 //! without a lock and the async side reads a consistent pair.
 
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -19,8 +19,9 @@ pub enum SessionState {
     Stopping = 3,
     /// Ended normally.
     Stopped = 4,
-    /// Ended by a fault: the RT thread panicked (policy, backend or physics);
-    /// the robot got no further setpoints.
+    /// Ended by a fault (see [`Fault`]): the RT thread panicked (the robot
+    /// got no further setpoints), or the policy's state became non-finite
+    /// (the robot decelerated to a hold first, as for a `Hold` stop).
     Faulted = 5,
 }
 
@@ -70,6 +71,39 @@ impl HoldCause {
     }
 }
 
+/// What ended a session as `Faulted`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Fault {
+    /// The RT thread panicked (policy, backend or physics): the loop ended
+    /// at once and the robot got no further setpoints; its own watchdog
+    /// must hold it.
+    Panic = 1,
+    /// The policy's state (a position, a velocity or the oscillator) became
+    /// non-finite, e.g. from absurd parameters: the policy is no longer
+    /// stepped, the setpoint decelerates from the last safe one like a
+    /// `Hold` stop, then the session ends.
+    NonFinitePolicy = 2,
+}
+
+impl Fault {
+    /// The name used in events and logs (`panic`, `non_finite_policy`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Panic => "panic",
+            Self::NonFinitePolicy => "non_finite_policy",
+        }
+    }
+
+    pub(crate) fn from_code(v: u8) -> Option<Self> {
+        match v {
+            1 => Some(Self::Panic),
+            2 => Some(Self::NonFinitePolicy),
+            _ => None,
+        }
+    }
+}
+
 /// A consistent snapshot of what the RT thread reports about its session
 /// (one atomic load).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -78,11 +112,16 @@ pub struct SessionStatus {
     pub state: SessionState,
     /// Why it holds; `Some` exactly when `state` is `Holding`.
     pub hold_cause: Option<HoldCause>,
+    /// The fault, from the tick it was detected (the state is `Stopping`
+    /// while a `NonFinitePolicy` fault decelerates, then `Faulted`).
+    pub fault: Option<Fault>,
 }
 
 impl SessionStatus {
     fn encode(self) -> u32 {
-        u32::from(self.state as u8) | u32::from(self.hold_cause.map_or(0, |c| c as u8)) << 8
+        u32::from(self.state as u8)
+            | u32::from(self.hold_cause.map_or(0, |c| c as u8)) << 8
+            | u32::from(self.fault.map_or(0, |f| f as u8)) << 16
     }
 
     fn decode(v: u32) -> Self {
@@ -90,6 +129,7 @@ impl SessionStatus {
         Self {
             state: SessionState::from_code(byte(0)),
             hold_cause: HoldCause::from_code(byte(8)),
+            fault: Fault::from_code(byte(16)),
         }
     }
 }
@@ -104,11 +144,22 @@ impl StatusCell {
         self.0.store(status.encode(), Ordering::Relaxed);
     }
 
-    /// Sets the state alone (no hold cause).
-    pub(crate) fn set_state(&self, state: SessionState) {
+    /// Sets the final state, keeping the fault (no hold cause).
+    pub(crate) fn end(&self, state: SessionState) {
+        let fault = self.load().fault;
         self.store(SessionStatus {
             state,
             hold_cause: None,
+            fault,
+        });
+    }
+
+    /// Ends the session as `Faulted` by `fault`.
+    pub(crate) fn fault(&self, fault: Fault) {
+        self.store(SessionStatus {
+            state: SessionState::Faulted,
+            hold_cause: None,
+            fault: Some(fault),
         });
     }
 
@@ -126,15 +177,21 @@ mod tests {
         let cell = StatusCell::default();
         assert_eq!(cell.load().state, SessionState::Starting, "zero: starting");
         for hold_cause in [None, Some(HoldCause::LinkLost), Some(HoldCause::Silent)] {
-            let status = SessionStatus {
-                state: SessionState::Holding,
-                hold_cause,
-            };
-            cell.store(status);
-            assert_eq!(cell.load(), status);
+            for fault in [None, Some(Fault::Panic), Some(Fault::NonFinitePolicy)] {
+                let status = SessionStatus {
+                    state: SessionState::Holding,
+                    hold_cause,
+                    fault,
+                };
+                cell.store(status);
+                assert_eq!(cell.load(), status);
+            }
         }
-        cell.set_state(SessionState::Faulted);
+        cell.end(SessionState::Stopped);
         assert_eq!(cell.load().hold_cause, None);
+        assert_eq!(cell.load().fault, Some(Fault::NonFinitePolicy), "kept");
+        cell.fault(Fault::Panic);
         assert_eq!(cell.load().state, SessionState::Faulted);
+        assert_eq!(cell.load().fault, Some(Fault::Panic));
     }
 }

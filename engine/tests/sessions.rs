@@ -795,3 +795,163 @@ fn a_lost_link_holds_within_two_ticks_with_the_real_clock() {
     );
     assert_eq!(frames[first].hold_cause, Some(HoldCause::LinkLost));
 }
+
+#[test]
+fn a_non_finite_policy_state_decelerates_like_a_hold_stop_then_faults() {
+    let p = pattern();
+    let base = policy(&p, 0.0, 0.0);
+    // Finite but absurd: a vanishing energy makes the oscillator's energy
+    // term overflow at the next step.
+    let mut targets = base.targets();
+    targets.e0 = 1e-300;
+    let mut shadow = policy(&p, 0.0, 0.0);
+    shadow
+        .set_targets(&targets, 0.0)
+        .expect("accepted by the policy");
+    shadow.step();
+    assert!(
+        !shadow.position()[0].is_finite() || !shadow.oscillator().u.is_finite(),
+        "precondition: these targets drive the policy's state non-finite"
+    );
+    let vmax = 10.0;
+    let robot = KinematicRobot::new(joints(3, vmax), vec![0.0; 3]);
+    let mut c = config(5000);
+    c.schedule = vec![(1000, Command::SetTargets { targets, ramp: 0.0 })];
+    let mut handle = spawn(base, robot, SimulatedClock::new(), c).expect("spawn");
+    let mut frames = Vec::new();
+    while !handle.is_finished() {
+        handle.drain_frames(&mut frames);
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    handle.drain_frames(&mut frames);
+    assert_eq!(handle.fault(), Some(Fault::NonFinitePolicy));
+    assert_eq!(handle.state(), SessionState::Faulted);
+    assert!(handle.stats().phase.is_finite(), "the last finite phase");
+    handle.join();
+    assert!(frames[..1000].iter().all(|f| f.fault.is_none()));
+    assert!(
+        frames[..1000]
+            .iter()
+            .all(|f| f.state == SessionState::Running)
+    );
+    assert_eq!(
+        frames[1000].fault,
+        Some(Fault::NonFinitePolicy),
+        "detected at once"
+    );
+    assert_eq!(frames[1000].state, SessionState::Stopping);
+    let last = frames.last().expect("frames");
+    assert_eq!(
+        (last.state, last.fault),
+        (SessionState::Faulted, Some(Fault::NonFinitePolicy))
+    );
+    assert!(
+        last.tick < 2000,
+        "the fault ended the session: {}",
+        last.tick
+    );
+    assert!(
+        frames
+            .iter()
+            .all(|f| f.setpoint.iter().all(|v| v.is_finite()))
+    );
+    // A hold stop from the last safe setpoint: the speed carries over and
+    // decays (no step), the setpoint coasts about v·τ.
+    let speed = |i: usize, j: usize| (frames[i].setpoint[j] - frames[i - 1].setpoint[j]) / 1e-3;
+    for j in 0..2 {
+        let v = speed(999, j);
+        for i in 1000..frames.len() {
+            assert!(
+                (speed(i, j) - speed(i - 1, j)).abs() < 0.5,
+                "speed step at {i}"
+            );
+        }
+        let coast = last.setpoint[j] - frames[999].setpoint[j];
+        assert!(
+            (coast - v * 0.05).abs() < 0.01 + 0.1 * v.abs() * 0.05,
+            "{coast} vs {v}·τ"
+        );
+    }
+}
+
+/// A fake robot whose joint 0 reads 100 rad (a broken encoder, degrees for
+/// radians) between 1 and 1.5 s.
+struct FakeAbsurdRobot {
+    inner: KinematicRobot,
+}
+
+impl Backend for FakeAbsurdRobot {
+    fn joints(&self) -> &[JointLimits] {
+        self.inner.joints()
+    }
+    fn read(&mut self, t: f64, measured: &mut [f64]) -> bool {
+        let fresh = self.inner.read(t, measured);
+        if (1.0..1.5).contains(&t) {
+            measured[0] = 100.0;
+        }
+        fresh
+    }
+    fn write(&mut self, t: f64, positions: &[f64], velocities: &[f64]) {
+        self.inner.write(t, positions, velocities);
+    }
+}
+
+#[test]
+fn measurements_far_outside_a_joints_range_are_counted_and_kept_out_of_the_coupling() {
+    let p = pattern();
+    let robot = FakeAbsurdRobot {
+        inner: KinematicRobot::new(joints(3, 50.0), vec![0.0; 3]),
+    };
+    // The Fig 3 gains: a 100 rad error fed to eq 7 would stall the phase.
+    let (frames, stats) = run(spawn(
+        policy(&p, 200.0, 50.0),
+        robot,
+        SimulatedClock::new(),
+        config(2000),
+    )
+    .expect("spawn"));
+    assert_eq!(stats.implausible, 500, "one joint for 500 ticks");
+    assert_eq!(stats.stale_ticks, 0, "the other driven joint was fresh");
+    let rate = |a: usize, b: usize| {
+        let mut total = 0.0;
+        for w in frames[a..b].windows(2) {
+            let mut d = w[1].phase - w[0].phase;
+            if d < -std::f64::consts::PI {
+                d += TAU;
+            }
+            total += d;
+        }
+        total / (TAU * (b - a - 1) as f64 * 1e-3)
+    };
+    let during = rate(1000, 1500);
+    assert!(during > 0.98, "the phase kept its rate: {during}");
+    assert!(
+        frames[1000..1500]
+            .iter()
+            .all(|f| f.measured[0].abs() <= 1.2)
+    );
+}
+
+#[test]
+fn invalid_joint_limits_are_refused_before_the_thread_starts() {
+    let p = pattern();
+    for (lower, upper, max_velocity) in [(f64::NAN, 1.0, 5.0), (1.0, -1.0, 5.0), (-1.0, 1.0, 0.0)] {
+        let mut limits = joints(3, 5.0);
+        limits[1] = JointLimits {
+            name: "bad".into(),
+            lower,
+            upper,
+            max_velocity,
+        };
+        let robot = KinematicRobot::new(limits, vec![0.0; 3]);
+        match spawn(
+            policy(&p, 0.0, 0.0),
+            robot,
+            SimulatedClock::new(),
+            config(10),
+        ) {
+            Err(EngineError::InvalidConfig(why)) => assert!(why.contains("`bad`"), "{why}"),
+            other => panic!("expected a refusal, got {:?}", other.map(|_| ())),
+        }
+    }
+}
