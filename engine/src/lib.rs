@@ -16,6 +16,7 @@ mod error;
 mod frame;
 mod handle;
 mod mode;
+mod multi;
 mod probe;
 mod remote;
 mod rt;
@@ -35,6 +36,7 @@ pub use cost::{MAX_COST_TICKS, TickCost, measure_tick_cost};
 pub use error::EngineError;
 pub use frame::Frame;
 pub use handle::{SessionHandle, SessionStats};
+pub use multi::{GroupMember, MultiBackend};
 pub use probe::{ProbeReport, probe_jitter};
 pub use remote::{
     MEASUREMENT_SLOTS, RemoteBackend, RemoteCounters, RemoteLinkEnds, SETPOINT_SLOTS, Setpoint,

@@ -231,6 +231,9 @@ mod tests {
             ..joint()
         };
         let (lo, hi) = narrow.plausible_range();
-        assert!((lo + 0.05).abs() < 1e-15 && (hi - 0.15).abs() < 1e-15, "{lo} {hi}");
+        assert!(
+            (lo + 0.05).abs() < 1e-15 && (hi - 0.15).abs() < 1e-15,
+            "{lo} {hi}"
+        );
     }
 }

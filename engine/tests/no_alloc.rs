@@ -85,6 +85,8 @@ enum Robot {
     /// A remote robot (the loopback double) whose link is lost inside the
     /// window and comes back.
     Remote,
+    /// A group: that remote robot and a kinematic one, one DOF on each.
+    Group,
 }
 
 /// What one counted session saw.
@@ -141,26 +143,34 @@ fn counted_session(robot: Robot, stop: StopMode, inject_at: Option<u64>) -> Coun
             max_velocity: 20.0,
         })
         .collect();
-    let mut notified = Arc::new(AtomicU64::new(0));
-    let inner: Box<dyn Backend> = match robot {
-        Robot::Kinematic => Box::new(KinematicRobot::new(joints, vec![0.0; 3])),
-        Robot::Remote => {
-            let script = LinkScript {
-                lost: Some((2200, 2400)),
-                ..LinkScript::default()
-            };
-            let remote = FakeLoopbackRobot::new(joints, vec![0.0; 3], script);
-            notified = remote.notified();
-            Box::new(remote)
+    let script = LinkScript {
+        lost: Some((2200, 2400)),
+        ..LinkScript::default()
+    };
+    let remote = FakeLoopbackRobot::new(joints.clone(), vec![0.0; 3], script);
+    let notified = remote.notified();
+    let kinematic = KinematicRobot::new(joints, vec![0.0; 3]);
+    let (inner, mapping, mask): (Box<dyn Backend>, _, _) = match robot {
+        Robot::Kinematic => (Box::new(kinematic), vec![0, 2], vec![true, false, false]),
+        Robot::Remote => (Box::new(remote), vec![0, 2], vec![true, false, false]),
+        Robot::Group => {
+            let member = |backend: Box<dyn Backend>| GroupMember { backend, links: 0 };
+            let group =
+                MultiBackend::new(vec![member(Box::new(remote)), member(Box::new(kinematic))])
+                    .expect("group");
+            let mut mask = vec![false; 6];
+            mask[0] = true;
+            mask[3] = true;
+            (Box::new(group), vec![0, 5], mask)
         }
     };
     let block = Command::Block {
         start_in: 0.1,
         duration: 0.2,
-        mask: vec![true, false, false],
+        mask,
     };
     let config = SessionConfig {
-        mapping: vec![0, 2],
+        mapping,
         soft_start: 0.5,
         frame_every: 1,
         frame_capacity: 100,
@@ -210,6 +220,7 @@ fn the_rt_loop_allocates_nothing_in_steady_state() {
         (Robot::Kinematic, StopMode::EndOfCycle),
         (Robot::Kinematic, StopMode::Decay { seconds: 0.5 }),
         (Robot::Remote, StopMode::Hold),
+        (Robot::Group, StopMode::Decay { seconds: 0.5 }),
     ] {
         let c = counted_session(robot, stop, None);
         assert_eq!(c.windows, 1, "{stop:?}: the window opened once");
@@ -221,7 +232,7 @@ fn the_rt_loop_allocates_nothing_in_steady_state() {
         assert_eq!(c.frames, 100, "the first frames, then the full queue");
         assert!(c.stats.dropped_frames > 0, "the slow watcher path ran");
         assert!(c.stats.stale_ticks >= 200, "the watchdog hold ran");
-        if let Robot::Remote = robot {
+        if let Robot::Remote | Robot::Group = robot {
             // Down after tick 2200 until tick 2400 wrote, plus the tick
             // that sees the new link's epoch.
             assert_eq!(c.lost_ticks, 201, "the link-loss hold ran");

@@ -955,3 +955,73 @@ fn invalid_joint_limits_are_refused_before_the_thread_starts() {
         }
     }
 }
+
+#[test]
+fn a_group_waits_for_a_blocked_member_and_holds_for_a_silent_one() {
+    let p = pattern();
+    // DOF a on member 0's joint 1, DOF b on member 1's joint 0.
+    let members = || {
+        vec![
+            GroupMember {
+                backend: Box::new(KinematicRobot::new(joints(2, 50.0), vec![0.0; 2])),
+                links: 0,
+            },
+            GroupMember {
+                backend: Box::new(FakeFlakyRobot {
+                    inner: KinematicRobot::new(joints(2, 50.0), vec![0.0; 2]),
+                }),
+                links: 0,
+            },
+        ]
+    };
+    let group = MultiBackend::new(members()).expect("group");
+    let ranges = group.joint_ranges();
+    assert_eq!(ranges, [0..2, 2..4]);
+    let mut c = config(4000);
+    c.mapping = vec![ranges[0].start + 1, ranges[1].start];
+    // Fig 3 through the group: block member 0's driven joint from 2.2 s.
+    let mut mask = vec![false; 4];
+    mask[ranges[0].start + 1] = true;
+    c.schedule = vec![(
+        2200,
+        Command::Block {
+            start_in: 0.0,
+            duration: 1.0,
+            mask,
+        },
+    )];
+    let (frames, stats) =
+        run(spawn(policy(&p, 2000.0, 50.0), group, SimulatedClock::new(), c).expect("spawn"));
+    // Member 1 is silent from 1 to 2 s: the whole group holds.
+    assert_eq!(holding(&frames[1050]), None);
+    assert_eq!(holding(&frames[1101]), Some(HoldCause::Silent));
+    assert!(stats.stale_ticks >= 999);
+    assert_eq!(
+        frames[2100].state,
+        SessionState::Starting,
+        "resumed together"
+    );
+    // Blocking one member's joint stalls the rhythm both members play.
+    let rate = |a: usize, b: usize| {
+        let mut total = 0.0;
+        for w in frames[a..b].windows(2) {
+            let mut d = w[1].phase - w[0].phase;
+            if d < -std::f64::consts::PI {
+                d += TAU;
+            }
+            total += d;
+        }
+        total / (TAU * (b - a - 1) as f64 * 1e-3)
+    };
+    assert!(rate(3400, 3990) > 0.9, "{}", rate(3400, 3990));
+    let blocked = rate(2500, 3100);
+    assert!(
+        blocked < 0.2,
+        "the group waits for its blocked member: {blocked}"
+    );
+    let held = frames[2300].measured[0];
+    assert!(
+        frames[2300..3100].iter().all(|f| f.measured[0] == held),
+        "the block reached member 0's joint"
+    );
+}
