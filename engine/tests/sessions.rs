@@ -230,10 +230,16 @@ fn every_stop_mode_ends_smoothly() {
         let robot = KinematicRobot::new(joints(3, vmax), vec![0.0; 3]);
         let mut c = config(20_000);
         c.schedule = vec![(1500, Command::Stop(mode))];
-        let (frames, _) =
+        let (frames, stats) =
             run(spawn(policy(&p, 0.0, 0.0), robot, SimulatedClock::new(), c).expect("spawn"));
         let last = frames.last().expect("frames");
         assert_eq!(last.state, SessionState::Stopped, "{mode:?}");
+        // The rate check below passes by construction (every setpoint is
+        // rate-limited); what proves the stop is smooth is that nothing
+        // needed limiting (clamped) and the speed check further down.
+        // The start (no soft start) steps onto the pattern: 0.3 rad at
+        // 10 rad/s is 30 clamped ticks of DOF b, and nothing else.
+        assert_eq!(stats.clamped, 30, "{mode:?}: only the start was clamped");
         assert!(last.tick < 19_000, "{mode:?} must end the session");
         let mut max_dv: f64 = 0.0;
         for w in frames.windows(2) {
@@ -308,17 +314,19 @@ impl Backend for FakeFlakyRobot {
 #[test]
 fn a_silent_robot_trips_the_watchdog_to_hold_and_resumes_without_a_jump() {
     let p = pattern();
-    let vmax = 5.0;
+    // Far above the pattern's peak speed (≈ 7.5 rad/s on DOF b) and the
+    // resume blend's: the safety filter has nothing to do, so a jump would
+    // show in the setpoints (and be counted as clamped) instead of being
+    // smoothed into a legal-looking ramp by the rate limit.
+    let vmax = 20.0;
     let robot = FakeFlakyRobot {
         inner: KinematicRobot::new(joints(3, vmax), vec![0.0; 3]),
     };
-    let (frames, stats) = run(spawn(
-        policy(&p, 0.0, 0.0),
-        robot,
-        SimulatedClock::new(),
-        config(4000),
-    )
-    .expect("spawn"));
+    // A soft start, so the start does not step onto the pattern either.
+    let mut c = config(4000);
+    c.soft_start = 0.5;
+    let (frames, stats) =
+        run(spawn(policy(&p, 0.0, 0.0), robot, SimulatedClock::new(), c).expect("spawn"));
     assert_eq!(
         frames[1050].state,
         SessionState::Running,
@@ -337,9 +345,43 @@ fn a_silent_robot_trips_the_watchdog_to_hold_and_resumes_without_a_jump() {
         "the setpoint holds"
     );
     assert_eq!(frames[3000].state, SessionState::Running, "resumed");
+    assert_eq!(
+        stats.clamped, 0,
+        "no setpoint clamped: the robot got what the planner produced"
+    );
+    // No jump in the planner's output: its steps stay within the pattern's
+    // speed plus the blend's (≤ 12 rad/s), well inside the 20 rad/s limit a
+    // jump would have been rate-limited to.
+    let resume = frames
+        .iter()
+        .position(|f| f.t >= 2.0 && f.state == SessionState::Starting)
+        .expect("resume blend");
+    assert_eq!(
+        frames[resume].tick, 2000,
+        "resumed at the first fresh state"
+    );
     for w in frames.windows(2) {
         for (a, b) in w[0].setpoint.iter().zip(&w[1].setpoint) {
-            assert!((b - a).abs() <= vmax * 1e-3 + 1e-12);
+            assert!(
+                (b - a).abs() <= 12.0 * 1e-3,
+                "step of {} rad at tick {}",
+                b - a,
+                w[1].tick
+            );
+        }
+    }
+    // Nor a speed step: the held setpoint (speed 0) speeds up onto the
+    // pattern over the blend (the pattern's own acceleration is ≤ 0.12
+    // rad/s per tick; a resume without the blend steps by up to 7.5).
+    let speed = |i: usize, j: usize| (frames[i].setpoint[j] - frames[i - 1].setpoint[j]) / 1e-3;
+    for i in resume - 5..resume + 600 {
+        for j in 0..2 {
+            let dv = speed(i + 1, j) - speed(i, j);
+            assert!(
+                dv.abs() < 0.5,
+                "speed step {dv} rad/s at tick {}",
+                frames[i + 1].tick
+            );
         }
     }
     assert!(stats.stale_ticks >= 999);
@@ -432,7 +474,17 @@ mod limits {
             let mut c = config(3000);
             c.schedule = schedule;
             let (frames, _) = run(spawn(policy(&p, 0.0, 0.0), robot, SimulatedClock::new(), c).expect("spawn"));
-            prop_assert!(frames.len() > 2900);
+            // Some instant (ramp 0) jumps drive the policy's state
+            // non-finite (a policy finding, kept in the regression file);
+            // the engine then faults, decelerates and ends early, and the
+            // limits must hold through that too.
+            let last = frames.last().expect("frames");
+            if last.fault.is_some() {
+                prop_assert_eq!(last.fault, Some(Fault::NonFinitePolicy));
+                prop_assert_eq!(last.state, SessionState::Faulted);
+            } else {
+                prop_assert!(frames.len() > 2900);
+            }
             for w in frames.windows(2) {
                 for (a, b) in w[0].setpoint.iter().zip(&w[1].setpoint) {
                     prop_assert!(b.is_finite());
