@@ -1,13 +1,102 @@
-//! Test doubles shared by the engine's integration tests.
+//! Test doubles and helpers shared by the engine's integration tests (a
+//! 2-DOF pattern, joints, session runner; robots that fail on purpose).
 // Each test crate uses its own subset.
 #![allow(dead_code)]
 
+use std::f64::consts::TAU;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use motion_engine::{
-    Backend, JointLimits, KinematicRobot, RemoteBackend, RemoteLinkEnds, Setpoint, remote_backend,
+    Backend, Frame, JointLimits, KinematicRobot, RemoteBackend, RemoteLinkEnds, SessionConfig,
+    SessionHandle, SessionStats, Setpoint, remote_backend,
 };
+use motion_policy::{Demonstration, FitOptions, Pattern, Policy, PolicyConfig, fit};
+
+/// A 2-DOF 1 Hz pattern (DOF 1 is the paper's Fig 2 signal).
+pub(crate) fn pattern() -> Pattern {
+    let times: Vec<f64> = (0..=8000).map(|i| i as f64 * 1e-3).collect();
+    let rows = times
+        .iter()
+        .map(|&t| {
+            vec![
+                0.5 * (TAU * t).sin(),
+                0.3 * ((TAU * t).sin() + (3.0 * TAU * t).cos()),
+            ]
+        })
+        .collect();
+    let demo = Demonstration::new(vec!["a".into(), "b".into()], times, rows).expect("demo");
+    let opts = FitOptions {
+        frequency_hz: Some(1.0),
+        ..FitOptions::default()
+    };
+    fit(&demo, &opts).expect("fit").pattern
+}
+
+pub(crate) fn joints(m: usize, vmax: f64) -> Vec<JointLimits> {
+    (0..m)
+        .map(|i| JointLimits {
+            name: format!("j{i}"),
+            lower: -1.2,
+            upper: 1.2,
+            max_velocity: vmax,
+        })
+        .collect()
+}
+
+pub(crate) fn policy(p: &Pattern, alpha_u: f64, alpha_y: f64) -> Policy {
+    Policy::new(
+        p,
+        &PolicyConfig {
+            alpha_u,
+            alpha_y,
+            ..PolicyConfig::default()
+        },
+    )
+    .expect("policy")
+}
+
+pub(crate) fn run(handle: SessionHandle) -> (Vec<Frame>, SessionStats) {
+    let mut handle = handle;
+    let mut frames = Vec::new();
+    while !handle.is_finished() {
+        handle.drain_frames(&mut frames);
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    handle.drain_frames(&mut frames);
+    let stats = handle.stats();
+    handle.join();
+    (frames, stats)
+}
+
+pub(crate) fn config(ticks: u64) -> SessionConfig {
+    SessionConfig {
+        mapping: vec![0, 2],
+        soft_start: 0.0,
+        frame_every: 1,
+        frame_capacity: 20_000,
+        max_ticks: Some(ticks),
+        ..SessionConfig::default()
+    }
+}
+
+/// A fake robot whose link goes silent between 1 and 2 s (fault injection).
+pub(crate) struct FakeFlakyRobot {
+    pub(crate) inner: KinematicRobot,
+}
+
+impl Backend for FakeFlakyRobot {
+    fn joints(&self) -> &[JointLimits] {
+        self.inner.joints()
+    }
+    fn read(&mut self, t: f64, measured: &mut [f64]) -> bool {
+        let fresh = self.inner.read(t, measured);
+        fresh && !(1.0..2.0).contains(&t)
+    }
+    fn write(&mut self, t: f64, positions: &[f64], velocities: &[f64]) {
+        self.inner.write(t, positions, velocities);
+    }
+}
 
 /// Tick index of session time `t` at 1 kHz.
 pub(crate) fn tick_of(t: f64) -> u64 {
