@@ -1,78 +1,12 @@
 //! Sessions on a real OS thread, in simulated time unless stated.
 
+mod support;
+
 use std::f64::consts::TAU;
 
 use motion_engine::*;
-use motion_policy::{
-    Demonstration, FitOptions, Frequency, Modulation, Pattern, Policy, PolicyConfig, fit,
-};
-
-/// A 2-DOF 1 Hz pattern (DOF 1 is the paper's Fig 2 signal).
-fn pattern() -> Pattern {
-    let times: Vec<f64> = (0..=8000).map(|i| i as f64 * 1e-3).collect();
-    let rows = times
-        .iter()
-        .map(|&t| {
-            vec![
-                0.5 * (TAU * t).sin(),
-                0.3 * ((TAU * t).sin() + (3.0 * TAU * t).cos()),
-            ]
-        })
-        .collect();
-    let demo = Demonstration::new(vec!["a".into(), "b".into()], times, rows).expect("demo");
-    let opts = FitOptions {
-        frequency_hz: Some(1.0),
-        ..FitOptions::default()
-    };
-    fit(&demo, &opts).expect("fit").pattern
-}
-
-fn joints(m: usize, vmax: f64) -> Vec<JointLimits> {
-    (0..m)
-        .map(|i| JointLimits {
-            name: format!("j{i}"),
-            lower: -1.2,
-            upper: 1.2,
-            max_velocity: vmax,
-        })
-        .collect()
-}
-
-fn policy(p: &Pattern, alpha_u: f64, alpha_y: f64) -> Policy {
-    Policy::new(
-        p,
-        &PolicyConfig {
-            alpha_u,
-            alpha_y,
-            ..PolicyConfig::default()
-        },
-    )
-    .expect("policy")
-}
-
-fn run(handle: SessionHandle) -> (Vec<Frame>, SessionStats) {
-    let mut handle = handle;
-    let mut frames = Vec::new();
-    while !handle.is_finished() {
-        handle.drain_frames(&mut frames);
-        std::thread::sleep(std::time::Duration::from_millis(1));
-    }
-    handle.drain_frames(&mut frames);
-    let stats = handle.stats();
-    handle.join();
-    (frames, stats)
-}
-
-fn config(ticks: u64) -> SessionConfig {
-    SessionConfig {
-        mapping: vec![0, 2],
-        soft_start: 0.0,
-        frame_every: 1,
-        frame_capacity: 20_000,
-        max_ticks: Some(ticks),
-        ..SessionConfig::default()
-    }
-}
+use motion_policy::{Demonstration, FitOptions, Frequency, Modulation, fit};
+use support::{FakeFlakyRobot, config, joints, pattern, policy, run};
 
 #[test]
 fn same_pattern_and_commands_give_bit_identical_sessions() {
@@ -228,10 +162,16 @@ fn every_stop_mode_ends_smoothly() {
         let robot = KinematicRobot::new(joints(3, vmax), vec![0.0; 3]);
         let mut c = config(20_000);
         c.schedule = vec![(1500, Command::Stop(mode))];
-        let (frames, _) =
+        let (frames, stats) =
             run(spawn(policy(&p, 0.0, 0.0), robot, SimulatedClock::new(), c).expect("spawn"));
         let last = frames.last().expect("frames");
         assert_eq!(last.state, SessionState::Stopped, "{mode:?}");
+        // The rate check below passes by construction (every setpoint is
+        // rate-limited); what proves the stop is smooth is that nothing
+        // needed limiting (clamped) and the speed check further down.
+        // The start (no soft start) steps onto the pattern: 0.3 rad at
+        // 10 rad/s is 30 clamped ticks of DOF b, and nothing else.
+        assert_eq!(stats.clamped, 30, "{mode:?}: only the start was clamped");
         assert!(last.tick < 19_000, "{mode:?} must end the session");
         let mut max_dv: f64 = 0.0;
         for w in frames.windows(2) {
@@ -285,38 +225,22 @@ fn every_stop_mode_ends_smoothly() {
     }
 }
 
-/// A fake robot whose link goes silent between 1 and 2 s (fault injection).
-struct FakeFlakyRobot {
-    inner: KinematicRobot,
-}
-
-impl Backend for FakeFlakyRobot {
-    fn joints(&self) -> &[JointLimits] {
-        self.inner.joints()
-    }
-    fn read(&mut self, t: f64, measured: &mut [f64]) -> bool {
-        let fresh = self.inner.read(t, measured);
-        fresh && !(1.0..2.0).contains(&t)
-    }
-    fn write(&mut self, t: f64, positions: &[f64], velocities: &[f64]) {
-        self.inner.write(t, positions, velocities);
-    }
-}
-
 #[test]
 fn a_silent_robot_trips_the_watchdog_to_hold_and_resumes_without_a_jump() {
     let p = pattern();
-    let vmax = 5.0;
+    // Far above the pattern's peak speed (≈ 7.5 rad/s on DOF b) and the
+    // resume blend's: the safety filter has nothing to do, so a jump would
+    // show in the setpoints (and be counted as clamped) instead of being
+    // smoothed into a legal-looking ramp by the rate limit.
+    let vmax = 20.0;
     let robot = FakeFlakyRobot {
         inner: KinematicRobot::new(joints(3, vmax), vec![0.0; 3]),
     };
-    let (frames, stats) = run(spawn(
-        policy(&p, 0.0, 0.0),
-        robot,
-        SimulatedClock::new(),
-        config(4000),
-    )
-    .expect("spawn"));
+    // A soft start, so the start does not step onto the pattern either.
+    let mut c = config(4000);
+    c.soft_start = 0.5;
+    let (frames, stats) =
+        run(spawn(policy(&p, 0.0, 0.0), robot, SimulatedClock::new(), c).expect("spawn"));
     assert_eq!(
         frames[1050].state,
         SessionState::Running,
@@ -335,9 +259,43 @@ fn a_silent_robot_trips_the_watchdog_to_hold_and_resumes_without_a_jump() {
         "the setpoint holds"
     );
     assert_eq!(frames[3000].state, SessionState::Running, "resumed");
+    assert_eq!(
+        stats.clamped, 0,
+        "no setpoint clamped: the robot got what the planner produced"
+    );
+    // No jump in the planner's output: its steps stay within the pattern's
+    // speed plus the blend's (≤ 12 rad/s), well inside the 20 rad/s limit a
+    // jump would have been rate-limited to.
+    let resume = frames
+        .iter()
+        .position(|f| f.t >= 2.0 && f.state == SessionState::Starting)
+        .expect("resume blend");
+    assert_eq!(
+        frames[resume].tick, 2000,
+        "resumed at the first fresh state"
+    );
     for w in frames.windows(2) {
         for (a, b) in w[0].setpoint.iter().zip(&w[1].setpoint) {
-            assert!((b - a).abs() <= vmax * 1e-3 + 1e-12);
+            assert!(
+                (b - a).abs() <= 12.0 * 1e-3,
+                "step of {} rad at tick {}",
+                b - a,
+                w[1].tick
+            );
+        }
+    }
+    // Nor a speed step: the held setpoint (speed 0) speeds up onto the
+    // pattern over the blend (the pattern's own acceleration is ≤ 0.12
+    // rad/s per tick; a resume without the blend steps by up to 7.5).
+    let speed = |i: usize, j: usize| (frames[i].setpoint[j] - frames[i - 1].setpoint[j]) / 1e-3;
+    for i in resume - 5..resume + 600 {
+        for j in 0..2 {
+            let dv = speed(i + 1, j) - speed(i, j);
+            assert!(
+                dv.abs() < 0.5,
+                "speed step {dv} rad/s at tick {}",
+                frames[i + 1].tick
+            );
         }
     }
     assert!(stats.stale_ticks >= 999);
@@ -430,7 +388,17 @@ mod limits {
             let mut c = config(3000);
             c.schedule = schedule;
             let (frames, _) = run(spawn(policy(&p, 0.0, 0.0), robot, SimulatedClock::new(), c).expect("spawn"));
-            prop_assert!(frames.len() > 2900);
+            // Some instant (ramp 0) jumps drive the policy's state
+            // non-finite (a policy finding, kept in the regression file);
+            // the engine then faults, decelerates and ends early, and the
+            // limits must hold through that too.
+            let last = frames.last().expect("frames");
+            if last.fault.is_some() {
+                prop_assert_eq!(last.fault, Some(Fault::NonFinitePolicy));
+                prop_assert_eq!(last.state, SessionState::Faulted);
+            } else {
+                prop_assert!(frames.len() > 2900);
+            }
             for w in frames.windows(2) {
                 for (a, b) in w[0].setpoint.iter().zip(&w[1].setpoint) {
                     prop_assert!(b.is_finite());
@@ -594,4 +562,164 @@ fn a_panic_on_the_rt_thread_ends_the_session_as_faulted() {
         config(100),
     );
     assert_eq!(finish(normal.expect("spawn")), (SessionState::Stopped, 100));
+}
+
+#[test]
+fn a_non_finite_policy_state_decelerates_like_a_hold_stop_then_faults() {
+    let p = pattern();
+    let base = policy(&p, 0.0, 0.0);
+    // Finite but absurd: a vanishing energy makes the oscillator's energy
+    // term overflow at the next step.
+    let mut targets = base.targets();
+    targets.e0 = 1e-300;
+    let mut shadow = policy(&p, 0.0, 0.0);
+    shadow
+        .set_targets(&targets, 0.0)
+        .expect("accepted by the policy");
+    shadow.step();
+    assert!(
+        !shadow.position()[0].is_finite() || !shadow.oscillator().u.is_finite(),
+        "precondition: these targets drive the policy's state non-finite"
+    );
+    let vmax = 10.0;
+    let robot = KinematicRobot::new(joints(3, vmax), vec![0.0; 3]);
+    let mut c = config(5000);
+    c.schedule = vec![(1000, Command::SetTargets { targets, ramp: 0.0 })];
+    let mut handle = spawn(base, robot, SimulatedClock::new(), c).expect("spawn");
+    let mut frames = Vec::new();
+    while !handle.is_finished() {
+        handle.drain_frames(&mut frames);
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    handle.drain_frames(&mut frames);
+    assert_eq!(handle.fault(), Some(Fault::NonFinitePolicy));
+    assert_eq!(handle.state(), SessionState::Faulted);
+    assert!(handle.stats().phase.is_finite(), "the last finite phase");
+    handle.join();
+    assert!(frames[..1000].iter().all(|f| f.fault.is_none()));
+    assert!(
+        frames[..1000]
+            .iter()
+            .all(|f| f.state == SessionState::Running)
+    );
+    assert_eq!(
+        frames[1000].fault,
+        Some(Fault::NonFinitePolicy),
+        "detected at once"
+    );
+    assert_eq!(frames[1000].state, SessionState::Stopping);
+    let last = frames.last().expect("frames");
+    assert_eq!(
+        (last.state, last.fault),
+        (SessionState::Faulted, Some(Fault::NonFinitePolicy))
+    );
+    assert!(
+        last.tick < 2000,
+        "the fault ended the session: {}",
+        last.tick
+    );
+    assert!(
+        frames
+            .iter()
+            .all(|f| f.setpoint.iter().all(|v| v.is_finite()))
+    );
+    // A hold stop from the last safe setpoint: the speed carries over and
+    // decays (no step), the setpoint coasts about v·τ.
+    let speed = |i: usize, j: usize| (frames[i].setpoint[j] - frames[i - 1].setpoint[j]) / 1e-3;
+    for j in 0..2 {
+        let v = speed(999, j);
+        for i in 1000..frames.len() {
+            assert!(
+                (speed(i, j) - speed(i - 1, j)).abs() < 0.5,
+                "speed step at {i}"
+            );
+        }
+        let coast = last.setpoint[j] - frames[999].setpoint[j];
+        assert!(
+            (coast - v * 0.05).abs() < 0.01 + 0.1 * v.abs() * 0.05,
+            "{coast} vs {v}·τ"
+        );
+    }
+}
+
+/// A fake robot whose joint 0 reads 100 rad (a broken encoder, degrees for
+/// radians) between 1 and 1.5 s.
+struct FakeAbsurdRobot {
+    inner: KinematicRobot,
+}
+
+impl Backend for FakeAbsurdRobot {
+    fn joints(&self) -> &[JointLimits] {
+        self.inner.joints()
+    }
+    fn read(&mut self, t: f64, measured: &mut [f64]) -> bool {
+        let fresh = self.inner.read(t, measured);
+        if (1.0..1.5).contains(&t) {
+            measured[0] = 100.0;
+        }
+        fresh
+    }
+    fn write(&mut self, t: f64, positions: &[f64], velocities: &[f64]) {
+        self.inner.write(t, positions, velocities);
+    }
+}
+
+#[test]
+fn measurements_far_outside_a_joints_range_are_counted_and_kept_out_of_the_coupling() {
+    let p = pattern();
+    let robot = FakeAbsurdRobot {
+        inner: KinematicRobot::new(joints(3, 50.0), vec![0.0; 3]),
+    };
+    // The Fig 3 gains: a 100 rad error fed to eq 7 would stall the phase.
+    let (frames, stats) = run(spawn(
+        policy(&p, 200.0, 50.0),
+        robot,
+        SimulatedClock::new(),
+        config(2000),
+    )
+    .expect("spawn"));
+    assert_eq!(stats.implausible, 500, "one joint for 500 ticks");
+    assert_eq!(stats.stale_ticks, 0, "the other driven joint was fresh");
+    let rate = |a: usize, b: usize| {
+        let mut total = 0.0;
+        for w in frames[a..b].windows(2) {
+            let mut d = w[1].phase - w[0].phase;
+            if d < -std::f64::consts::PI {
+                d += TAU;
+            }
+            total += d;
+        }
+        total / (TAU * (b - a - 1) as f64 * 1e-3)
+    };
+    let during = rate(1000, 1500);
+    assert!(during > 0.98, "the phase kept its rate: {during}");
+    assert!(
+        frames[1000..1500]
+            .iter()
+            .all(|f| f.measured[0].abs() <= 1.2)
+    );
+}
+
+#[test]
+fn invalid_joint_limits_are_refused_before_the_thread_starts() {
+    let p = pattern();
+    for (lower, upper, max_velocity) in [(f64::NAN, 1.0, 5.0), (1.0, -1.0, 5.0), (-1.0, 1.0, 0.0)] {
+        let mut limits = joints(3, 5.0);
+        limits[1] = JointLimits {
+            name: "bad".into(),
+            lower,
+            upper,
+            max_velocity,
+        };
+        let robot = KinematicRobot::new(limits, vec![0.0; 3]);
+        match spawn(
+            policy(&p, 0.0, 0.0),
+            robot,
+            SimulatedClock::new(),
+            config(10),
+        ) {
+            Err(EngineError::InvalidConfig(why)) => assert!(why.contains("`bad`"), "{why}"),
+            other => panic!("expected a refusal, got {:?}", other.map(|_| ())),
+        }
+    }
 }
