@@ -1,6 +1,7 @@
 //! Access control against a real daemon with `--auth required`: every RPC
 //! × every role, robot-scoped tokens, missing/bad/revoked/expired tokens,
 //! session ownership, and the audit trail.
+#![allow(clippy::unwrap_used)]
 
 use std::collections::BTreeSet;
 use std::time::Duration;

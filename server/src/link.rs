@@ -1,10 +1,10 @@
 //! Serving one remote robot's `RobotService.Link` stream: the hello, then
 //! joint states in and setpoints out through the robot's [`RemoteSlot`].
 //!
-//! Setpoints are forwarded every [`FORWARD_PERIOD`] (tokio's timer
-//! resolution; it sets the loopback round trip at ~1.2–2 ms, see
-//! BENCHMARKS.md). A robot too slow to take them loses setpoints
-//! (counted in its link quality).
+//! Setpoints are forwarded the moment the RT thread signals them (see
+//! [`run`]); a robot too slow to take them loses setpoints (counted in its
+//! link quality). When the stream ends or breaks, the driving session is
+//! told at once and holds at its next tick.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -24,7 +24,8 @@ use crate::validate;
 
 /// How long a new link may take to send its hello.
 pub const HELLO_TIMEOUT: Duration = Duration::from_secs(5);
-/// How often the link forwards queued setpoints to the robot.
+/// How often the link polls for setpoints when the RT thread has no
+/// wake-up signal (tokio's timer resolution).
 const FORWARD_PERIOD: Duration = Duration::from_millis(1);
 /// Setpoints buffered towards a slow robot before newer ones are dropped.
 pub const OUTBOUND: usize = 512;
@@ -63,7 +64,7 @@ pub async fn accept(
     };
     validate::name("hello.robot", &hello.robot)?;
     caller.note(format!("robot {}", hello.robot), &hello.robot);
-    if caller.role == Role::Robot && !caller.robots.iter().any(|r| *r == hello.robot) {
+    if caller.role == Role::Robot && !caller.robots.contains(&hello.robot) {
         return Err(ServiceError::PermissionDenied(format!(
             "token `{}` is bound to robot `{}`; it cannot link as `{}`",
             caller.identity,
@@ -103,7 +104,45 @@ pub async fn accept(
     })
 }
 
+/// Registers a session's wake-up signal with the async runtime's reactor
+/// (read interest only); `None` if the reactor refuses it (the link then
+/// polls).
+///
+/// The daemon's one `unsafe` block: tokio asks the caller to promise that
+/// the file descriptor stays open and the same for the `AsyncFd`'s life.
+/// It does: the `AsyncFd` owns an `Arc` of the signal, whose `OwnedFd` is
+/// closed only when the last `Arc` drops, and `as_raw_fd` always returns
+/// that fd.
+#[allow(unsafe_code)]
+fn watch_signal(
+    signal: Arc<motion_engine::LinkSignal>,
+) -> Option<tokio::io::unix::AsyncFd<Arc<motion_engine::LinkSignal>>> {
+    // SAFETY: see the function's documentation.
+    unsafe {
+        tokio::io::unix::AsyncFd::register_with_interest(signal, tokio::io::Interest::READABLE)
+    }
+    .ok()
+}
+
+/// What woke the link task.
+enum Wake {
+    /// A message (or the end) of the robot's stream.
+    Inbound(Result<Option<v1::LinkRequest>, Status>),
+    /// Setpoints may be waiting (the RT thread's signal, or the poll).
+    Setpoints,
+    /// The driving session changed: re-take its signal.
+    Driver,
+    /// The robot's side of the stream is gone.
+    Closed,
+}
+
 /// Serves an accepted link until the robot or the daemon ends it.
+///
+/// Setpoints go out as soon as the driving session's RT thread signals
+/// them (its `LinkSignal`, an eventfd awaited with `AsyncFd`); without a
+/// signal (not Linux, or no fd left) the ring is polled every
+/// [`FORWARD_PERIOD`]. The signal is drained *before* the ring is read, so
+/// a setpoint written meanwhile leaves it readable and is never missed.
 pub async fn run(
     shutting_down: Arc<AtomicBool>,
     link: Accepted,
@@ -116,37 +155,68 @@ pub async fn run(
         joints,
     } = link;
     let joints = joints.len();
-    let mut forward = tokio::time::interval(FORWARD_PERIOD);
-    forward.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut drivers = slot.drivers();
+    let mut poll = tokio::time::interval(FORWARD_PERIOD);
+    poll.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut scratch = Setpoint::default();
-    let reason = loop {
-        tokio::select! {
-            msg = inbound.message() => match msg {
-                Ok(Some(v1::LinkRequest { msg: Some(v1::link_request::Msg::State(s)) })) => {
+    let reason = 'link: loop {
+        drivers.mark_unchanged();
+        let signal = slot.signal();
+        let fd = signal.as_ref().and_then(|s| watch_signal(s.clone()));
+        loop {
+            if shutting_down.load(Ordering::Relaxed) {
+                break 'link "daemon shutting down";
+            }
+            let wake = tokio::select! {
+                msg = inbound.message() => Wake::Inbound(msg),
+                ready = async {
+                    match &fd {
+                        Some(fd) => fd.readable().await.map(|mut g| g.clear_ready()).ok(),
+                        None => {
+                            poll.tick().await;
+                            Some(())
+                        }
+                    }
+                } => match ready {
+                    Some(()) => Wake::Setpoints,
+                    None => Wake::Driver,
+                },
+                changed = drivers.changed() => match changed {
+                    Ok(()) => Wake::Driver,
+                    Err(_) => Wake::Closed,
+                },
+                () = out.closed() => Wake::Closed,
+            };
+            match wake {
+                Wake::Inbound(Ok(Some(v1::LinkRequest {
+                    msg: Some(v1::link_request::Msg::State(s)),
+                }))) => {
                     if let Err(e) = validate::joint_state(&s, joints) {
                         slot.note_fault(format!("link ended: {e}"));
                         let _ = out.send(Err(e.into())).await;
-                        break "invalid state";
+                        break 'link "invalid state";
                     }
                     slot.push_measurement(s.seq, &s.position);
                 }
-                Ok(Some(_)) => {
+                Wake::Inbound(Ok(Some(_))) => {
                     let e = ServiceError::invalid("msg", "after the hello, send only joint states");
+                    slot.note_fault(format!("link ended: {e}"));
                     let _ = out.send(Err(e.into())).await;
-                    break "protocol error";
+                    break 'link "protocol error";
                 }
-                Ok(None) => break "robot closed the link",
-                Err(_) => break "link broken",
-            },
-            _ = forward.tick() => {
-                if shutting_down.load(Ordering::Relaxed) {
-                    break "daemon shutting down";
+                Wake::Inbound(Ok(None)) => break 'link "robot closed the link",
+                Wake::Inbound(Err(_)) => break 'link "link broken",
+                Wake::Setpoints => {
+                    if let Some(s) = &signal {
+                        s.drain();
+                    }
+                    slot.take_setpoints(&mut scratch, |session, s| {
+                        out.try_send(Ok(setpoint_to_wire(session, s))).is_ok()
+                    });
                 }
-                slot.take_setpoints(&mut scratch, |session, s| {
-                    out.try_send(Ok(setpoint_to_wire(session, s))).is_ok()
-                });
+                Wake::Driver => continue 'link,
+                Wake::Closed => break 'link "robot went away",
             }
-            () = out.closed() => break "robot went away",
         }
     };
     slot.close_link();

@@ -218,3 +218,100 @@ pub fn fig2(t: f64, j: usize) -> f64 {
     let o = j as f64 * 0.7;
     (std::f64::consts::TAU * t + o).sin() + (3.0 * std::f64::consts::TAU * t + o).cos()
 }
+
+/// A remote robot played in-process for tests (a test double): links as
+/// `robot` with `joints`, reports its position every `period`, and moves
+/// to each setpoint it receives. [`FakeRobot::pause`] stops its reports
+/// (the link stays open: silence); dropping it ends the stream (link loss).
+pub struct FakeRobot {
+    pause: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    task: Option<JoinHandle<()>>,
+    /// Setpoints received so far.
+    pub setpoints: std::sync::Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl FakeRobot {
+    /// Links over `channel` and waits for the daemon's acceptance.
+    pub async fn link(
+        channel: Channel,
+        robot: &str,
+        joints: &[&str],
+        start: Vec<f64>,
+        period: std::time::Duration,
+    ) -> Self {
+        use std::sync::atomic::Ordering;
+        let mut client = v1::robot_service_client::RobotServiceClient::new(channel);
+        let (tx, rx) = tokio::sync::mpsc::channel(64);
+        tx.send(v1::LinkRequest {
+            msg: Some(v1::link_request::Msg::Hello(v1::LinkHello {
+                robot: robot.into(),
+                joints: joints.iter().map(|j| j.to_string()).collect(),
+            })),
+        })
+        .await
+        .unwrap();
+        let mut inbound = client
+            .link(tokio_stream::wrappers::ReceiverStream::new(rx))
+            .await
+            .expect("link accepted")
+            .into_inner();
+        let first = inbound.message().await.unwrap().unwrap();
+        assert!(matches!(first.msg, Some(v1::link_response::Msg::Accepted(_))));
+        let pause = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let setpoints = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let (p, n) = (pause.clone(), setpoints.clone());
+        let task = tokio::spawn(async move {
+            let mut position = start;
+            let mut seq = 0u64;
+            let mut every = tokio::time::interval(period);
+            loop {
+                tokio::select! {
+                    _ = every.tick() => {
+                        if p.load(Ordering::Relaxed) {
+                            continue;
+                        }
+                        seq += 1;
+                        let state = v1::LinkRequest {
+                            msg: Some(v1::link_request::Msg::State(v1::JointState {
+                                seq,
+                                time_s: seq as f64 * period.as_secs_f64(),
+                                position: position.clone(),
+                                velocity: vec![],
+                            })),
+                        };
+                        if tx.send(state).await.is_err() {
+                            return;
+                        }
+                    }
+                    msg = inbound.message() => match msg {
+                        Ok(Some(v1::LinkResponse { msg: Some(v1::link_response::Msg::Setpoint(s)) })) => {
+                            n.fetch_add(1, Ordering::Relaxed);
+                            position = s.position;
+                        }
+                        Ok(Some(_)) => {}
+                        _ => return,
+                    },
+                }
+            }
+        });
+        Self {
+            pause,
+            task: Some(task),
+            setpoints,
+        }
+    }
+
+    /// Stops (or resumes) the robot's reports; its link stays open.
+    pub fn pause(&self, paused: bool) {
+        self.pause
+            .store(paused, std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
+impl Drop for FakeRobot {
+    fn drop(&mut self) {
+        if let Some(t) = self.task.take() {
+            t.abort();
+        }
+    }
+}

@@ -22,7 +22,8 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use motion_engine::{RemoteLinkEnds, Setpoint};
+use motion_engine::{LinkSignal, RemoteLinkEnds, Setpoint};
+use tokio::sync::watch;
 
 use crate::error::{ServiceError, ServiceResult};
 use crate::sync::Locked;
@@ -71,7 +72,7 @@ pub struct LinkQuality {
 }
 
 /// Live state of one remote robot.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct RemoteSlot {
     connected: AtomicBool,
     state: Mutex<SlotState>,
@@ -81,6 +82,24 @@ pub struct RemoteSlot {
     dropped: AtomicU64,
     /// The link's last fault: (ms since the Unix epoch, what).
     fault: Mutex<Option<(i64, String)>>,
+    /// Bumped when a session attaches or detaches, so the link task
+    /// re-takes the driving session's wake-up signal.
+    drivers: watch::Sender<u64>,
+}
+
+impl Default for RemoteSlot {
+    fn default() -> Self {
+        Self {
+            connected: AtomicBool::new(false),
+            state: Mutex::default(),
+            states: AtomicU64::new(0),
+            gaps: AtomicU64::new(0),
+            stale: AtomicU64::new(0),
+            dropped: AtomicU64::new(0),
+            fault: Mutex::new(None),
+            drivers: watch::Sender::new(0),
+        }
+    }
 }
 
 /// How long a rate window lasts.
@@ -106,15 +125,35 @@ impl RemoteSlot {
         let mut s = self.state.locked();
         if let Some(d) = s.driven.as_mut() {
             d.ends.discard_setpoints();
+            d.ends.report_link_up();
         }
         s.last_seq = None;
         true
     }
 
     /// Closes the link (the robot left, the stream broke, or the daemon is
-    /// stopping).
+    /// stopping): the driving session holds at its next tick (cause
+    /// `link_lost`), not after the watchdog.
     pub fn close_link(&self) {
         self.connected.store(false, Ordering::Release);
+        if let Some(d) = self.state.locked().driven.as_ref() {
+            d.ends.report_link_lost();
+        }
+    }
+
+    /// A receiver that changes when the driving session does.
+    pub fn drivers(&self) -> watch::Receiver<u64> {
+        self.drivers.subscribe()
+    }
+
+    /// The driving session's wake-up signal (written by its RT thread after
+    /// each setpoint), if it has one.
+    pub fn signal(&self) -> Option<std::sync::Arc<LinkSignal>> {
+        self.state
+            .locked()
+            .driven
+            .as_ref()
+            .and_then(|d| d.ends.signal().cloned())
     }
 
     /// The driving session's id.
@@ -137,10 +176,16 @@ impl RemoteSlot {
                 d.session_id
             )));
         }
+        if !self.connected() {
+            // The link went away between the start's checks and now.
+            ends.report_link_lost();
+        }
         s.driven = Some(Driven {
             session_id: session_id.to_owned(),
             ends,
         });
+        drop(s);
+        self.drivers.send_modify(|g| *g += 1);
         Ok(())
     }
 
@@ -153,6 +198,8 @@ impl RemoteSlot {
             .is_some_and(|d| d.session_id == session_id)
         {
             s.driven = None;
+            drop(s);
+            self.drivers.send_modify(|g| *g += 1);
         }
     }
 
@@ -348,6 +395,30 @@ mod tests {
         assert_eq!(slot.pose(), Some(vec![0.6]));
         let q = slot.quality();
         assert_eq!((q.states, q.sequence_gaps, q.stale_states), (2, 2, 2));
+    }
+
+    #[test]
+    fn closing_the_link_tells_the_session_at_once_and_a_new_link_clears_it() {
+        let slot = RemoteSlot::default();
+        assert!(slot.open_link());
+        let (_be, ends) = remote_backend(limits(), vec![0.0]);
+        slot.attach("arm", "s1", ends).expect("free");
+        let up = |slot: &RemoteSlot| {
+            slot.state
+                .locked()
+                .driven
+                .as_ref()
+                .map(|d| d.ends.is_link_up())
+        };
+        assert_eq!(up(&slot), Some(true));
+        slot.close_link();
+        assert_eq!(up(&slot), Some(false), "the RT thread sees the loss");
+        assert!(slot.open_link());
+        assert_eq!(up(&slot), Some(true));
+        let mut generations = slot.drivers();
+        generations.mark_unchanged();
+        slot.detach("s1");
+        assert!(generations.has_changed().expect("sender alive"));
     }
 
     #[test]

@@ -213,10 +213,21 @@ impl Actor {
     fn transition(&self, from: SessionState, to: SessionState) {
         let stats = self.handle.stats();
         match (from, to) {
-            (_, SessionState::Holding) => self.events.record(
-                "holding",
-                serde_json::json!({"reason": "no fresh measurement within the watchdog", "stale_ticks": stats.stale_ticks}),
-            ),
+            (_, SessionState::Holding) => {
+                let cause = self.handle.hold_cause();
+                let reason = match cause {
+                    Some(motion_engine::HoldCause::LinkLost) => "the robot's link ended or broke",
+                    _ => "no fresh measurement within the watchdog",
+                };
+                self.events.record(
+                    "holding",
+                    serde_json::json!({
+                        "cause": cause.map_or("silent", motion_engine::HoldCause::as_str),
+                        "reason": reason,
+                        "stale_ticks": stats.stale_ticks,
+                    }),
+                );
+            }
             (SessionState::Holding, _) => self.events.record("resumed", serde_json::json!({})),
             (_, SessionState::Stopping) => self.events.record("stopping", serde_json::json!({})),
             _ => {}
@@ -233,12 +244,16 @@ impl Actor {
         }
         let stats = self.handle.stats();
         let end = if self.handle.state() == SessionState::Faulted {
-            tracing::error!(session = %self.session.id, ticks = stats.ticks, "the RT thread failed (panicked): session faulted, no more setpoints");
+            let fault = self
+                .handle
+                .fault()
+                .map_or("unknown", motion_engine::Fault::as_str);
+            tracing::error!(session = %self.session.id, ticks = stats.ticks, fault, "session faulted: the RT thread stopped the robot and ended");
             self.faults.locked().insert(
                 self.session.robot.clone(),
                 (
                     crate::storage::unix_ms(),
-                    format!("session `{}` faulted", self.session.id),
+                    format!("session `{}` faulted ({fault})", self.session.id),
                 ),
             );
             "faulted"
@@ -246,7 +261,11 @@ impl Actor {
             "stopped"
         };
         let view = StatsView::from(&stats);
-        self.events.record(end, view.to_json());
+        let mut detail = view.to_json();
+        if let (Some(fault), Some(obj)) = (self.handle.fault(), detail.as_object_mut()) {
+            obj.insert("fault".into(), fault.as_str().into());
+        }
+        self.events.record(end, detail);
         if let Err(e) = self
             .storage
             .end_session(self.session.db_id, end, &view.to_json().to_string())

@@ -11,6 +11,8 @@
 //! request that *would* be clamped fail loudly instead, unless the caller
 //! asked for clamping.
 
+use std::cmp::Ordering;
+
 use motion_engine::JointLimits;
 use motion_policy::{EffectiveParams, Pattern, Policy, PolicyConfig, rollout};
 
@@ -102,7 +104,10 @@ pub fn check_limits(
             )));
         }
         let speed = amp * tempo * env.speed[dof];
-        if !(speed <= l.max_velocity) {
+        if !matches!(
+            speed.partial_cmp(&l.max_velocity),
+            Some(Ordering::Less | Ordering::Equal)
+        ) {
             return Err(ServiceError::FailedPrecondition(format!(
                 "joint `{}`: the new limit cycle reaches {speed:.3} rad/s, above its limit {:.3} rad/s (set allow_clamping to play it clamped)",
                 l.name, l.max_velocity

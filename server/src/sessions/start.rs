@@ -347,7 +347,7 @@ impl Sessions {
         let Some(other) = slot.session_id() else {
             return Ok(None);
         };
-        let mut taken = format!("{other}");
+        let mut taken = other.clone();
         let live = self.live.locked().get(&other).cloned();
         if let Some(s) = live {
             taken = format!("{other} of {}", s.owner());
