@@ -11,7 +11,7 @@ use motion_policy::{
 };
 
 use crate::offline::write_new;
-use crate::plot::{Panel, Series, render};
+use crate::plot::{Panel, Series, Span, render};
 
 fn fig2_target(t: f64) -> f64 {
     (TAU * t).sin() + (3.0 * TAU * t).cos()
@@ -184,7 +184,7 @@ fn fig3(pattern: &Pattern) -> Result<String> {
         )
         .with(Series::new("perturbed y", t.clone(), pert.dof(0)).color("#d62728"))
         .with(Series::new("ỹ (frozen)", t.clone(), measured).color("#000"));
-    y.spans.push((1.5, 3.0));
+    y.spans.push(Span::new(1.5, 3.0));
     let mut ph = Panel::new("cycle phase θ", "t [s]", "θ [rad]")
         .with(
             Series::new("unperturbed", t.clone(), free.phase.clone())
@@ -192,10 +192,10 @@ fn fig3(pattern: &Pattern) -> Result<String> {
                 .dashed(),
         )
         .with(Series::new("perturbed", t.clone(), pert.phase.clone()).color("#d62728"));
-    ph.spans.push((1.5, 3.0));
+    ph.spans.push(Span::new(1.5, 3.0));
     let mut e = Panel::new("energy E", "t [s]", "E")
         .with(Series::new("perturbed", t.clone(), pert.energy.clone()).color("#d62728"));
-    e.spans.push((1.5, 3.0));
+    e.spans.push(Span::new(1.5, 3.0));
     let mut ydot = Panel::new("ẏ", "t [s]", "ẏ [1/s]")
         .with(
             Series::new("unperturbed", t.clone(), free.ydot.clone())
@@ -203,7 +203,7 @@ fn fig3(pattern: &Pattern) -> Result<String> {
                 .dashed(),
         )
         .with(Series::new("perturbed", t, pert.ydot.clone()).color("#d62728"));
-    ydot.spans.push((1.5, 3.0));
+    ydot.spans.push(Span::new(1.5, 3.0));
     Ok(render(
         "Fig 3: actual position frozen 1.5–3.0 s, α_u = 200, α_y = 50 (time-scaling coupling)",
         &[y, ph, ydot, e],
@@ -235,7 +235,7 @@ fn fig8(pattern: &Pattern) -> Result<String> {
     let panel = |title: &str, m: Option<Modulation>, tempo: TempoMode| -> Result<Panel> {
         let (t, y) = run(m, tempo)?;
         let mut p = Panel::new(title, "t [s]", "y").with(Series::new("", t, y).color("#d62728"));
-        p.spans.push((3.0, 7.0));
+        p.spans.push(Span::new(3.0, 7.0));
         Ok(p)
     };
     let ramp = 0.2;

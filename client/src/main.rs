@@ -1,75 +1,150 @@
 //! `motionctl`: the command-line client of the motion service.
 //!
-//! Offline verbs (`fit`, `rollout`, `plot`, `figures`) use the policy
-//! library directly and need no server; `demo`, `pattern`, `robot`,
-//! `session` and `health` talk to `motiond` (`--server`, env
-//! `MOTION_SERVER`). The robot side of a remote link is the separate
-//! example program `motion-robot`.
+//! Offline verbs (`fit`, `rollout`, `plot`, `figures`; `offline.rs`,
+//! `figures.rs`) use the policy library directly and need no server. The
+//! server verbs (`demo`, `pattern`, `robot`, `session`, `health`;
+//! `remote/`, one file per noun) talk to `motiond`; they alone take the
+//! connection options (`motion_cli::connect`), before or after the verb.
+//! The robot side of a remote link is the separate example program
+//! `motion-robot`.
 
-/// `println!` for the CLI's results: when stdout is a closed pipe (e.g.
-/// `motionctl session list | head -1`) the process ends quietly with
-/// status 0 instead of panicking; other write errors end it with status 1.
-macro_rules! out {
-    ($($arg:tt)*) => {
-        $crate::emit_line(format_args!($($arg)*))
-    };
-}
+#[macro_use]
+mod output;
 
 mod csv;
 mod figures;
 mod offline;
 mod plot;
 mod remote;
-mod robot_cmd;
-mod session_cmd;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use anyhow::{Result, bail};
+use clap::{Args, CommandFactory, FromArgMatches, Parser, Subcommand};
+use motion_cli::connect::ConnectArgs;
 
-/// Learn rhythmic movements from demonstrations and play them back.
+use remote::{Ctx, Noun, ServerArgs};
+
+/// motionctl: learn rhythmic movements from demonstrations and play them
+/// on robots.
+///
+/// Offline verbs work on files and need no server: `fit` a demonstration
+/// CSV into a pattern, `rollout` a pattern into a trajectory, `plot` either,
+/// regenerate the paper's `figures`.
+///
+/// Server verbs talk to the motiond daemon over gRPC: stored
+/// demonstrations (`demo`), the pattern library (`pattern`), robots
+/// (`robot`), real-time sessions that play a pattern on a robot and can be
+/// watched, modulated, perturbed and stopped (`session`), and `health`.
+/// They take the connection options below (also after the verb) and
+/// `--json` for scripts. Errors print one line (`error: Code: message`)
+/// and exit with status 1.
+///
+/// The robot side of a remote link is the separate program `motion-robot`.
 #[derive(Debug, Parser)]
-#[command(name = "motionctl", version, about)]
+#[command(name = "motionctl", version)]
 struct Cli {
     #[command(flatten)]
-    remote: remote::Remote,
+    conn: ConnectArgs,
     #[command(subcommand)]
     command: Command,
 }
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Fit a demonstration CSV into a pattern (JSON) and print the fit report.
+    /// Fit a demonstration CSV into a pattern (JSON) and print the fit
+    /// report (offline).
     Fit(offline::FitArgs),
     /// Play a pattern offline and write its trajectory as CSV.
     Rollout(offline::RolloutArgs),
-    /// Plot a fit or a rollout as SVG.
+    /// Plot a fit or a rollout as SVG (offline).
     #[command(subcommand)]
     Plot(offline::PlotCmd),
-    /// Regenerate the paper's Figures 1, 2, 3 and 8 as SVG.
-    Figures {
-        /// Output directory.
-        #[arg(long, default_value = "docs/figures")]
-        out: PathBuf,
-    },
-    /// Demonstrations stored on the server.
-    #[command(subcommand)]
-    Demo(remote::DemoCmd),
-    /// The server's pattern library.
-    #[command(subcommand)]
-    Pattern(remote::PatternCmd),
-    /// Robots: the built-in simulated humanoid, stored simulated and remote robots.
-    #[command(subcommand)]
-    Robot(robot_cmd::RobotCmd),
-    /// Real-time sessions: play a pattern on a robot, watch, modulate, stop.
-    #[command(subcommand)]
-    Session(session_cmd::SessionCmd),
-    /// Check that the server is up.
-    Health,
+    /// Regenerate the paper's Figures 1, 2, 3 and 8 as SVG (offline).
+    Figures(FiguresArgs),
+    /// Demonstrations stored on the daemon: upload, list, show, download, rm.
+    Demo(Noun<remote::demo::DemoCmd>),
+    /// The daemon's pattern library: fit, list, show, export, import, rm.
+    Pattern(Noun<remote::pattern::PatternCmd>),
+    /// Robots: the built-in simulated humanoid, stored simulated and remote
+    /// robots.
+    Robot(Noun<remote::robot::RobotCmd>),
+    /// Real-time sessions: play a pattern on a robot; watch, modulate,
+    /// perturb, stop.
+    Session(Noun<remote::session::SessionCmd>),
+    /// Check that the daemon is up and serving (exit status 0 if so).
+    Health(ServerArgs),
 }
 
-fn block_on(f: impl std::future::Future<Output = anyhow::Result<()>>) -> anyhow::Result<()> {
+/// `motionctl figures`.
+#[derive(Debug, Args)]
+struct FiguresArgs {
+    /// Directory to write fig1_limit_cycle.svg, fig2_time_evolution.svg,
+    /// fig3_perturbation.svg and fig8_modulation.svg into (created if
+    /// missing).
+    #[arg(long, value_name = "DIR", default_value = "docs/figures")]
+    out: PathBuf,
+}
+
+impl Command {
+    /// The verb's name when it works offline (and so takes no connection
+    /// options).
+    fn offline_name(&self) -> Option<&'static str> {
+        match self {
+            Command::Fit(_) => Some("fit"),
+            Command::Rollout(_) => Some("rollout"),
+            Command::Plot(_) => Some("plot"),
+            Command::Figures(_) => Some("figures"),
+            Command::Demo(_)
+            | Command::Pattern(_)
+            | Command::Robot(_)
+            | Command::Session(_)
+            | Command::Health(_) => None,
+        }
+    }
+
+    fn run(&self, top: &ConnectArgs) -> Result<()> {
+        if let Some(verb) = self.offline_name() {
+            let given = top.given();
+            if !given.is_empty() {
+                bail!(
+                    "{} {} for the server verbs (demo, pattern, robot, session, health); `{verb}` works offline",
+                    given.join(", "),
+                    if given.len() == 1 { "is" } else { "are" }
+                );
+            }
+        }
+        match self {
+            Command::Fit(a) => offline::cmd_fit(a),
+            Command::Rollout(a) => offline::cmd_rollout(a),
+            Command::Plot(p) => offline::cmd_plot(p),
+            Command::Figures(a) => figures::cmd_figures(&a.out),
+            Command::Demo(n) => {
+                let ctx = Ctx::new(top, &n.opts)?;
+                block_on(remote::demo::run(&ctx, &n.verb))
+            }
+            Command::Pattern(n) => {
+                let ctx = Ctx::new(top, &n.opts)?;
+                block_on(remote::pattern::run(&ctx, &n.verb))
+            }
+            Command::Robot(n) => {
+                let ctx = Ctx::new(top, &n.opts)?;
+                block_on(remote::robot::run(&ctx, &n.verb))
+            }
+            Command::Session(n) => {
+                let ctx = Ctx::new(top, &n.opts)?;
+                block_on(remote::session::run(&ctx, &n.verb))
+            }
+            Command::Health(opts) => {
+                let ctx = Ctx::new(top, opts)?;
+                block_on(remote::health::run(&ctx))
+            }
+        }
+    }
+}
+
+fn block_on(f: impl std::future::Future<Output = Result<()>>) -> Result<()> {
     tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -77,43 +152,91 @@ fn block_on(f: impl std::future::Future<Output = anyhow::Result<()>>) -> anyhow:
         .block_on(f)
 }
 
-/// Writes one line of output for [`out!`].
-pub(crate) fn emit_line(args: std::fmt::Arguments<'_>) {
-    use std::io::Write;
-    let mut stdout = std::io::stdout().lock();
-    let written = stdout
-        .write_fmt(args)
-        .and_then(|()| stdout.write_all(b"\n"))
-        .and_then(|()| stdout.flush());
-    if let Err(e) = written {
-        if e.kind() == std::io::ErrorKind::BrokenPipe {
-            std::process::exit(0);
-        }
-        eprintln!("error: writing to standard output: {e}");
-        std::process::exit(1);
+/// The command line: [`Cli`], with each server noun's connection options
+/// made global within the noun, so they are accepted after the verb too
+/// (`motionctl session list --server H:P`). The same options before the
+/// noun are [`Cli::conn`]; the offline verbs have none.
+fn command() -> clap::Command {
+    let ids: Vec<String> = ConnectArgs::augment_args(clap::Command::new("ids"))
+        .get_arguments()
+        .map(|a| a.get_id().to_string())
+        .collect();
+    let mut cmd = Cli::command();
+    let nouns: Vec<String> = cmd
+        .get_subcommands()
+        .filter(|s| s.has_subcommands() && s.get_arguments().any(|a| a.get_id() == "server"))
+        .map(|s| s.get_name().to_owned())
+        .collect();
+    for noun in nouns {
+        cmd = cmd.mut_subcommand(noun, |s| {
+            s.mut_args(|a| {
+                if ids.iter().any(|id| a.get_id() == id.as_str()) {
+                    a.global(true)
+                } else {
+                    a
+                }
+            })
+        });
     }
+    cmd
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
-    let result = match &cli.command {
-        Command::Fit(a) => offline::cmd_fit(a, cli.remote.json),
-        Command::Rollout(a) => offline::cmd_rollout(a),
-        Command::Plot(p) => offline::cmd_plot(p),
-        Command::Figures { out } => figures::cmd_figures(out),
-        Command::Demo(c) => block_on(remote::cmd_demo(&cli.remote, c)),
-        Command::Pattern(c) => block_on(remote::cmd_pattern(&cli.remote, c)),
-        Command::Robot(c) => block_on(robot_cmd::cmd_robot(&cli.remote, c)),
-        Command::Session(c) => block_on(session_cmd::cmd_session(&cli.remote, c)),
-        Command::Health => block_on(remote::cmd_health(&cli.remote)),
+    let cli = match Cli::from_arg_matches(&command().get_matches()) {
+        Ok(cli) => cli,
+        Err(e) => e.exit(),
     };
-    match result {
+    match cli.command.run(&cli.conn) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            // One line: the outermost context, then its causes.
-            let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
-            eprintln!("error: {}", chain.join(": "));
+            // One line: the outermost context, then its causes, each once.
+            eprintln!("error: {}", motion_cli::connect::chain(e.as_ref()));
             ExitCode::FAILURE
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_command_line_is_consistent() {
+        command().debug_assert();
+    }
+
+    #[test]
+    fn connection_options_go_before_or_after_a_server_verb_only() {
+        let parse = |args: &[&str]| {
+            command()
+                .try_get_matches_from(args)
+                .and_then(|m| Cli::from_arg_matches(&m))
+        };
+        let cli = parse(&["motionctl", "session", "list", "--server", "h:1"]).expect("after");
+        let Command::Session(n) = &cli.command else {
+            panic!("session")
+        };
+        assert_eq!(n.opts.conn.server.as_deref(), Some("h:1"));
+        let cli = parse(&["motionctl", "--token", "t", "demo", "list", "--json"]).expect("before");
+        assert_eq!(cli.conn.token.as_deref(), Some("t"));
+        assert!(
+            parse(&[
+                "motionctl",
+                "rollout",
+                "p.json",
+                "-o",
+                "x",
+                "--duration",
+                "1",
+                "--server",
+                "h:1"
+            ])
+            .is_err()
+        );
+        assert!(parse(&["motionctl", "figures", "--json"]).is_err());
+        // Given before an offline verb: parsed, then refused with a reason.
+        let cli = parse(&["motionctl", "--server", "h:1", "figures"]).expect("parses");
+        let e = cli.command.run(&cli.conn).expect_err("refused");
+        assert!(e.to_string().contains("`figures` works offline"), "{e}");
     }
 }

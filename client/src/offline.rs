@@ -1,4 +1,5 @@
-//! The offline verbs: `fit`, `rollout`, `plot`. No server needed.
+//! The offline verbs: `fit`, `rollout`, `plot`. No server needed: they
+//! read and write files and use the policy library directly.
 
 use std::path::{Path, PathBuf};
 
@@ -36,44 +37,56 @@ impl From<MethodArg> for FitMethod {
 /// `motionctl fit`.
 #[derive(Debug, Args)]
 pub(crate) struct FitArgs {
-    /// Demonstration CSV: header `t,<dof1>,...`, time in seconds.
+    /// Demonstration CSV: header `t,<dof1>,...`, time in seconds, one row
+    /// per sample.
     pub(crate) demo: PathBuf,
-    /// Where to write the pattern (JSON).
-    #[arg(short, long)]
+    /// The pattern JSON file to write.
+    #[arg(short, long, value_name = "FILE")]
     pub(crate) output: PathBuf,
-    /// Learning method.
+    /// Learning method: batch least squares, locally weighted regression,
+    /// or recursive least squares.
     #[arg(long, value_enum, default_value = "batch")]
     pub(crate) method: MethodArg,
-    /// Base frequency in Hz; extracted from the data when omitted.
-    #[arg(long)]
+    /// Base frequency, Hz [default: extracted from the data]
+    #[arg(long, value_name = "HZ")]
     pub(crate) frequency: Option<f64>,
-    /// Number of kernels N.
-    #[arg(long, default_value_t = 25)]
+    /// Number of kernels N per DOF.
+    #[arg(long, value_name = "N", default_value_t = 25)]
     pub(crate) kernels: usize,
-    /// Kernel width h (1/rad²); default depends on N and the method.
-    #[arg(long)]
+    /// Kernel width h, 1/rad² [default: from N and the method]
+    #[arg(long, value_name = "H")]
     pub(crate) width: Option<f64>,
-    /// Oscillator convergence rate μ.
+    /// Oscillator convergence rate μ, 1/s.
     #[arg(long, default_value_t = 20.0)]
     pub(crate) mu: f64,
-    /// Transformation gain β (1/s).
+    /// Transformation gain β, 1/s.
     #[arg(long, default_value_t = 3.0)]
     pub(crate) beta: f64,
-    /// Oscillator energy E0.
+    /// Oscillator energy E0 (sets the amplitude scale).
     #[arg(long, default_value_t = 0.5)]
     pub(crate) e0: f64,
-    /// Baseline y_m: one value, or a comma list with one per DOF; default the demo mean.
-    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    /// Baseline y_m: one value for every DOF or a comma list with one per
+    /// DOF, in the DOFs' units [default: each DOF's mean]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_hyphen_values = true,
+        value_name = "Y[,Y..]"
+    )]
     pub(crate) midpoint: Option<Vec<f64>>,
-    /// RLS forgetting factor λ in (0, 1].
+    /// RLS forgetting factor λ in (0, 1] (`--method rls`).
     #[arg(long, default_value_t = 0.9995)]
     pub(crate) lambda: f64,
-    /// Gaussian smoothing of noisy recordings: standard deviation in seconds.
-    #[arg(long, default_value_t = 0.0)]
+    /// Gaussian smoothing of noisy recordings: standard deviation, seconds
+    /// (0: none).
+    #[arg(long, value_name = "SECONDS", default_value_t = 0.0)]
     pub(crate) smoothing: f64,
-    /// Resample onto this step (seconds); default the median step.
-    #[arg(long)]
+    /// Resample onto this time step, seconds [default: the median step]
+    #[arg(long, value_name = "SECONDS")]
     pub(crate) resample: Option<f64>,
+    /// Print the fit report as JSON instead of a table.
+    #[arg(long)]
+    pub(crate) json: bool,
 }
 
 impl FitArgs {
@@ -97,12 +110,12 @@ impl FitArgs {
     }
 }
 
-pub(crate) fn cmd_fit(a: &FitArgs, json: bool) -> Result<()> {
+pub(crate) fn cmd_fit(a: &FitArgs) -> Result<()> {
     let demo = read_demo(&a.demo)?;
     let fitted =
         fit(&demo, &a.options()).with_context(|| format!("{}: fit failed", a.demo.display()))?;
     write_new(&a.output, &fitted.pattern.to_json())?;
-    if json {
+    if a.json {
         out!("{}", serde_json::to_string_pretty(&fitted.report)?);
     } else {
         print_report(&fitted.report);
@@ -169,28 +182,34 @@ pub(crate) fn print_quality<'a>(
 /// `motionctl rollout`.
 #[derive(Debug, Args)]
 pub(crate) struct RolloutArgs {
-    /// Pattern JSON from `motionctl fit`.
+    /// Pattern JSON (from `motionctl fit` or `pattern export`).
     pub(crate) pattern: PathBuf,
-    /// Where to write the CSV (`t,phase,energy,<dofs...>`).
-    #[arg(short, long)]
+    /// The CSV file to write: `t,phase,energy,<dofs...>`.
+    #[arg(short, long, value_name = "FILE")]
     pub(crate) output: PathBuf,
     /// Length of the rollout, seconds.
-    #[arg(long)]
+    #[arg(long, value_name = "SECONDS")]
     pub(crate) duration: f64,
-    /// Tick, seconds (0.0001 to 0.02).
-    #[arg(long, default_value_t = 0.001)]
+    /// Time step, seconds (0.0001 to 0.02).
+    #[arg(long, value_name = "SECONDS", default_value_t = 0.001)]
     pub(crate) dt: f64,
-    /// Amplitude factor on y − y_m (E0 × A²).
-    #[arg(long)]
+    /// Amplitude factor on y − y_m (E0 × A²) [default: 1]
+    #[arg(long, value_name = "A")]
     pub(crate) amplitude_scale: Option<f64>,
-    /// Frequency factor on the fitted frequency.
-    #[arg(long, conflicts_with = "frequency")]
+    /// Factor on the fitted frequency [default: 1]
+    #[arg(long, value_name = "F", conflicts_with = "frequency")]
     pub(crate) frequency_scale: Option<f64>,
-    /// Absolute frequency, Hz.
-    #[arg(long)]
+    /// Frequency, Hz (instead of --frequency-scale) [default: the fitted one]
+    #[arg(long, value_name = "HZ")]
     pub(crate) frequency: Option<f64>,
-    /// Midpoint offset added to the fitted y_m: one value or one per DOF.
-    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    /// Offset added to the fitted midpoint y_m, in the DOFs' units: one
+    /// value for every DOF or one per DOF [default: 0]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_hyphen_values = true,
+        value_name = "Y[,Y..]"
+    )]
     pub(crate) midpoint: Option<Vec<f64>>,
     /// Use the paper's literal tempo (only k changes) instead of shape-preserving.
     #[arg(long)]
@@ -198,14 +217,16 @@ pub(crate) struct RolloutArgs {
     /// Use the paper's literal phase coupling (eq 7 slows u̇ only).
     #[arg(long)]
     pub(crate) paper_coupling: bool,
-    /// Block the actual position between START and END seconds (paper Fig 3).
+    /// Block the actual position between START and END, seconds (paper
+    /// Fig 3).
     #[arg(long, value_name = "START:END")]
     pub(crate) freeze: Option<String>,
-    /// Phase coupling gain α_u (default 200 with --freeze, else 0).
-    #[arg(long)]
+    /// Phase coupling gain α_u (eq 7) [default: 200 with --freeze, else 0]
+    #[arg(long, value_name = "GAIN")]
     pub(crate) alpha_u: Option<f64>,
-    /// Position coupling gain α_y, 1/s (default 50 with --freeze, else 0).
-    #[arg(long)]
+    /// Position coupling gain α_y, 1/s (eq 8) [default: 50 with --freeze,
+    /// else 0]
+    #[arg(long, value_name = "PER_S")]
     pub(crate) alpha_y: Option<f64>,
 }
 
@@ -293,22 +314,24 @@ pub(crate) fn cmd_rollout(a: &RolloutArgs) -> Result<()> {
 /// `motionctl plot`.
 #[derive(Debug, Subcommand)]
 pub(crate) enum PlotCmd {
-    /// A demonstration against its fitted pattern's rollout.
+    /// A demonstration against its fitted pattern's rollout, one panel per
+    /// DOF.
     Fit {
-        /// Demonstration CSV.
+        /// The demonstration CSV.
         demo: PathBuf,
-        /// Pattern JSON fitted from it.
+        /// The pattern JSON fitted from it.
         pattern: PathBuf,
-        /// Output SVG.
-        #[arg(short, long)]
+        /// The SVG file to write.
+        #[arg(short, long, value_name = "FILE")]
         output: PathBuf,
     },
-    /// A rollout CSV from `motionctl rollout` (or `session watch`).
+    /// A CSV from `motionctl rollout` or `session watch -o`: the phase and
+    /// one panel per DOF (setpoint against `<dof>_measured` when present).
     Rollout {
-        /// Rollout CSV.
+        /// The CSV file (`t,phase,energy,<dofs...>`).
         csv: PathBuf,
-        /// Output SVG.
-        #[arg(short, long)]
+        /// The SVG file to write.
+        #[arg(short, long, value_name = "FILE")]
         output: PathBuf,
     },
 }
@@ -337,7 +360,7 @@ pub(crate) fn cmd_plot(cmd: &PlotCmd) -> Result<()> {
             let panels: Vec<Panel> = (0..pattern.dofs())
                 .map(|j| {
                     let name = pattern.dof_names[j].as_str();
-                    let mut p = Panel::new(name, "t [s]", name)
+                    Panel::new(name, "t [s]", name)
                         .with(
                             Series::new("demonstration", times.clone(), demo.column(j).to_vec())
                                 .color("#444"),
@@ -346,9 +369,7 @@ pub(crate) fn cmd_plot(cmd: &PlotCmd) -> Result<()> {
                             Series::new("pattern", r.t.clone(), r.dof(j))
                                 .color("#d62728")
                                 .dashed(),
-                        );
-                    p.spans.clear();
-                    p
+                        )
                 })
                 .collect();
             let title = format!(
@@ -372,12 +393,30 @@ pub(crate) fn cmd_plot(cmd: &PlotCmd) -> Result<()> {
                 t.clone(),
                 table.columns[1].clone(),
             ))];
+            // A `<dof>_measured` column (from `session watch -o`) is drawn
+            // in its DOF's panel, dashed, against the setpoint.
+            let column = |n: &str| table.names.iter().position(|c| c == n);
             for (name, col) in table.names.iter().zip(&table.columns).skip(3) {
-                panels.push(Panel::new(name.as_str(), "t [s]", name).with(Series::new(
-                    "",
-                    t.clone(),
-                    col.clone(),
-                )));
+                if name
+                    .strip_suffix("_measured")
+                    .is_some_and(|d| column(d).is_some())
+                {
+                    continue;
+                }
+                let mut p = Panel::new(name.as_str(), "t [s]", name);
+                match column(&format!("{name}_measured")) {
+                    Some(m) => {
+                        p = p
+                            .with(Series::new("setpoint", t.clone(), col.clone()).color("#d62728"))
+                            .with(
+                                Series::new("measured", t.clone(), table.columns[m].clone())
+                                    .color("#444")
+                                    .dashed(),
+                            );
+                    }
+                    None => p = p.with(Series::new("", t.clone(), col.clone())),
+                }
+                panels.push(p);
             }
             write_new(output, &render(&csv.display().to_string(), &panels, 2))?;
         }

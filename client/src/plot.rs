@@ -1,7 +1,9 @@
 //! A small SVG line-plot writer: stacked panels of line series with axes,
-//! ticks, labels and a legend. Self-contained (no fonts or system
-//! libraries needed), deterministic output, viewable in any browser and on
-//! code-hosting pages.
+//! ticks, labels, shaded spans and a legend. Self-contained (no fonts or
+//! system libraries needed), deterministic output, viewable in any browser
+//! and on code-hosting pages. The legend sits above the axes, so it never
+//! covers a curve; a series that varies by less than a millionth of its
+//! value is drawn as the constant it is (no ticks like `0.50000000005`).
 
 use std::fmt::Write as _;
 
@@ -40,6 +42,37 @@ impl Series {
     }
 }
 
+/// A shaded x interval (e.g. a perturbation window), drawn behind the
+/// curves; a labelled one gets a legend entry (one per label and panel).
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Span {
+    pub(crate) from: f64,
+    pub(crate) to: f64,
+    pub(crate) label: String,
+    pub(crate) color: &'static str,
+}
+
+impl Span {
+    /// A grey span without a legend entry.
+    pub(crate) fn new(from: f64, to: f64) -> Self {
+        Self::labelled(from, to, "", "#000")
+    }
+    /// A span in `color` with a legend entry `label`.
+    pub(crate) fn labelled(
+        from: f64,
+        to: f64,
+        label: impl Into<String>,
+        color: &'static str,
+    ) -> Self {
+        Self {
+            from,
+            to,
+            label: label.into(),
+            color,
+        }
+    }
+}
+
 /// One set of axes.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Panel {
@@ -48,7 +81,7 @@ pub(crate) struct Panel {
     pub(crate) ylabel: String,
     pub(crate) series: Vec<Series>,
     /// Shaded x intervals (e.g. a perturbation window).
-    pub(crate) spans: Vec<(f64, f64)>,
+    pub(crate) spans: Vec<Span>,
     /// Keep x and y on the same scale (phase portraits).
     pub(crate) equal_aspect: bool,
 }
@@ -95,8 +128,71 @@ pub(crate) fn render(title: &str, panels: &[Panel], columns: usize) -> String {
     out
 }
 
+/// One legend entry: a line (series) or a swatch (span).
+struct Entry<'a> {
+    label: &'a str,
+    color: &'a str,
+    dashed: bool,
+    swatch: bool,
+}
+
+/// Width of an entry in the legend row, px (about 7 px per character at
+/// 12 px).
+fn entry_width(e: &Entry<'_>) -> f64 {
+    24.0 + 7.0 * e.label.chars().count() as f64 + 14.0
+}
+
+/// The legend entries of a panel: labelled series, then one per distinct
+/// span label.
+fn entries(p: &Panel) -> Vec<Entry<'_>> {
+    let mut v: Vec<Entry<'_>> = Vec::new();
+    for (k, s) in p.series.iter().enumerate() {
+        if !s.label.is_empty() {
+            v.push(Entry {
+                label: &s.label,
+                color: s.color.unwrap_or(PALETTE[k % PALETTE.len()]),
+                dashed: s.dashed,
+                swatch: false,
+            });
+        }
+    }
+    for sp in &p.spans {
+        if !sp.label.is_empty() && !v.iter().any(|e| e.swatch && e.label == sp.label) {
+            v.push(Entry {
+                label: &sp.label,
+                color: sp.color,
+                dashed: false,
+                swatch: true,
+            });
+        }
+    }
+    v
+}
+
+/// Lays the entries out in rows no wider than `width`: (row, x offset).
+fn legend_layout(entries: &[Entry<'_>], width: f64) -> Vec<(usize, f64)> {
+    let (mut row, mut x) = (0, 0.0);
+    entries
+        .iter()
+        .map(|e| {
+            let w = entry_width(e);
+            if x > 0.0 && x + w > width {
+                row += 1;
+                x = 0.0;
+            }
+            let at = (row, x);
+            x += w;
+            at
+        })
+        .collect()
+}
+
 fn panel(out: &mut String, p: &Panel, ox: f64, oy: f64, pw: f64, ph: f64) {
-    let (left, right, top, bottom) = (64.0, 16.0, 28.0, 44.0);
+    let (left, right, bottom) = (64.0, 16.0, 44.0);
+    let legend = entries(p);
+    let layout = legend_layout(&legend, pw - left - right);
+    let legend_rows = layout.last().map_or(0, |(r, _)| r + 1);
+    let top = 28.0 + 15.0 * legend_rows as f64;
     let (x0, y0) = (ox + left, oy + top);
     let (mut aw, mut ah) = (pw - left - right, ph - top - bottom);
     let finite = |v: &&f64| v.is_finite();
@@ -128,12 +224,19 @@ fn panel(out: &mut String, p: &Panel, ox: f64, oy: f64, pw: f64, ph: f64) {
         oy + 18.0,
         escape(&p.title)
     );
-    for &(a, b) in &p.spans {
+    for sp in &p.spans {
+        // Clipped to the axes.
+        let (a, b) = (sp.from.max(xmin), sp.to.min(xmax));
+        if !(a.is_finite() && b.is_finite()) || b <= a {
+            continue;
+        }
+        let opacity = if sp.label.is_empty() { 0.07 } else { 0.18 };
         let _ = write!(
             out,
-            r##"<rect x="{:.1}" y="{y0:.1}" width="{:.1}" height="{ah:.1}" fill="#000" fill-opacity="0.07"/>"##,
+            r#"<rect x="{:.1}" y="{y0:.1}" width="{:.1}" height="{ah:.1}" fill="{}" fill-opacity="{opacity}"/>"#,
             sx(a),
-            (sx(b) - sx(a)).max(0.0)
+            (sx(b) - sx(a)).max(0.0),
+            sp.color
         );
     }
     let _ = write!(
@@ -210,19 +313,39 @@ fn panel(out: &mut String, p: &Panel, ox: f64, oy: f64, pw: f64, ph: f64) {
             out,
             r#"<path d="{d}" fill="none" stroke="{color}" stroke-width="1.4"{dash}/>"#
         );
-        if !s.label.is_empty() {
-            let ly = y0 + 12.0 + 14.0 * k as f64;
-            let lx = x0 + aw - 150.0;
+    }
+    // The legend: between the title and the axes.
+    for (e, &(row, dx)) in legend.iter().zip(&layout) {
+        let ly = oy + 36.0 + 15.0 * row as f64;
+        let lx = x0 + dx;
+        if e.swatch {
             let _ = write!(
                 out,
-                r#"<line x1="{lx:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="{color}" stroke-width="2"{dash}/><text x="{:.1}" y="{ly:.1}">{}</text>"#,
+                r#"<rect x="{lx:.1}" y="{:.1}" width="18" height="9" fill="{}" fill-opacity="0.35"/>"#,
+                ly - 8.0,
+                e.color
+            );
+        } else {
+            let dash = if e.dashed {
+                r#" stroke-dasharray="5,4""#
+            } else {
+                ""
+            };
+            let _ = write!(
+                out,
+                r#"<line x1="{lx:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="{}" stroke-width="2"{dash}/>"#,
                 ly - 4.0,
                 lx + 18.0,
                 ly - 4.0,
-                lx + 22.0,
-                escape(&s.label)
+                e.color
             );
         }
+        let _ = write!(
+            out,
+            r#"<text x="{:.1}" y="{ly:.1}">{}</text>"#,
+            lx + 22.0,
+            escape(e.label)
+        );
     }
 }
 
@@ -233,8 +356,12 @@ fn bounds<'a>(v: impl Iterator<Item = &'a f64>) -> (f64, f64) {
     if !lo.is_finite() {
         return (0.0, 1.0);
     }
-    if hi - lo < 1e-12 {
-        return (lo - 0.5, hi + 0.5);
+    // A variation below a millionth of the value (or 1e-12) is rounding
+    // noise: show the constant with a range of ±max(0.5, 10 %) around it.
+    if hi - lo <= 1e-6 * lo.abs().max(hi.abs()) || hi - lo < 1e-12 {
+        let c = 0.5 * (lo + hi);
+        let h = (0.1 * c.abs()).max(0.5);
+        return (c - h, c + h);
     }
     (lo, hi)
 }
@@ -291,6 +418,53 @@ mod tests {
         assert!(svg.contains("a &lt; b"));
         assert!(svg.contains("M64.0,"), "{svg}");
         assert!(!svg.contains("NaN"));
+    }
+
+    #[test]
+    fn a_near_constant_series_gets_round_ticks() {
+        let p = Panel::new("E", "t", "E").with(Series::new(
+            "",
+            vec![0.0, 1.0, 2.0],
+            vec![0.5, 0.5 + 1e-10, 0.5 - 1e-10],
+        ));
+        let svg = render("T", &[p], 1);
+        assert!(!svg.contains("0.5000000"), "{svg}");
+        assert!(svg.contains(">0.5<"), "{svg}");
+    }
+
+    #[test]
+    fn the_legend_sits_above_the_axes_and_spans_are_clipped() {
+        let mut p = Panel::new("j", "t", "y")
+            .with(Series::new("setpoint", vec![0.0, 1.0], vec![0.0, 1.0]))
+            .with(Series::new("measured", vec![0.0, 1.0], vec![1.0, 0.0]));
+        p.spans
+            .push(Span::labelled(-5.0, 0.5, "holding", "#7f7f7f"));
+        p.spans.push(Span::labelled(0.6, 0.7, "holding", "#7f7f7f"));
+        p.spans
+            .push(Span::labelled(9.0, 10.0, "blocked", "#ff7f0e"));
+        let svg = render("T", &[p], 1);
+        // One legend entry per label, drawn above the top of the axes.
+        assert_eq!(svg.matches(">holding<").count(), 1);
+        assert_eq!(svg.matches(">blocked<").count(), 1);
+        let axes_top = 40.0 + 28.0 + 15.0;
+        let legend_y: f64 = svg
+            .split(r#"<text x=""#)
+            .find(|t| t.contains(">setpoint<"))
+            .and_then(|t| t.split(r#"y=""#).nth(1))
+            .and_then(|t| t.split('"').next())
+            .and_then(|y| y.parse().ok())
+            .expect("legend text");
+        assert!(
+            legend_y < axes_top,
+            "legend at {legend_y}, axes from {axes_top}"
+        );
+        // The span starting left of the axes starts at the axes; the one
+        // right of them is not drawn.
+        assert!(svg.contains(r##"<rect x="64.0" y="83.0""##), "{svg}");
+        assert!(
+            !svg.contains(r##"fill="#ff7f0e" fill-opacity="0.18""##),
+            "{svg}"
+        );
     }
 
     #[test]

@@ -207,3 +207,43 @@ fn a_closed_stdout_pipe_ends_quietly_instead_of_panicking() {
     assert!(!err.contains("panicked"), "{err}");
     assert!(pattern.exists(), "the pattern is still written");
 }
+
+#[test]
+fn offline_verbs_take_no_server_options() {
+    let o = motionctl(&["--server", "127.0.0.1:50051", "figures", "--out", "x"]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("`figures` works offline"),
+        "{}",
+        stderr(&o)
+    );
+    let o = motionctl(&[
+        "rollout",
+        "p.json",
+        "-o",
+        "r.csv",
+        "--duration",
+        "1",
+        "--server",
+        "h:1",
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("--server"), "{}", stderr(&o));
+    // Their help does not offer them; the server verbs' does.
+    let help = |args: &[&str]| String::from_utf8_lossy(&motionctl(args).stdout).into_owned();
+    assert!(!help(&["fit", "--help"]).contains("--server"));
+    assert!(help(&["fit", "--help"]).contains("--json"));
+    assert!(!help(&["rollout", "--help"]).contains("--json"));
+    assert!(help(&["session", "watch", "--help"]).contains("--server"));
+    assert!(help(&["session", "watch", "--help"]).contains("_measured"));
+    // The tool's help names both halves.
+    let top = help(&["--help"]);
+    for word in [
+        "Offline verbs",
+        "Server verbs",
+        "motion-robot",
+        "MOTION_SERVER",
+    ] {
+        assert!(top.contains(word), "no `{word}` in motionctl --help");
+    }
+}

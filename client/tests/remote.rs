@@ -112,8 +112,25 @@ fn upload_fit_show_export_import_download_through_the_cli() {
     assert!(e.contains("AlreadyExists"), "{e}");
     let o = motionctl(s, &["pattern", "show", "missing"]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("NotFound"));
+    // host:port is taken as http://host:port.
+    let bare = s.trim_start_matches("http://");
+    assert!(ok(&motionctl(bare, &["health"])).contains("SERVING"));
+    // Nothing listens: unreachable, each cause said once.
     let o = motionctl("http://127.0.0.1:9", &["health"]);
-    assert!(String::from_utf8_lossy(&o.stderr).contains("cannot reach motiond"));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("cannot reach motiond") && e.contains("is it running?"),
+        "{e}"
+    );
+    assert!(!e.contains("tcp connect error: tcp connect error"), "{e}");
+    // A bad address is not an unreachable server.
+    let o = motionctl("ftp://127.0.0.1:9", &["health"]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        e.contains("not a server address") && !e.contains("running"),
+        "{e}"
+    );
 
     ok(&motionctl(s, &["pattern", "rm", "gait", "--all"]));
     ok(&motionctl(s, &["demo", "rm", "walk"]));
@@ -177,8 +194,20 @@ fn session_verbs_start_watch_modulate_and_stop() {
         ],
     ));
     let text = std::fs::read_to_string(&out).expect("csv");
-    assert!(text.starts_with("t,phase,energy,l_knee,r_knee\n"), "{text}");
+    assert!(
+        text.starts_with("t,phase,energy,l_knee,r_knee,l_knee_measured,r_knee_measured\n"),
+        "{text}"
+    );
     assert!(text.lines().count() > 50);
+    // The measured positions are the robot's, not copies of the setpoints.
+    let row: Vec<f64> = text
+        .lines()
+        .last()
+        .expect("rows")
+        .split(',')
+        .map(|v| v.parse().expect("number"))
+        .collect();
+    assert!(row[5].is_finite() && row[5] != row[3], "{row:?}");
     let plot = std::fs::read_to_string(&svg).expect("svg");
     assert!(plot.starts_with("<svg") && plot.trim_end().ends_with("</svg>"));
     for label in ["phase", "l_knee", "r_knee", "setpoint", "measured"] {
@@ -226,6 +255,96 @@ fn session_verbs_start_watch_modulate_and_stop() {
     )))
     .expect("json");
     assert!((m["frequency_hz"].as_f64().expect("hz") - 1.5).abs() < 1e-9);
+    // Text answers without float noise; a perturbation starting at once
+    // says "now".
+    let text = ok(&motionctl(
+        s,
+        &[
+            "session",
+            "modulate",
+            &id,
+            "--midpoint",
+            "0.1",
+            "--ramp",
+            "0.2",
+        ],
+    ));
+    assert!(text.starts_with("now heading to: E0 "), "{text}");
+    assert!(
+        !text.contains("9999") && !text.contains("0000"),
+        "noise: {text}"
+    );
+    let text = ok(&motionctl(
+        s,
+        &[
+            "session",
+            "perturb",
+            &id,
+            "--joint",
+            "l_knee",
+            "--duration",
+            "0.3",
+        ],
+    ));
+    assert_eq!(text.trim(), "blocking l_knee now for 0.3 s");
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    // A block requested before the watch, starting during it, is shaded
+    // in the plot with its own legend entry.
+    let text = ok(&motionctl(
+        s,
+        &[
+            "session",
+            "perturb",
+            &id,
+            "--joint",
+            "r_knee",
+            "--start-in",
+            "0.4",
+            "--duration",
+            "0.3",
+        ],
+    ));
+    assert_eq!(text.trim(), "blocking r_knee in 0.4 s for 0.3 s");
+    let blocked = dir.path().join("blocked.svg");
+    ok(&motionctl(
+        s,
+        &[
+            "session",
+            "watch",
+            &id,
+            "--rate",
+            "100",
+            "--duration",
+            "1.2",
+            "--plot",
+            blocked.to_str().expect("utf8"),
+        ],
+    ));
+    let plot = std::fs::read_to_string(&blocked).expect("svg");
+    assert!(plot.contains(">blocked: r_knee<"), "no block legend");
+    assert!(
+        !plot.contains(">blocked: l_knee<"),
+        "the earlier block is over"
+    );
+    assert!(
+        plot.contains(r##"fill="#ff7f0e" fill-opacity="0.18""##),
+        "no block shading"
+    );
+    // Events: local time, then time since the start; raw in --json.
+    let events = ok(&motionctl(s, &["session", "events", &id]));
+    let first = events.lines().next().expect("events");
+    assert!(
+        first.starts_with("20") && first.contains("+0.000 s  started"),
+        "{first}"
+    );
+    assert!(events.contains("perturbed"), "{events}");
+    let raw = ok(&motionctl(s, &["session", "events", &id, "--json"]));
+    let v: serde_json::Value =
+        serde_json::from_str(raw.lines().next().expect("line")).expect("json");
+    assert!(
+        v["unix_ms"].as_i64().expect("unix ms") > 1_600_000_000_000,
+        "{v}"
+    );
     let o = motionctl(s, &["session", "modulate", &id, "--amplitude-scale", "5"]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("FailedPrecondition"));
     ok(&motionctl(s, &["session", "stop", &id, "--mode", "hold"]));

@@ -1,67 +1,169 @@
 //! `motion-robot`: an example robot program, the robot side of
-//! `motion.v1.RobotService.Link`. Copy it to connect a real robot: replace
-//! [`Joints::track`] (here a first-order lag towards the setpoint) with your
+//! `motion.v1.RobotService/Link`. Copy it to connect a real robot: replace
+//! [`Body::track`] (here a first-order lag towards the target) with your
 //! servo interface.
 //!
 //! It registers nothing: add the robot first (`motionctl robot add NAME
 //! --remote --joint ...`), then run `motion-robot --robot NAME`. It reports
 //! joint states at `--rate-hz`, follows the setpoints it receives, and on
 //! exit prints the round trip from a joint state to the first setpoint
-//! computed from it (the daemon's end-to-end loopback latency).
+//! computed from it (the daemon's end-to-end latency), in one line that
+//! scripts read: `... round trip state -> setpoint: median … us, p99 … us,
+//! max … us (N samples)`.
+//!
+//! The robot's side of the contract (the daemon holds a session whose
+//! robot goes silent; the robot must not depend on the daemon alone):
+//! - it follows setpoints only while they come: when none has arrived for
+//!   `--hold-after` seconds (default 0.1 s), it holds its current position;
+//! - on link loss (stream closed, reset or failed, daemon gone) it holds
+//!   its current position at once, and connects again after
+//!   `--reconnect-after` seconds (default 1 s; 0: exit instead), where it
+//!   stands;
+//! - a refused call (UNAUTHENTICATED, PERMISSION_DENIED) is not retried:
+//!   it prints the reason and exits with status 1, as do a robot name the
+//!   daemon does not know and bad TLS settings.
 //!
 //! Fault injection for tests and demos: `--silent-at S --silent-for D`
 //! stops sending states for D seconds (the link stays open: the session's
 //! watchdog must hold the robot), `--exit-after S` ends the program.
 
 use std::collections::VecDeque;
+use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use clap::Parser;
+use motion_cli::connect::{ConnectArgs, ConnectError, Service, Target, is_refusal};
 use motion_proto::v1;
 use motion_proto::v1::robot_service_client::RobotServiceClient;
+use tokio::sync::watch;
 use tokio_stream::StreamExt;
 use tokio_stream::wrappers::ReceiverStream;
 
-/// Plays a remote robot against motiond.
+/// HTTP/2 keep-alive of the link: a ping every 2 s, the connection is
+/// dropped when one is not answered within 2 s (a link that dies silently,
+/// without a reset, is noticed).
+const KEEPALIVE: Duration = Duration::from_secs(2);
+
+/// motion-robot: an example robot program for motiond, the robot side of
+/// `motion.v1.RobotService/Link`.
+///
+/// It connects as a registered remote robot (`motionctl robot add NAME
+/// --remote ...`), sends joint states at --rate-hz and follows the
+/// setpoints of the session that drives it, through a simulated servo.
+/// When setpoints stop for --hold-after seconds, or the link is lost, it
+/// holds its current position; after a lost link it connects again. A
+/// refused call (no or bad token, not allowed) is not retried: it prints
+/// the reason and exits with status 1. On exit it prints the round trip
+/// state -> setpoint (median, p99, max, in µs).
 #[derive(Debug, Parser)]
-#[command(name = "motion-robot", version, about)]
+#[command(name = "motion-robot", version)]
 struct Args {
-    /// Server URL.
-    #[arg(long, env = "MOTION_SERVER", default_value = "http://127.0.0.1:50051")]
-    server: String,
-    /// Registered robot name (a remote robot).
-    #[arg(long)]
+    #[command(flatten)]
+    conn: ConnectArgs,
+    /// The registered remote robot to play (`motionctl robot add NAME
+    /// --remote`).
+    #[arg(long, value_name = "NAME")]
     robot: String,
-    /// Joint states sent per second.
-    #[arg(long, default_value_t = 1000.0)]
+    /// Joint states sent per second, Hz (1 to 10000).
+    #[arg(long, value_name = "HZ", default_value_t = 1000.0)]
     rate_hz: f64,
-    /// Time constant of the simulated servo, seconds (0 = ideal tracking).
-    #[arg(long, default_value_t = 0.005)]
+    /// Time constant of the simulated servo, seconds (0: ideal tracking).
+    #[arg(long, value_name = "SECONDS", default_value_t = 0.005)]
     lag_s: f64,
-    /// Stop sending states at this time after connecting, seconds.
-    #[arg(long)]
+    /// Hold the current position when no setpoint has arrived for this
+    /// long, seconds: the robot's own watchdog (0: never).
+    #[arg(long, value_name = "SECONDS", default_value_t = 0.1)]
+    hold_after: f64,
+    /// After a lost link, connect again after this long, seconds (0: exit
+    /// with status 1 instead).
+    #[arg(long, value_name = "SECONDS", default_value_t = 1.0)]
+    reconnect_after: f64,
+    /// Stop sending states at this time after the start, seconds (fault
+    /// injection: the link stays open).
+    #[arg(long, value_name = "SECONDS")]
     silent_at: Option<f64>,
-    /// For this long, seconds.
-    #[arg(long, default_value_t = 0.5)]
+    /// How long --silent-at stays silent, seconds.
+    #[arg(long, value_name = "SECONDS", default_value_t = 0.5)]
     silent_for: f64,
-    /// Exit after this many seconds.
-    #[arg(long)]
+    /// Exit after this many seconds from the start.
+    #[arg(long, value_name = "SECONDS")]
     exit_after: Option<f64>,
-    /// Initial joint positions, rad, comma-separated (default 0 in range):
-    /// where the robot is when it connects.
-    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    /// Where the robot is when it first connects: joint positions, rad,
+    /// comma-separated, one per joint [default: 0, or the nearest limit]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_hyphen_values = true,
+        value_name = "RAD,.."
+    )]
     initial: Vec<f64>,
 }
 
-/// The robot's joints: where they are and where they are told to go.
-struct Joints {
-    position: Vec<f64>,
-    target: Vec<f64>,
+impl Args {
+    fn check(&self) -> Result<()> {
+        if !(self.rate_hz.is_finite() && (1.0..=10_000.0).contains(&self.rate_hz)) {
+            bail!("--rate-hz must lie in [1, 10000]");
+        }
+        for (flag, v) in [
+            ("--lag-s", self.lag_s),
+            ("--hold-after", self.hold_after),
+            ("--reconnect-after", self.reconnect_after),
+            ("--silent-for", self.silent_for),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                bail!("{flag} must be a finite number of seconds >= 0");
+            }
+        }
+        if self.initial.iter().any(|v| !v.is_finite()) {
+            bail!("--initial: positions must be finite");
+        }
+        Ok(())
+    }
 }
 
-impl Joints {
-    /// One servo step of `dt` seconds with time constant `lag` (first order).
+/// The robot's joints: where they are, where they are told to go, and
+/// whether they follow setpoints or hold.
+struct Body {
+    names: Vec<String>,
+    position: Vec<f64>,
+    target: Vec<f64>,
+    /// Following setpoints (false: holding the position of the moment the
+    /// setpoints stopped or the link was lost, or never driven yet).
+    following: bool,
+    /// When the last setpoint arrived.
+    last_setpoint: Instant,
+}
+
+impl Body {
+    /// At `initial`, or at 0 rad clamped into each joint's range.
+    fn new(robot: &v1::Robot, initial: &[f64]) -> Result<Self> {
+        let home: Vec<f64> = if initial.is_empty() {
+            robot
+                .joints
+                .iter()
+                .map(|j| 0.0f64.clamp(j.lower, j.upper))
+                .collect()
+        } else if initial.len() == robot.joints.len() {
+            initial.to_vec()
+        } else {
+            bail!(
+                "--initial has {} values for {} joints",
+                initial.len(),
+                robot.joints.len()
+            );
+        };
+        Ok(Self {
+            names: robot.joints.iter().map(|j| j.name.clone()).collect(),
+            position: home.clone(),
+            target: home,
+            following: false,
+            last_setpoint: Instant::now(),
+        })
+    }
+
+    /// One servo step of `dt` seconds with time constant `lag`, seconds
+    /// (first order; 0 = ideal).
     fn track(&mut self, dt: f64, lag: f64) {
         let a = if lag > 0.0 {
             1.0 - (-dt / lag).exp()
@@ -72,159 +174,344 @@ impl Joints {
             *p += a * (t - *p);
         }
     }
+
+    /// A setpoint arrived: follow it.
+    fn follow(&mut self, position: &[f64]) {
+        if position.len() != self.target.len() {
+            return;
+        }
+        self.target.copy_from_slice(position);
+        self.last_setpoint = Instant::now();
+        if !self.following {
+            self.following = true;
+            eprintln!("following setpoints");
+        }
+    }
+
+    /// Stop where the joints are now (not at the last setpoint, which may
+    /// lie ahead of them).
+    fn hold(&mut self, why: &str) {
+        self.target.copy_from_slice(&self.position);
+        if self.following {
+            self.following = false;
+            eprintln!("holding the current position: {why}");
+        }
+    }
 }
 
-#[tokio::main(flavor = "current_thread")]
-async fn main() -> Result<()> {
-    let args = Args::parse();
-    if !(args.rate_hz.is_finite() && (1.0..=10_000.0).contains(&args.rate_hz)) {
-        bail!("--rate-hz must lie in [1, 10000]");
-    }
-    let channel = tonic::transport::Channel::from_shared(args.server.clone())
-        .with_context(|| format!("--server `{}` is not a URL", args.server))?
-        .connect()
-        .await
-        .with_context(|| format!("cannot reach motiond at {}", args.server))?;
-    let mut client = RobotServiceClient::new(channel);
-    let robot = client
-        .get_robot(v1::GetRobotRequest {
-            name: args.robot.clone(),
-        })
-        .await
-        .map_err(|s| anyhow::anyhow!("{:?}: {}", s.code(), s.message()))?
-        .into_inner()
-        .robot
-        .context("empty answer")?;
-    let names: Vec<String> = robot.joints.iter().map(|j| j.name.clone()).collect();
-    // Start at --initial, or at 0 rad inside each joint's range.
-    let home: Vec<f64> = if args.initial.is_empty() {
-        robot
-            .joints
-            .iter()
-            .map(|j| 0.0f64.clamp(j.lower, j.upper))
-            .collect()
-    } else if args.initial.len() == robot.joints.len() {
-        args.initial.clone()
-    } else {
-        bail!(
-            "--initial has {} values for {} joints",
-            args.initial.len(),
-            robot.joints.len()
-        );
-    };
-    let mut joints = Joints {
-        position: home.clone(),
-        target: home,
-    };
+/// The round-trip bookkeeping, across links.
+#[derive(Default)]
+struct Stats {
+    seq: u64,
+    setpoints: u64,
+    /// Send times of recent states.
+    sent: VecDeque<(u64, Instant)>,
+    last_answered: u64,
+    /// State → first setpoint computed from it, µs.
+    round_trips: Vec<f64>,
+}
 
-    let (tx, rx) = tokio::sync::mpsc::channel(1024);
-    tx.send(v1::LinkRequest {
-        msg: Some(v1::link_request::Msg::Hello(v1::LinkHello {
-            robot: args.robot.clone(),
-            joints: names.clone(),
-        })),
-    })
-    .await?;
-    let mut inbound = client
-        .link(ReceiverStream::new(rx))
-        .await
-        .map_err(|s| anyhow::anyhow!("{:?}: {}", s.code(), s.message()))?
-        .into_inner();
-    match inbound.next().await {
-        Some(Ok(v1::LinkResponse {
-            msg: Some(v1::link_response::Msg::Accepted(a)),
-        })) => eprintln!(
-            "linked as `{}` ({} joints, watchdog {} s)",
-            args.robot,
-            a.joints.len(),
-            a.watchdog_s
-        ),
-        Some(Err(s)) => bail!("{:?}: {}", s.code(), s.message()),
-        _ => bail!("the daemon did not accept the link"),
+impl Stats {
+    fn sent(&mut self, seq: u64) {
+        if self.sent.len() >= 4096 {
+            self.sent.pop_front();
+        }
+        self.sent.push_back((seq, Instant::now()));
     }
 
-    let start = Instant::now();
-    let dt = 1.0 / args.rate_hz;
-    let mut tick = tokio::time::interval(Duration::from_secs_f64(dt));
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let mut seq = 0u64;
-    // Send times of recent states, to time the round trip.
-    let mut sent: VecDeque<(u64, Instant)> = VecDeque::with_capacity(4096);
-    let mut last_answered = 0u64;
-    let mut round_trips: Vec<f64> = Vec::new();
-    let mut setpoints = 0u64;
-    loop {
-        tokio::select! {
-            msg = inbound.next() => match msg {
-                Some(Ok(v1::LinkResponse { msg: Some(v1::link_response::Msg::Setpoint(s)) })) => {
-                    setpoints += 1;
-                    if s.position.len() == joints.target.len() {
-                        joints.target.copy_from_slice(&s.position);
+    fn answered(&mut self, seq: u64) {
+        self.setpoints += 1;
+        if seq <= self.last_answered {
+            return;
+        }
+        self.last_answered = seq;
+        while let Some(&(q, at)) = self.sent.front() {
+            if q > seq {
+                break;
+            }
+            self.sent.pop_front();
+            if q == seq {
+                self.round_trips.push(at.elapsed().as_secs_f64() * 1e6);
+            }
+        }
+    }
+
+    /// The line scripts read.
+    fn line(&mut self) -> String {
+        self.round_trips.sort_by(f64::total_cmp);
+        let q = |f: f64| {
+            self.round_trips
+                .get(((self.round_trips.len().saturating_sub(1)) as f64 * f) as usize)
+                .copied()
+                .unwrap_or(f64::NAN)
+        };
+        format!(
+            "states sent {}, setpoints received {}; round trip state -> setpoint: median {:.0} us, p99 {:.0} us, max {:.0} us ({} samples)",
+            self.seq,
+            self.setpoints,
+            q(0.5),
+            q(0.99),
+            q(1.0),
+            self.round_trips.len()
+        )
+    }
+}
+
+/// How one link ended.
+enum End {
+    /// `--exit-after`, Ctrl-C or SIGTERM.
+    Exit,
+    /// The link was lost or could not be made: hold, then connect again.
+    Lost(String),
+    /// Refused or misconfigured: retrying cannot help.
+    Fatal(String),
+}
+
+/// What a failed call means for the robot.
+fn ended_by(target: &Target, s: &tonic::Status) -> End {
+    let why = target.explain(s);
+    match s.code() {
+        _ if is_refusal(s) => End::Fatal(why),
+        tonic::Code::NotFound | tonic::Code::InvalidArgument => End::Fatal(why),
+        // A link the daemon has not yet seen end still counts as open for
+        // a moment; any other precondition (not a remote robot) is final.
+        tonic::Code::FailedPrecondition if !s.message().contains("already has a link") => {
+            End::Fatal(why)
+        }
+        _ => End::Lost(why),
+    }
+}
+
+/// The program's run: links until told to exit.
+struct Robot {
+    args: Args,
+    target: Target,
+    body: Option<Body>,
+    stats: Stats,
+    start: Instant,
+    stop: watch::Receiver<bool>,
+}
+
+impl Robot {
+    fn now(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+
+    fn exit_due(&self) -> bool {
+        self.args.exit_after.is_some_and(|e| self.now() >= e) || *self.stop.borrow()
+    }
+
+    /// Connects, links, and plays until the link ends.
+    async fn link_once(&mut self) -> End {
+        let conn = match self.target.connect(Some(KEEPALIVE)).await {
+            Ok(c) => c,
+            Err(e @ ConnectError::Unreachable { .. }) => return End::Lost(e.to_string()),
+            Err(e) => return End::Fatal(e.to_string()),
+        };
+        let mut client = RobotServiceClient::new(conn.service());
+        if self.body.is_none() {
+            let req = v1::GetRobotRequest {
+                name: self.args.robot.clone(),
+            };
+            let robot = match client.get_robot(req).await {
+                Ok(r) => r.into_inner().robot.unwrap_or_default(),
+                Err(s) => return ended_by(&self.target, &s),
+            };
+            match Body::new(&robot, &self.args.initial) {
+                Ok(b) => self.body = Some(b),
+                Err(e) => return End::Fatal(e.to_string()),
+            }
+        }
+        self.play(&mut client).await
+    }
+
+    async fn play(&mut self, client: &mut RobotServiceClient<Service>) -> End {
+        let Some(body) = self.body.as_mut() else {
+            return End::Fatal("no joints".into());
+        };
+        let (tx, rx) = tokio::sync::mpsc::channel(1024);
+        let hello = v1::LinkRequest {
+            msg: Some(v1::link_request::Msg::Hello(v1::LinkHello {
+                robot: self.args.robot.clone(),
+                joints: body.names.clone(),
+            })),
+        };
+        if tx.send(hello).await.is_err() {
+            return End::Lost("the link closed before the hello".into());
+        }
+        let mut inbound = match client.link(ReceiverStream::new(rx)).await {
+            Ok(r) => r.into_inner(),
+            Err(s) => return ended_by(&self.target, &s),
+        };
+        match inbound.next().await {
+            Some(Ok(v1::LinkResponse {
+                msg: Some(v1::link_response::Msg::Accepted(a)),
+            })) => eprintln!(
+                "linked as `{}` ({} joints, watchdog {} s)",
+                self.args.robot,
+                a.joints.len(),
+                a.watchdog_s
+            ),
+            Some(Err(s)) => return ended_by(&self.target, &s),
+            _ => return End::Lost("the daemon did not accept the link".into()),
+        }
+        self.stats.sent.clear();
+        let dt = 1.0 / self.args.rate_hz;
+        let mut tick = tokio::time::interval(Duration::from_secs_f64(dt));
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        let mut stop = self.stop.clone();
+        loop {
+            tokio::select! {
+                msg = inbound.next() => match msg {
+                    Some(Ok(v1::LinkResponse { msg: Some(v1::link_response::Msg::Setpoint(s)) })) => {
+                        body.follow(&s.position);
+                        self.stats.answered(s.measurement_seq);
                     }
-                    if s.measurement_seq > last_answered {
-                        last_answered = s.measurement_seq;
-                        while let Some(&(q, at)) = sent.front() {
-                            if q > s.measurement_seq {
-                                break;
-                            }
-                            sent.pop_front();
-                            if q == s.measurement_seq {
-                                round_trips.push(at.elapsed().as_secs_f64() * 1e6);
-                            }
-                        }
+                    Some(Ok(_)) => {}
+                    Some(Err(s)) => return ended_by(&self.target, &s),
+                    None => return End::Lost("the daemon closed the link".into()),
+                },
+                _ = stop.changed() => return End::Exit,
+                _ = tick.tick() => {
+                    let now = self.start.elapsed().as_secs_f64();
+                    if self.args.exit_after.is_some_and(|e| now >= e) {
+                        return End::Exit;
                     }
-                }
-                Some(Ok(_)) => {}
-                Some(Err(s)) => bail!("link ended: {:?}: {}", s.code(), s.message()),
-                None => {
-                    eprintln!("the daemon closed the link");
-                    break;
-                }
-            },
-            _ = tick.tick() => {
-                let now = start.elapsed().as_secs_f64();
-                if args.exit_after.is_some_and(|e| now >= e) {
-                    break;
-                }
-                joints.track(dt, args.lag_s);
-                let silent = args
-                    .silent_at
-                    .is_some_and(|s| now >= s && now < s + args.silent_for);
-                if silent {
-                    continue;
-                }
-                seq += 1;
-                if sent.len() == sent.capacity() {
-                    sent.pop_front();
-                }
-                sent.push_back((seq, Instant::now()));
-                let state = v1::LinkRequest {
-                    msg: Some(v1::link_request::Msg::State(v1::JointState {
-                        seq,
-                        time_s: now,
-                        position: joints.position.clone(),
-                        velocity: Vec::new(),
-                    })),
-                };
-                if tx.send(state).await.is_err() {
-                    break;
+                    body.track(dt, self.args.lag_s);
+                    let quiet = body.last_setpoint.elapsed().as_secs_f64();
+                    if body.following && self.args.hold_after > 0.0 && quiet > self.args.hold_after {
+                        body.hold(&format!("no setpoint for {} s", self.args.hold_after));
+                    }
+                    let silent = self
+                        .args
+                        .silent_at
+                        .is_some_and(|s| now >= s && now < s + self.args.silent_for);
+                    if silent {
+                        continue;
+                    }
+                    self.stats.seq += 1;
+                    let seq = self.stats.seq;
+                    self.stats.sent(seq);
+                    let state = v1::LinkRequest {
+                        msg: Some(v1::link_request::Msg::State(v1::JointState {
+                            seq,
+                            time_s: now,
+                            position: body.position.clone(),
+                            velocity: Vec::new(),
+                        })),
+                    };
+                    if tx.send(state).await.is_err() {
+                        return End::Lost("the link closed".into());
+                    }
                 }
             }
         }
     }
-    round_trips.sort_by(f64::total_cmp);
-    let q = |f: f64| {
-        round_trips
-            .get(((round_trips.len().saturating_sub(1)) as f64 * f) as usize)
-            .copied()
-            .unwrap_or(f64::NAN)
+
+    /// Holds through the wait before the next connection attempt, still
+    /// stepping the servo; false when it is time to exit instead.
+    async fn wait_to_reconnect(&mut self) -> bool {
+        let dt = 1.0 / self.args.rate_hz;
+        let until = Instant::now() + Duration::from_secs_f64(self.args.reconnect_after);
+        let mut stop = self.stop.clone();
+        while Instant::now() < until {
+            if self.exit_due() {
+                return false;
+            }
+            if let Some(b) = self.body.as_mut() {
+                b.track(dt, self.args.lag_s);
+            }
+            tokio::select! {
+                _ = tokio::time::sleep(Duration::from_secs_f64(dt.max(0.001))) => {}
+                _ = stop.changed() => return false,
+            }
+        }
+        !self.exit_due()
+    }
+
+    /// Links, holds and reconnects until an exit or a fatal end.
+    async fn run(&mut self) -> Result<()> {
+        loop {
+            match self.link_once().await {
+                End::Exit => return Ok(()),
+                End::Fatal(why) => bail!("{why}"),
+                End::Lost(why) => {
+                    if let Some(b) = self.body.as_mut() {
+                        b.hold(&format!("link lost ({why})"));
+                    }
+                    if self.args.reconnect_after == 0.0 {
+                        bail!("link lost: {why}");
+                    }
+                    eprintln!(
+                        "link lost ({why}); connecting again in {} s",
+                        self.args.reconnect_after
+                    );
+                    if !self.wait_to_reconnect().await {
+                        return Ok(());
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Sends `true` on Ctrl-C (and SIGTERM on Unix), so the program ends
+/// through its exit path and prints its line.
+fn stop_signal() -> watch::Receiver<bool> {
+    let (tx, rx) = watch::channel(false);
+    tokio::spawn(async move {
+        if stopped().await {
+            let _ = tx.send(true);
+        } else {
+            // No signal handling: keep the sender, so no stop is seen.
+            std::future::pending::<()>().await;
+            drop(tx);
+        }
+    });
+    rx
+}
+
+/// Waits for Ctrl-C (or SIGTERM on Unix); false when no handler could be
+/// installed.
+async fn stopped() -> bool {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        if let Ok(mut term) = signal(SignalKind::terminate()) {
+            return tokio::select! {
+                r = tokio::signal::ctrl_c() => r.is_ok(),
+                _ = term.recv() => true,
+            };
+        }
+    }
+    tokio::signal::ctrl_c().await.is_ok()
+}
+
+#[tokio::main(flavor = "current_thread")]
+async fn main() -> ExitCode {
+    let args = Args::parse();
+    let target = match args.check().and_then(|()| Ok(args.conn.resolve()?)) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("error: {}", motion_cli::connect::chain(e.as_ref()));
+            return ExitCode::FAILURE;
+        }
     };
-    println!(
-        "states sent {seq}, setpoints received {setpoints}; round trip state -> setpoint: median {:.0} us, p99 {:.0} us, max {:.0} us ({} samples)",
-        q(0.5),
-        q(0.99),
-        q(1.0),
-        round_trips.len()
-    );
-    Ok(())
+    let mut robot = Robot {
+        args,
+        target,
+        body: None,
+        stats: Stats::default(),
+        start: Instant::now(),
+        stop: stop_signal(),
+    };
+    let result = robot.run().await;
+    println!("{}", robot.stats.line());
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {}", motion_cli::connect::chain(e.as_ref()));
+            ExitCode::FAILURE
+        }
+    }
 }
