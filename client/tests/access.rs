@@ -185,6 +185,9 @@ fn the_token_travels_over_tls_and_a_refusal_exits_non_zero_with_its_reason() {
             "arm",
             "--reconnect-after",
             "0.2",
+            // A robot that retried would end here, with status 0.
+            "--exit-after",
+            "4",
         ],
         &[],
     );
