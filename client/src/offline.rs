@@ -378,6 +378,7 @@ pub(crate) fn cmd_plot(cmd: &PlotCmd) -> Result<()> {
                 pattern.frequency_hz
             );
             write_new(output, &render(&title, &panels, 2.min(panels.len())))?;
+            out!("plot written to {}", output.display());
         }
         PlotCmd::Rollout { csv, output } => {
             let table = read_table(csv)?;
@@ -419,6 +420,7 @@ pub(crate) fn cmd_plot(cmd: &PlotCmd) -> Result<()> {
                 panels.push(p);
             }
             write_new(output, &render(&csv.display().to_string(), &panels, 2))?;
+            out!("plot written to {}", output.display());
         }
     }
     Ok(())

@@ -34,7 +34,7 @@ pub(crate) struct Knobs {
     /// (0, 100] (E0 = A² E0_fit)
     #[arg(long, value_name = "A")]
     pub(crate) amplitude_scale: Option<f64>,
-    /// Frequency, Hz
+    /// Frequency of the rhythm, Hz (instead of --frequency-scale)
     #[arg(long, value_name = "HZ", conflicts_with = "frequency_scale")]
     pub(crate) frequency: Option<f64>,
     /// Factor on the fitted frequency (instead of --frequency)
@@ -281,6 +281,28 @@ impl View for v1::SessionEvent {
     }
 }
 
+/// An event's details for people: its numbers without float noise
+/// (`0.98`, not `0.9799999999999999`); the text as sent when it is not
+/// JSON.
+fn detail_text(detail_json: &str) -> String {
+    fn tidy(v: serde_json::Value) -> serde_json::Value {
+        use serde_json::Value;
+        match v {
+            Value::Number(n) if !(n.is_i64() || n.is_u64()) => n
+                .as_f64()
+                .map(|f| serde_json::json!(clean(f)))
+                .unwrap_or(Value::Number(n)),
+            Value::Array(a) => Value::Array(a.into_iter().map(tidy).collect()),
+            Value::Object(o) => Value::Object(o.into_iter().map(|(k, v)| (k, tidy(v))).collect()),
+            other => other,
+        }
+    }
+    match serde_json::from_str::<serde_json::Value>(detail_json) {
+        Ok(v) => tidy(v).to_string(),
+        Err(_) => detail_json.to_owned(),
+    }
+}
+
 pub(crate) async fn client(ctx: &Ctx) -> Result<SessionServiceClient<Service>> {
     Ok(SessionServiceClient::new(ctx.service().await?))
 }
@@ -433,7 +455,7 @@ async fn events(ctx: &Ctx, id: &str) -> Result<()> {
                 local_time(e.unix_ms),
                 (e.unix_ms - t0) as f64 / 1000.0,
                 e.kind,
-                e.detail_json
+                detail_text(&e.detail_json)
             );
         }
     }
@@ -517,6 +539,15 @@ mod tests {
         assert_eq!(when(0.0), "now");
         assert_eq!(when(2.0), "in 2 s");
         assert_eq!(when(0.30000000000000004), "in 0.3 s");
+    }
+
+    #[test]
+    fn event_details_print_without_float_noise() {
+        assert_eq!(
+            detail_text(r#"{"e0":0.9799999999999999,"midpoint":[0.5999999999999927],"n":3}"#),
+            r#"{"e0":0.98,"midpoint":[0.6],"n":3}"#
+        );
+        assert_eq!(detail_text("not json"), "not json");
     }
 
     #[test]

@@ -36,7 +36,7 @@ const PUSH_COLOR: &str = "#1f77b4";
 pub(crate) struct WatchArgs {
     /// The session's id (e.g. s1).
     id: String,
-    /// Samples per second asked of the daemon (at most the tick rate).
+    /// Samples per second asked of the daemon, Hz (at most 250).
     #[arg(long, value_name = "HZ", default_value_t = 10.0)]
     rate: f64,
     /// Stop after this many seconds [default: until the session ends]
