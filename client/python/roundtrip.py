@@ -2,16 +2,22 @@
 """A motion.v1 client in Python, generated from the repository's .proto files.
 
 Uploads a demonstration, fits it (printing progress), reads the pattern back
-and checks it: the API works from another language.
+and checks it: the API works from another language. Rerunnable: it first
+removes what an earlier run stored under the same --name.
 
     pip install -r client/python/requirements.txt
     python3 client/python/roundtrip.py --server 127.0.0.1:50051
+
+With a token (`authorization: Bearer <token>` on every call) and TLS:
+
+    python3 client/python/roundtrip.py --server HOST:PORT --token T --ca-cert ca.pem
 
 Exit status 0 on success; prints one JSON line with what it saw.
 """
 import argparse
 import json
 import math
+import os
 import sys
 import tempfile
 from pathlib import Path
@@ -49,28 +55,49 @@ def upload_messages(pb, name, n=5000, dt=0.002, chunk=1000):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--server", default="127.0.0.1:50051", help="host:port of motiond")
-    ap.add_argument("--name", default="python-demo")
+    ap.add_argument("--name", default="python-demo", help="demonstration and library entry to use (replaced)")
+    ap.add_argument("--token", default=os.environ.get("MOTION_TOKEN"), help="API token (env MOTION_TOKEN)")
+    ap.add_argument("--ca-cert", default=os.environ.get("MOTION_CA_CERT"), help="PEM CA of the server: use TLS (env MOTION_CA_CERT)")
     args = ap.parse_args()
+    # Every call carries the token, when there is one.
+    md = [("authorization", f"Bearer {args.token}")] if args.token else None
 
     with tempfile.TemporaryDirectory() as tmp:
         generate(Path(tmp))
         from motion.v1 import demonstration_pb2 as dpb, demonstration_pb2_grpc as dgrpc
         from motion.v1 import pattern_pb2 as ppb, pattern_pb2_grpc as pgrpc
 
-        with grpc.insecure_channel(args.server) as channel:
+        if args.ca_cert:
+            with open(args.ca_cert, "rb") as f:
+                channel = grpc.secure_channel(args.server, grpc.ssl_channel_credentials(root_certificates=f.read()))
+        else:
+            channel = grpc.insecure_channel(args.server)
+        with channel:
             demos = dgrpc.DemonstrationServiceStub(channel)
             patterns = pgrpc.PatternServiceStub(channel)
-            info = demos.UploadDemonstration(upload_messages(dpb, args.name)).demonstration
+            # What an earlier run stored under this name goes first, so a
+            # rerun gives the same answer (version 1).
+            for remove in (
+                lambda: patterns.DeletePattern(ppb.DeletePatternRequest(pattern=ppb.PatternRef(library=args.name), all_versions=True), metadata=md),
+                lambda: demos.DeleteDemonstration(dpb.DeleteDemonstrationRequest(name=args.name), metadata=md),
+            ):
+                try:
+                    remove()
+                except grpc.RpcError as e:
+                    if e.code() != grpc.StatusCode.NOT_FOUND:
+                        raise
+            info = demos.UploadDemonstration(upload_messages(dpb, args.name), metadata=md).demonstration
             stages = []
             stored = None
             for event in patterns.FitPattern(
-                ppb.FitPatternRequest(demonstration=args.name, library=args.name, parameters=ppb.FitParameters(method=ppb.FIT_METHOD_BATCH))
+                ppb.FitPatternRequest(demonstration=args.name, library=args.name, parameters=ppb.FitParameters(method=ppb.FIT_METHOD_BATCH)),
+                metadata=md,
             ):
                 if event.HasField("progress"):
                     stages.append(event.progress.stage)
                 else:
                     stored = event.pattern
-            got = patterns.GetPattern(ppb.GetPatternRequest(pattern=ppb.PatternRef(library=args.name)))
+            got = patterns.GetPattern(ppb.GetPatternRequest(pattern=ppb.PatternRef(library=args.name)), metadata=md)
             doc = json.loads(got.pattern_json)
             result = {
                 "samples": info.samples,
