@@ -85,7 +85,9 @@ pub enum ConnectError {
         reason: String,
     },
     /// TLS options with an explicit `http://` address.
-    #[error("{flags} need TLS, but `{url}` is plain http: use https://")]
+    #[error(
+        "TLS was asked for with {flags}, but `{url}` is plain http: use https:// (or host:port)"
+    )]
     TlsNeedsHttps {
         /// The address as given.
         url: String,
@@ -556,11 +558,9 @@ fn tls_hint(detail: &str, client_cert: bool) -> Option<&'static str> {
         || d.contains("decrypterror")
     {
         Some(" (the server refused the client certificate)")
-    } else if d.contains("invalid peer certificate")
-        || d.contains("corrupt message")
-        || d.contains("invalidcontenttype")
-        || d.contains("tls")
-        || d.contains("handshake")
+    } else if d.contains("corrupt message") || d.contains("invalidcontenttype") {
+        Some(" (the server does not speak TLS: for a plain server use http:// or host:port)")
+    } else if d.contains("invalid peer certificate") || d.contains("tls") || d.contains("handshake")
     {
         Some("")
     } else {

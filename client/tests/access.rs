@@ -263,3 +263,28 @@ fn mutual_tls_needs_the_client_certificate() {
         stderr(&o)
     );
 }
+
+#[test]
+fn https_to_a_plain_server_says_it_does_not_speak_tls() {
+    let server = Fake::start(Options::default());
+    let o = motionctl(&["health", "--server", &server.url(true)], &[]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains("does not speak TLS") && !e.contains("running"),
+        "{e}"
+    );
+    // And plain http to it works, with no token sent.
+    let o = motionctl(&["health", "--server", &server.url(false)], &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        server
+            .seen
+            .lock()
+            .expect("lock")
+            .authorization
+            .last()
+            .map(String::as_str),
+        Some("")
+    );
+}
