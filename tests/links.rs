@@ -138,7 +138,13 @@ async fn a_lost_link_holds_at_once_and_silence_after_the_watchdog() {
         .into_inner()
         .session
         .unwrap();
-    wait_state(&mut sc, &s.id, v1::SessionState::Running, Duration::from_secs(5)).await;
+    wait_state(
+        &mut sc,
+        &s.id,
+        v1::SessionState::Running,
+        Duration::from_secs(5),
+    )
+    .await;
     let before = robot.setpoints.load(std::sync::atomic::Ordering::Relaxed);
     tokio::time::sleep(Duration::from_millis(300)).await;
     let flowed = robot.setpoints.load(std::sync::atomic::Ordering::Relaxed) - before;
@@ -146,8 +152,17 @@ async fn a_lost_link_holds_at_once_and_silence_after_the_watchdog() {
 
     // Link loss: well before the 1 s watchdog.
     drop(robot);
-    let took = wait_state(&mut sc, &s.id, v1::SessionState::Holding, Duration::from_secs(3)).await;
-    assert!(took < Duration::from_millis(500), "held {took:?} after the link dropped");
+    let took = wait_state(
+        &mut sc,
+        &s.id,
+        v1::SessionState::Holding,
+        Duration::from_secs(3),
+    )
+    .await;
+    assert!(
+        took < Duration::from_millis(500),
+        "held {took:?} after the link dropped"
+    );
     assert_eq!(holding_causes(&mut sc, &s.id).await, ["link_lost"]);
 
     // A new link resumes it; then silence on the open link holds after the
@@ -160,14 +175,29 @@ async fn a_lost_link_holds_at_once_and_silence_after_the_watchdog() {
         Duration::from_millis(1),
     )
     .await;
-    wait_state(&mut sc, &s.id, v1::SessionState::Running, Duration::from_secs(5)).await;
+    wait_state(
+        &mut sc,
+        &s.id,
+        v1::SessionState::Running,
+        Duration::from_secs(5),
+    )
+    .await;
     robot.pause(true);
-    let took = wait_state(&mut sc, &s.id, v1::SessionState::Holding, Duration::from_secs(5)).await;
+    let took = wait_state(
+        &mut sc,
+        &s.id,
+        v1::SessionState::Holding,
+        Duration::from_secs(5),
+    )
+    .await;
     assert!(
         took >= Duration::from_millis(800),
         "silence holds after the 1 s watchdog, not at once: {took:?}"
     );
-    assert_eq!(holding_causes(&mut sc, &s.id).await, ["link_lost", "silent"]);
+    assert_eq!(
+        holding_causes(&mut sc, &s.id).await,
+        ["link_lost", "silent"]
+    );
     drop(robot);
     d.stop().await;
 }

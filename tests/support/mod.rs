@@ -256,7 +256,10 @@ impl FakeRobot {
             .expect("link accepted")
             .into_inner();
         let first = inbound.message().await.unwrap().unwrap();
-        assert!(matches!(first.msg, Some(v1::link_response::Msg::Accepted(_))));
+        assert!(matches!(
+            first.msg,
+            Some(v1::link_response::Msg::Accepted(_))
+        ));
         let pause = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let setpoints = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
         let (p, n) = (pause.clone(), setpoints.clone());
