@@ -50,7 +50,11 @@ pub use error::{PolicyError, Result};
 pub use fit::{
     DofReport, FitMethod, FitOptions, FitReport, Fitted, fit, fit_preprocessed, fit_with_progress,
 };
-pub use frequency::{FrequencyEstimate, estimate_frequency};
+pub use frequency::{
+    COHERENCE_CYCLES, CandidateKind, DofPeriodicity, DofRole, Exclusion, FrequencyCandidate,
+    FrequencyEstimate, FrequencyReport, MAX_DRIFT, MIN_SCORE, PERIOD_RATIO, PERIOD_SLACK,
+    Refinement, analyze_frequency, check_frequency_from, estimate_frequency,
+};
 pub use kernels::{DEFAULT_KERNELS, DEFAULT_WIDTH, KernelBank, KernelEval};
 pub use oscillator::{
     OscillatorParams, OscillatorState, cycle_phase_from_kernel_phase, kernel_phase_from_cycle_phase,

@@ -1,0 +1,1217 @@
+//! Automatic extraction of the base frequency (the paper's future work).
+//!
+//! Real recordings are not clean sines: accelerometers see both steps of a
+//! stride alike (the strongest line is twice the stride frequency), cycles
+//! vary, so that a period of several cycles can fit a little better than
+//! one, some DOFs are mostly drift (the forward position of a foot over a
+//! walk) or noise, and the tempo changes through a turn. The estimate is
+//! built to give the period a user means — the stride — on such data and
+//! to say how sure it is and what else it considered.
+//!
+//! 1. **Conditioning.** Each DOF is block-averaged to at most 65 536
+//!    samples, its least-squares line removed and scaled to unit variance;
+//!    constant DOFs are set aside. `from` restricts the estimate to named
+//!    DOFs (the others are still scored, for the report).
+//! 2. **Each DOF's own estimate.** The normalised square difference
+//!    function `r(τ)` (see [`nsdf`](self::nsdf): 1 where the DOF repeats
+//!    after a lag τ, −1 where it is inverted) over all lags by FFT; its key
+//!    maxima (one per positive lobe) are the DOF's candidate periods, and
+//!    the period rule below picks the DOF's own period and score.
+//! 3. **Joint answer.** DOFs whose own score is at least [`MIN_SCORE`] are
+//!    pooled, weighted by that score (noise-only DOFs carry nothing);
+//!    when some DOF repeats at least three times in the record, DOFs whose
+//!    own period is longer than half the record are left out (drift). The
+//!    pooled `R(τ)`'s key maxima are the joint candidates; the period rule
+//!    picks one. No key maximum (noise, a record too short): the summed
+//!    spectrum's fundamental, as in the first version.
+//! 4. **DOF roles.** Every DOF is then scored at the joint period. A DOF of
+//!    which more than half the variance is slower than the period (removing
+//!    a moving average over exactly one period — which passes every
+//!    harmonic unchanged — takes it away) is a *trend*: it is used
+//!    detrended when what is left repeats (score ≥ [`MIN_SCORE`]), excluded
+//!    otherwise. Other DOFs below [`MIN_SCORE`] are excluded as noise only
+//!    (no lag repeats them) or as not following the joint period (their
+//!    own rhythm differs). The pool is rebuilt from the used DOFs and the
+//!    period chosen again (at most twice).
+//! 5. **Refinement.** Cycle-to-cycle: the pooled maxima near 1, 2, … K
+//!    periods (while they stay above half the first one's height), fitted
+//!    by a line through the origin (precision grows with K). Phase-coherent:
+//!    the least-squares harmonic model (a line plus up to 6 harmonics of
+//!    `f` for every used DOF) around that value, exact for noiseless data
+//!    even over 1.5 periods. The coherent value is kept when the two agree
+//!    within [`COHERENCE_CYCLES`] cycles over the record; otherwise the
+//!    record's tempo changes (a turn, a pause, a speed-up) and a single
+//!    phase over the whole record is a compromise, so the cycle-to-cycle
+//!    value is reported (on a 39-s foot-IMU walk with a turn: 0.921 Hz
+//!    against 0.9136 Hz coherent).
+//!
+//! **The period rule** (shortest period that explains the data as well as
+//! its multiples). Among the candidates take the one with the highest
+//! score `r_best`; its dissimilarity `D_best = 1 − r_best` measures how much
+//! consecutive repeats differ (noise plus cycle-to-cycle variability). A
+//! candidate at `1/k` of that period (k = 2…8, a key maximum within 3 %)
+//! replaces it when `1 − r_k ≤ RATIO · D_best + EPS` ([`PERIOD_RATIO`],
+//! [`PERIOD_SLACK`]); the shortest such candidate wins. So a period of
+//! three strides that fits a little better than one (stride-to-stride
+//! variability) yields the stride, while the step of a walk (half a
+//! stride) is rejected when the two steps differ by more than that: the
+//! mediolateral sway, a yaw rate or one leg's joint angles invert or change
+//! from one step to the next, so they do not repeat at the step lag, and
+//! in the step-alike DOFs the odd harmonics of the stride (the part in
+//! which the two steps differ) hold more than a quarter of the
+//! cycle-to-cycle variability (`1 − r` at half a period is twice the
+//! odd-harmonic share of the variance). Limits: a DOF set that sees both
+//! steps identically (only a vertical trunk accelerometer of a very
+//! symmetric walker) gives the step frequency; and a pattern that truly
+//! repeats only every few cycles, stronger than a quarter of the
+//! variability, gives that longer period (the single cycle is then listed
+//! among the alternatives). [`FitOptions::frequency_from`] chooses the DOFs
+//! when this is not what is wanted.
+//!
+//! [`FitOptions::frequency_from`]: crate::FitOptions::frequency_from
+
+mod harmonic;
+mod nsdf;
+mod signal;
+mod spectrum;
+
+use serde::{Deserialize, Serialize};
+
+use crate::demo::Preprocessed;
+use crate::error::{PolicyError, Result};
+
+use self::harmonic::HarmonicModel;
+use self::nsdf::{Lags, Periodicity, Pool, key_maxima, lags_of};
+use self::signal::{decimate, normalise, remove_moving_average};
+use self::spectrum::spectral_fundamental;
+
+/// Samples kept per DOF (block averaging above).
+const MAX_SAMPLES: usize = 65_536;
+/// Samples used by the least-squares refinement (after block averaging).
+const REFINE_SAMPLES: usize = 2048;
+/// Harmonics in the refinement model.
+const MAX_HARMONICS: usize = 6;
+/// Periodicity score (`r` at one period, in [−1, 1]) below which a DOF
+/// carries no evidence of the rhythm: 0.3 is a cycle whose repeat differs
+/// from it by more than a third of its energy.
+pub const MIN_SCORE: f64 = 0.3;
+/// Fraction of a DOF's variance slower than one period above which the
+/// DOF is a trend (detrended before use, or excluded).
+pub const MAX_DRIFT: f64 = 0.5;
+/// Period rule: a period `1/k` of the best one replaces it when its
+/// dissimilarity is at most this many times the best one's (plus
+/// [`PERIOD_SLACK`]). 1.5: the part that repeats only every `k` cycles must
+/// hold more than a quarter of the cycle-to-cycle variability to count.
+pub const PERIOD_RATIO: f64 = 1.5;
+/// Absolute slack of the period rule (dissimilarity, i.e. `1 − r`): on
+/// clean data a harmonic holding less than 1 % of the variance at the odd
+/// positions does not make the period twice as long.
+pub const PERIOD_SLACK: f64 = 0.02;
+/// Largest phase disagreement, in cycles over the record, between the
+/// phase-coherent and the cycle-to-cycle estimates for the coherent one to
+/// be kept.
+pub const COHERENCE_CYCLES: f64 = 0.05;
+/// Largest ratio between a longer and a shorter period considered by the
+/// period rule.
+const MAX_DIVISOR: usize = 8;
+/// Relative tolerance for a candidate to sit at `1/k` of another.
+const RATIO_TOLERANCE: f64 = 0.03;
+/// Relative half-width of the search window around a lag (tempo drift).
+const LAG_WINDOW: f64 = 0.03;
+/// Longest list of alternatives in the report.
+const MAX_ALTERNATIVES: usize = 5;
+
+/// A base-frequency estimate (the short form of [`FrequencyReport`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrequencyEstimate {
+    /// Base frequency, Hz.
+    pub hz: f64,
+    /// Pooled normalised square difference periodicity of the used DOFs at
+    /// one period, in [0, 1]: 1 when every cycle repeats exactly.
+    pub periodicity: f64,
+    /// Number of full periods in the data.
+    pub periods: f64,
+    /// Confidence in the estimate, in [0, 1] (see [`FrequencyReport::confidence`]).
+    pub confidence: f64,
+}
+
+/// What the estimate did with a DOF.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DofRole {
+    /// Used as recorded (line removed, unit variance).
+    Used,
+    /// Mostly drift: used after removing a moving average over one period.
+    Detrended,
+    /// Not used; [`DofPeriodicity::exclusion`] says why.
+    Excluded,
+}
+
+impl DofRole {
+    /// Name used in reports and on the wire.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Used => "used",
+            Self::Detrended => "detrended",
+            Self::Excluded => "excluded",
+        }
+    }
+}
+
+/// Why a DOF was left out of the estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Exclusion {
+    /// Not named in `frequency_from`.
+    NotSelected,
+    /// No variation at all.
+    Constant,
+    /// Mostly drift, and what is left after detrending does not repeat.
+    Trend,
+    /// No lag repeats it (its best periodicity is below [`MIN_SCORE`]).
+    NoiseOnly,
+    /// It repeats, but not at the joint period (score below [`MIN_SCORE`]).
+    LowScore,
+}
+
+impl Exclusion {
+    /// Name used in reports and on the wire.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::NotSelected => "not_selected",
+            Self::Constant => "constant",
+            Self::Trend => "trend",
+            Self::NoiseOnly => "noise_only",
+            Self::LowScore => "low_score",
+        }
+    }
+}
+
+/// One DOF's periodicity and role in the estimate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DofPeriodicity {
+    /// DOF name.
+    pub name: String,
+    /// Used, detrended or excluded.
+    pub role: DofRole,
+    /// Why it was excluded (`None` when used or detrended).
+    pub exclusion: Option<Exclusion>,
+    /// Periodicity at the joint period (normalised square difference
+    /// function `r`, in [−1, 1]; of the detrended signal when detrended):
+    /// 1 = repeats exactly, 0 = unrelated, −1 = inverted.
+    pub score: f64,
+    /// The DOF's own base frequency, Hz (`None` when no lag repeats it).
+    pub own_hz: Option<f64>,
+    /// Periodicity at its own period, in [−1, 1] (0 when it has none).
+    pub own_score: f64,
+    /// Fraction of its variance slower than the joint period, in [0, 1].
+    pub drift: f64,
+    /// What was seen and done, in words.
+    pub reason: String,
+}
+
+/// How a candidate relates to the estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CandidateKind {
+    /// An integer multiple of the estimate (a period that is a fraction of
+    /// the chosen one): a harmonic, e.g. the step frequency of a gait.
+    Harmonic,
+    /// An integer fraction of the estimate (a period of several cycles).
+    MultiplePeriod,
+    /// Not harmonically related: another rhythm.
+    Unrelated,
+}
+
+/// A frequency the estimate considered and did not choose.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FrequencyCandidate {
+    /// Frequency, Hz.
+    pub hz: f64,
+    /// Pooled periodicity at its period, in [−1, 1].
+    pub score: f64,
+    /// `hz` divided by the estimate (2 for the second harmonic, 1/3 for a
+    /// period of three cycles).
+    pub ratio: f64,
+    /// How it relates to the estimate.
+    pub kind: CandidateKind,
+    /// Short label, e.g. `2nd harmonic: step frequency in a gait`.
+    pub label: String,
+    /// Why it was not chosen, in words.
+    pub reason: String,
+}
+
+/// Which refinement gave the reported value.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Refinement {
+    /// Phase-coherent least squares of a harmonic model over the record.
+    LeastSquares,
+    /// Cycle-to-cycle lags (the record's tempo changes).
+    CycleLags,
+    /// Summed power spectrum (no lag repeats the data).
+    Spectrum,
+}
+
+impl Refinement {
+    /// Name used in reports and on the wire.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::LeastSquares => "least_squares",
+            Self::CycleLags => "cycle_lags",
+            Self::Spectrum => "spectrum",
+        }
+    }
+}
+
+/// The full base-frequency analysis: the estimate, each DOF's periodicity
+/// and role, and the candidates that were considered.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FrequencyReport {
+    /// Base frequency, Hz.
+    pub hz: f64,
+    /// Confidence in [0, 1]: the pooled periodicity times the score-weighted
+    /// share of used DOFs whose own estimate agrees (within 3 %). Below
+    /// ~0.3 give the frequency or choose the DOFs.
+    pub confidence: f64,
+    /// Pooled periodicity of the used DOFs at one period, in [0, 1].
+    pub periodicity: f64,
+    /// Full periods in the data at `hz`.
+    pub periods: f64,
+    /// Which refinement gave `hz`.
+    pub refinement: Refinement,
+    /// Phase-coherent least-squares value, Hz (`None` without refinement).
+    pub coherent_hz: Option<f64>,
+    /// Cycle-to-cycle value, Hz (`None` from the spectrum).
+    pub cycle_hz: Option<f64>,
+    /// Every DOF of the demonstration, in order.
+    pub dofs: Vec<DofPeriodicity>,
+    /// Runner-up candidates, best first (at most 5).
+    pub alternatives: Vec<FrequencyCandidate>,
+}
+
+impl FrequencyReport {
+    /// The short form.
+    pub fn estimate(&self) -> FrequencyEstimate {
+        FrequencyEstimate {
+            hz: self.hz,
+            periodicity: self.periodicity,
+            periods: self.periods,
+            confidence: self.confidence,
+        }
+    }
+
+    /// One line, e.g. `0.970 Hz (confidence 0.81); also considered 1.940 Hz
+    /// (2nd harmonic: step frequency in a gait)`.
+    pub fn summary(&self) -> String {
+        let mut s = format!("{:.3} Hz (confidence {:.2})", self.hz, self.confidence);
+        if !self.alternatives.is_empty() {
+            let alts: Vec<String> = self
+                .alternatives
+                .iter()
+                .map(|a| format!("{:.3} Hz ({})", a.hz, a.label))
+                .collect();
+            s.push_str("; also considered ");
+            s.push_str(&alts.join(", "));
+        }
+        s
+    }
+}
+
+/// Estimates the common base frequency of all DOFs of `demo` (the short
+/// form of [`analyze_frequency`] with every DOF).
+pub fn estimate_frequency(demo: &Preprocessed) -> Result<FrequencyEstimate> {
+    analyze_frequency(demo, None).map(|r| r.estimate())
+}
+
+/// Checks that every name in `from` is a DOF of `dof_names` and that the
+/// list is not empty: the validation of `frequency_from`.
+pub fn check_frequency_from(dof_names: &[String], from: &[String]) -> Result<()> {
+    select(dof_names, Some(from)).map(|_| ())
+}
+
+/// Analyses the base frequency of `demo` (see the module documentation).
+///
+/// `from` names the DOFs the estimate uses (`None`: all); every DOF is
+/// still scored at the joint period for the report. Errors:
+/// [`PolicyError::Aperiodic`] when `from` is empty or names a DOF that the
+/// demonstration does not have (the message names it), when every used DOF
+/// is constant, or when nothing repeats and the spectrum is flat;
+/// [`PolicyError::TooShort`] when the record holds less than one period.
+pub fn analyze_frequency(demo: &Preprocessed, from: Option<&[String]>) -> Result<FrequencyReport> {
+    let names = &demo.dof_names;
+    let selected = select(names, from)?;
+    if demo.len() < 4 || demo.positions.len() != names.len() {
+        return Err(PolicyError::TooShort {
+            reason: format!("{} samples; at least 4 are needed", demo.len()),
+        });
+    }
+    let factor = demo.len().div_ceil(MAX_SAMPLES).max(1);
+    let dt = demo.dt * factor as f64;
+    let signals: Vec<Option<Vec<f64>>> = demo
+        .positions
+        .iter()
+        .map(|c| normalise(&decimate(c, factor)))
+        .collect();
+    if !signals
+        .iter()
+        .zip(&selected)
+        .any(|(s, &u)| u && s.is_some())
+    {
+        return Err(PolicyError::Aperiodic {
+            reason: if from.is_some() {
+                "every DOF in frequency_from is constant".into()
+            } else {
+                "every DOF is constant".into()
+            },
+        });
+    }
+    let n = signals.iter().flatten().map(Vec::len).next().unwrap_or(0);
+    let present: Vec<usize> = (0..names.len()).filter(|&i| signals[i].is_some()).collect();
+    let refs: Vec<&[f64]> = present
+        .iter()
+        .filter_map(|&i| signals[i].as_deref())
+        .collect();
+    let mut lags: Vec<Option<Lags>> = (0..names.len()).map(|_| None).collect();
+    for (&i, l) in present.iter().zip(lags_of(&refs)) {
+        lags[i] = Some(l);
+    }
+    let ctx = Context {
+        n,
+        dt,
+        max_lag: n.saturating_sub((n / 12).max(4)),
+    };
+    let own: Vec<Option<Choice>> = lags
+        .iter()
+        .map(|l| l.as_ref().and_then(|l| choose(&curve_of(l), ctx.max_lag)))
+        .collect();
+
+    // First pass: the DOFs that repeat on their own, without the slow ones
+    // when some DOF repeats three times or more in the record.
+    let rhythmic: Vec<usize> = present
+        .iter()
+        .copied()
+        .filter(|&i| selected[i] && own[i].as_ref().is_some_and(|c| c.r >= MIN_SCORE))
+        .collect();
+    let has_fast = rhythmic
+        .iter()
+        .any(|&i| own[i].as_ref().is_some_and(|c| c.lag <= n as f64 / 3.0));
+    let fallback: Vec<Member> = present
+        .iter()
+        .copied()
+        .filter(|&i| selected[i])
+        .map(|dof| Member {
+            dof,
+            weight: 1.0,
+            detrended: false,
+        })
+        .collect();
+    let mut members: Vec<Member> = rhythmic
+        .iter()
+        .filter_map(|&dof| {
+            let c = own[dof].as_ref()?;
+            (!has_fast || c.lag <= n as f64 / 2.0).then_some(Member {
+                dof,
+                weight: c.r,
+                detrended: false,
+            })
+        })
+        .collect();
+    if members.is_empty() {
+        members = fallback.clone();
+    }
+
+    let mut detrended: Vec<Option<Detrended>> = (0..names.len()).map(|_| None).collect();
+    let mut decision = decide(&members, &lags, &signals, &detrended, ctx)?;
+    let mut roles = Vec::new();
+    for _round in 0..3 {
+        let next_members;
+        (roles, next_members) = classify(
+            decision.lag,
+            names,
+            &selected,
+            &signals,
+            &lags,
+            &own,
+            &mut detrended,
+            ctx,
+        );
+        let next_members = if next_members.is_empty() {
+            fallback.clone()
+        } else {
+            next_members
+        };
+        if next_members == members {
+            break;
+        }
+        members = next_members;
+        let next = decide(&members, &lags, &signals, &detrended, ctx)?;
+        let moved = (next.lag / decision.lag - 1.0).abs() > RATIO_TOLERANCE;
+        decision = next;
+        if !moved {
+            break;
+        }
+    }
+    if members == fallback && roles.iter().all(|r| r.role == DofRole::Excluded) {
+        for (i, d) in roles.iter_mut().enumerate() {
+            if selected[i] && signals[i].is_some() {
+                d.role = DofRole::Used;
+                d.exclusion = None;
+                d.reason = format!(
+                    "no DOF repeats clearly, so all are used (score {:.2} at the joint period)",
+                    d.score
+                );
+            }
+        }
+    }
+
+    let pooled = pool(&members, &lags, &detrended);
+    let used = member_signals(&members, &signals, &detrended);
+    let refined = refine(&decision, &pooled, &used, ctx);
+    let lag = 1.0 / (refined.hz * dt);
+    let periodicity = pooled
+        .best_near(lag, (LAG_WINDOW * lag).max(1.0))
+        .map_or(0.0, |(_, r)| r)
+        .clamp(0.0, 1.0);
+    let (mut agree, mut weight) = (0.0, 0.0);
+    for m in &members {
+        weight += m.weight;
+        if own[m.dof]
+            .as_ref()
+            .is_some_and(|c| (c.lag / lag - 1.0).abs() <= RATIO_TOLERANCE)
+        {
+            agree += m.weight;
+        }
+    }
+    let agreement = if weight > 0.0 { agree / weight } else { 0.0 };
+    let alternatives = alternatives(&Evidence {
+        decision: &decision,
+        pooled: &pooled,
+        lag,
+        periodicity,
+        members: &members,
+        lags: &lags,
+        own: &own,
+        names,
+        ctx,
+    });
+    Ok(FrequencyReport {
+        hz: refined.hz,
+        confidence: (periodicity * agreement).clamp(0.0, 1.0),
+        periodicity,
+        periods: demo.duration() * refined.hz,
+        refinement: refined.method,
+        coherent_hz: refined.coherent,
+        cycle_hz: refined.cycle,
+        dofs: roles,
+        alternatives,
+    })
+}
+
+/// Sizes shared by the steps.
+#[derive(Debug, Clone, Copy)]
+struct Context {
+    /// Samples per DOF (after block averaging).
+    n: usize,
+    /// Sample step, seconds.
+    dt: f64,
+    /// Longest lag considered as a period, samples (1/12 of the record
+    /// left to overlap).
+    max_lag: usize,
+}
+
+impl Context {
+    fn duration(&self) -> f64 {
+        self.n as f64 * self.dt
+    }
+}
+
+/// A DOF in the pool.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Member {
+    dof: usize,
+    weight: f64,
+    /// Whether its detrended version is used.
+    detrended: bool,
+}
+
+/// A drift-dominated DOF after removing a one-period moving average.
+struct Detrended {
+    signal: Vec<f64>,
+    lags: Lags,
+}
+
+fn pool<'a>(
+    members: &[Member],
+    lags: &'a [Option<Lags>],
+    det: &'a [Option<Detrended>],
+) -> Pool<'a> {
+    Pool::new(
+        members
+            .iter()
+            .filter_map(|m| {
+                let l = if m.detrended {
+                    det[m.dof].as_ref().map(|d| &d.lags)
+                } else {
+                    lags[m.dof].as_ref()
+                };
+                l.map(|l| (l, m.weight))
+            })
+            .collect(),
+    )
+}
+
+fn member_signals<'a>(
+    members: &[Member],
+    signals: &'a [Option<Vec<f64>>],
+    det: &'a [Option<Detrended>],
+) -> Vec<&'a [f64]> {
+    members
+        .iter()
+        .filter_map(|m| {
+            if m.detrended {
+                det[m.dof].as_ref().map(|d| d.signal.as_slice())
+            } else {
+                signals[m.dof].as_deref()
+            }
+        })
+        .collect()
+}
+
+fn curve_of(l: &Lags) -> Vec<f64> {
+    (0..l.len()).map(|t| l.at(t)).collect()
+}
+
+/// The period rule's outcome on one periodicity curve.
+#[derive(Debug, Clone)]
+struct Choice {
+    /// Chosen period, samples.
+    lag: f64,
+    /// Periodicity there.
+    r: f64,
+    /// The best-scoring key maximum, when a shorter period replaced it.
+    longer: Option<(f64, f64)>,
+    /// Shorter candidates (fractions of the best) that failed the rule.
+    shorter: Vec<(f64, f64)>,
+}
+
+/// The period rule (module documentation) over the key maxima of `curve`:
+/// from the best-scoring maximum, step down to the shortest maximum at
+/// `1/k` of the current one (k = 2…8) that passes, until none does.
+fn choose(curve: &[f64], max_lag: usize) -> Option<Choice> {
+    let peaks = key_maxima(curve, max_lag);
+    let &(best_lag, best_r) = peaks.iter().max_by(|a, b| a.1.total_cmp(&b.1))?;
+    let limit = PERIOD_RATIO * (1.0 - best_r).max(0.0) + PERIOD_SLACK;
+    let (mut lag, mut r) = (best_lag, best_r);
+    let shorter;
+    loop {
+        let mut failed = Vec::new();
+        let mut next = None;
+        for &(l, rl) in &peaks {
+            if l >= lag {
+                break;
+            }
+            let ratio = lag / l;
+            let k = ratio.round();
+            if k < 2.0 || k > MAX_DIVISOR as f64 || (ratio - k).abs() > RATIO_TOLERANCE * k {
+                continue;
+            }
+            if 1.0 - rl <= limit {
+                next = Some((l, rl));
+                break;
+            }
+            failed.push((l, rl));
+        }
+        match next {
+            Some(step) => (lag, r) = step,
+            None => {
+                shorter = failed;
+                break;
+            }
+        }
+    }
+    Some(Choice {
+        lag,
+        r,
+        longer: (lag < best_lag).then_some((best_lag, best_r)),
+        shorter,
+    })
+}
+
+/// The joint period of a pool.
+#[derive(Debug, Clone)]
+struct Decision {
+    /// Period, samples.
+    lag: f64,
+    /// The period rule's details (`None` when from the spectrum).
+    choice: Option<Choice>,
+}
+
+fn decide(
+    members: &[Member],
+    lags: &[Option<Lags>],
+    signals: &[Option<Vec<f64>>],
+    det: &[Option<Detrended>],
+    ctx: Context,
+) -> Result<Decision> {
+    let pooled = pool(members, lags, det);
+    if let Some(c) = choose(&pooled.curve(), ctx.max_lag) {
+        return Ok(Decision {
+            lag: c.lag,
+            choice: Some(c),
+        });
+    }
+    let used = member_signals(members, signals, det);
+    let f = spectral_fundamental(&used, ctx.dt).ok_or_else(|| PolicyError::Aperiodic {
+        reason: "no lag repeats the data and its spectrum is flat".into(),
+    })?;
+    if f * ctx.duration() < 1.0 {
+        return Err(PolicyError::TooShort {
+            reason: format!(
+                "{:.3} s holds less than one period of the dominant {f:.3} Hz rhythm",
+                ctx.duration()
+            ),
+        });
+    }
+    Ok(Decision {
+        lag: 1.0 / (f * ctx.dt),
+        choice: None,
+    })
+}
+
+/// Scores every DOF at the joint period `lag` (samples), detrends the
+/// drift-dominated ones, and returns each DOF's role and the new pool.
+#[allow(clippy::too_many_arguments)]
+fn classify(
+    lag: f64,
+    names: &[String],
+    selected: &[bool],
+    signals: &[Option<Vec<f64>>],
+    lags: &[Option<Lags>],
+    own: &[Option<Choice>],
+    det: &mut [Option<Detrended>],
+    ctx: Context,
+) -> (Vec<DofPeriodicity>, Vec<Member>) {
+    let window = (LAG_WINDOW * lag).max(1.0);
+    let mut roles = Vec::with_capacity(names.len());
+    let mut members = Vec::new();
+    for (i, name) in names.iter().enumerate() {
+        let (Some(x), Some(l)) = (signals[i].as_ref(), lags[i].as_ref()) else {
+            roles.push(DofPeriodicity {
+                name: name.clone(),
+                role: DofRole::Excluded,
+                exclusion: Some(if selected[i] {
+                    Exclusion::Constant
+                } else {
+                    Exclusion::NotSelected
+                }),
+                score: 0.0,
+                own_hz: None,
+                own_score: 0.0,
+                drift: 0.0,
+                reason: "constant".into(),
+            });
+            continue;
+        };
+        let own_r = own[i].as_ref().map_or(0.0, |c| c.r);
+        let own_hz = own[i].as_ref().map(|c| 1.0 / (c.lag * ctx.dt));
+        let score_x = l.best_near(lag, window).map_or(0.0, |(_, r)| r);
+        let (drift, trend_score) = match remove_moving_average(x, lag) {
+            Some((y, drift)) if drift > MAX_DRIFT => {
+                let yl = lags_of(&[&y]).pop();
+                let s = yl
+                    .as_ref()
+                    .and_then(|yl| yl.best_near(lag, window))
+                    .map_or(0.0, |(_, r)| r);
+                det[i] = yl.map(|lags| Detrended { signal: y, lags });
+                (drift, Some(s))
+            }
+            Some((_, drift)) => {
+                det[i] = None;
+                (drift, None)
+            }
+            None => {
+                det[i] = None;
+                (1.0, Some(0.0))
+            }
+        };
+        let pct = 100.0 * drift;
+        let (role, exclusion, score, reason) = match trend_score {
+            Some(s) if !selected[i] => (
+                DofRole::Excluded,
+                Some(Exclusion::NotSelected),
+                s,
+                format!(
+                    "not in frequency_from; a trend ({pct:.0} % of its variance slower than one period), score {s:.2} detrended"
+                ),
+            ),
+            Some(s) if s >= MIN_SCORE && det[i].is_some() => (
+                DofRole::Detrended,
+                None,
+                s,
+                format!(
+                    "trend: {pct:.0} % of its variance is slower than one period; used after removing a moving average over one period (score {s:.2})"
+                ),
+            ),
+            Some(s) => (
+                DofRole::Excluded,
+                Some(Exclusion::Trend),
+                s,
+                format!(
+                    "trend: {pct:.0} % of its variance is slower than one period, and what is left does not repeat (score {s:.2})"
+                ),
+            ),
+            None if !selected[i] => (
+                DofRole::Excluded,
+                Some(Exclusion::NotSelected),
+                score_x,
+                format!("not in frequency_from (score {score_x:.2} at the joint period)"),
+            ),
+            None if score_x >= MIN_SCORE => (
+                DofRole::Used,
+                None,
+                score_x,
+                format!("periodic: score {score_x:.2} at the joint period"),
+            ),
+            None if own_r < MIN_SCORE => (
+                DofRole::Excluded,
+                Some(Exclusion::NoiseOnly),
+                score_x,
+                format!("noise only: no lag repeats it (best periodicity {own_r:.2})"),
+            ),
+            None => (
+                DofRole::Excluded,
+                Some(Exclusion::LowScore),
+                score_x,
+                format!(
+                    "does not follow the joint period: score {score_x:.2}, below {MIN_SCORE}; its own rhythm is {:.3} Hz",
+                    own_hz.unwrap_or(0.0)
+                ),
+            ),
+        };
+        match role {
+            DofRole::Used => members.push(Member {
+                dof: i,
+                weight: score,
+                detrended: false,
+            }),
+            DofRole::Detrended => members.push(Member {
+                dof: i,
+                weight: score,
+                detrended: true,
+            }),
+            DofRole::Excluded => {}
+        }
+        roles.push(DofPeriodicity {
+            name: name.clone(),
+            role,
+            exclusion,
+            score,
+            own_hz,
+            own_score: own_r,
+            drift,
+            reason,
+        });
+    }
+    (roles, members)
+}
+
+/// The refined frequency and how it was obtained.
+struct Refined {
+    hz: f64,
+    method: Refinement,
+    coherent: Option<f64>,
+    cycle: Option<f64>,
+}
+
+fn refine(decision: &Decision, pooled: &Pool<'_>, used: &[&[f64]], ctx: Context) -> Refined {
+    let duration = ctx.duration();
+    let coarse = 1.0 / (decision.lag * ctx.dt);
+    if decision.choice.is_none() {
+        // Spectral peaks are within a fraction of a bin (1/duration).
+        let half = (1.0 / duration).max(0.002 * coarse).min(0.45 * coarse);
+        let hz = least_squares(used, ctx, coarse, half).unwrap_or(coarse);
+        return Refined {
+            hz,
+            method: Refinement::Spectrum,
+            coherent: Some(hz),
+            cycle: None,
+        };
+    }
+    let cycle_lag = cycle_period(pooled, decision.lag, ctx.max_lag).unwrap_or(decision.lag);
+    let cycle = 1.0 / (cycle_lag * ctx.dt);
+    let half = (0.3 / duration).max(0.005 * cycle).min(0.45 * cycle);
+    let coherent = least_squares(used, ctx, cycle, half);
+    match coherent {
+        Some(f) if (f - cycle).abs() * duration <= COHERENCE_CYCLES => Refined {
+            hz: f,
+            method: Refinement::LeastSquares,
+            coherent,
+            cycle: Some(cycle),
+        },
+        _ => Refined {
+            hz: cycle,
+            method: Refinement::CycleLags,
+            coherent,
+            cycle: Some(cycle),
+        },
+    }
+}
+
+/// The period (samples) that best explains the pooled maxima near 1, 2, …
+/// K periods from `lag`: a weighted line through the origin, the maxima
+/// taken while they stay above half the first one's height (and above
+/// [`MIN_SCORE`]), at most 64 of them.
+fn cycle_period(pooled: &Pool<'_>, lag: f64, max_lag: usize) -> Option<f64> {
+    let (l1, r1) = pooled.best_near(lag, (LAG_WINDOW * lag).max(1.0))?;
+    let floor = (0.5 * r1).max(MIN_SCORE);
+    let (mut num, mut den) = (r1.max(1e-6) * l1, r1.max(1e-6));
+    let mut est = l1;
+    if r1 < floor {
+        return Some(est);
+    }
+    for k in 2..=64usize {
+        let center = k as f64 * est;
+        if center > max_lag as f64 {
+            break;
+        }
+        let half = (LAG_WINDOW * center).min(0.25 * est).max(1.0);
+        let Some((lk, rk)) = pooled.best_near(center, half) else {
+            break;
+        };
+        if rk < floor {
+            break;
+        }
+        let kf = k as f64;
+        num += rk * kf * lk;
+        den += rk * kf * kf;
+        est = num / den;
+    }
+    Some(est)
+}
+
+/// Phase-coherent least-squares refinement within `center ± half` Hz.
+fn least_squares(used: &[&[f64]], ctx: Context, center: f64, half: f64) -> Option<f64> {
+    if used.is_empty() || !center.is_finite() || center <= 0.0 {
+        return None;
+    }
+    let factor = ctx.n.div_ceil(REFINE_SAMPLES).max(1);
+    let signals: Vec<Vec<f64>> = used.iter().map(|s| decimate(s, factor)).collect();
+    let dt = ctx.dt * factor as f64;
+    // Harmonics kept well below the refinement grid's Nyquist frequency.
+    let harmonics = ((0.25 / dt) / center)
+        .floor()
+        .clamp(1.0, MAX_HARMONICS as f64) as usize;
+    let model = HarmonicModel {
+        signals: &signals,
+        dt,
+        harmonics,
+    };
+    Some(model.search(center, half, ctx.duration()).0)
+}
+
+/// What the report's alternatives are drawn from.
+struct Evidence<'a> {
+    decision: &'a Decision,
+    pooled: &'a Pool<'a>,
+    /// Final period, samples.
+    lag: f64,
+    periodicity: f64,
+    members: &'a [Member],
+    lags: &'a [Option<Lags>],
+    own: &'a [Option<Choice>],
+    names: &'a [String],
+    ctx: Context,
+}
+
+/// Whether two periods are integer multiples of each other (within 3 %),
+/// or equal.
+fn related(a: f64, b: f64) -> bool {
+    let ratio = if a > b { a / b } else { b / a };
+    let k = ratio.round();
+    (ratio - k).abs() <= RATIO_TOLERANCE * k
+}
+
+fn ordinal(k: usize) -> String {
+    match k {
+        2 => "2nd".into(),
+        3 => "3rd".into(),
+        k => format!("{k}th"),
+    }
+}
+
+fn list(names: &[&str]) -> String {
+    let quoted: Vec<String> = names.iter().map(|n| format!("`{n}`")).collect();
+    quoted.join(", ")
+}
+
+fn alternatives(e: &Evidence<'_>) -> Vec<FrequencyCandidate> {
+    let dt = e.ctx.dt;
+    let hz = 1.0 / (e.lag * dt);
+    let score_at = |lag: f64| {
+        e.pooled
+            .best_near(lag, (LAG_WINDOW * lag).max(1.0))
+            .map_or(0.0, |(_, r)| r)
+    };
+    let mut out: Vec<FrequencyCandidate> = Vec::new();
+    let mut push = |c: FrequencyCandidate| {
+        let duplicate = out
+            .iter()
+            .any(|o| (o.hz / c.hz - 1.0).abs() <= RATIO_TOLERANCE);
+        if !duplicate && (c.hz / hz - 1.0).abs() > RATIO_TOLERANCE && c.hz.is_finite() {
+            out.push(c);
+        }
+    };
+    // Harmonics: which used DOFs repeat after half or a third of a cycle.
+    for k in 2..=3usize {
+        let lag = e.lag / k as f64;
+        if lag < 2.0 {
+            continue;
+        }
+        let window = (LAG_WINDOW * lag).max(1.0);
+        let (mut repeating, mut others) = (Vec::new(), Vec::new());
+        for m in e.members {
+            let r = e.lags[m.dof]
+                .as_ref()
+                .and_then(|l| l.best_near(lag, window))
+                .map_or(0.0, |(_, r)| r);
+            if r >= MIN_SCORE {
+                repeating.push(e.names[m.dof].as_str());
+            } else {
+                others.push(e.names[m.dof].as_str());
+            }
+        }
+        if repeating.is_empty() {
+            continue;
+        }
+        let r = score_at(lag);
+        let label = if k == 2 {
+            "2nd harmonic: step frequency in a gait".to_string()
+        } else {
+            format!("{} harmonic", ordinal(k))
+        };
+        let reason = if others.is_empty() {
+            format!(
+                "every used DOF repeats after 1/{k} of a cycle, but less well (periodicity {r:.2} against {:.2}): the {k} parts of a cycle differ by more than the cycle-to-cycle variability",
+                e.periodicity
+            )
+        } else {
+            format!(
+                "{} repeat after 1/{k} of a cycle, {} do not (pooled periodicity {r:.2} against {:.2}): the parts of a cycle differ, as the left and right steps of a stride do",
+                list(&repeating),
+                list(&others),
+                e.periodicity
+            )
+        };
+        push(FrequencyCandidate {
+            hz: hz * k as f64,
+            score: r,
+            ratio: k as f64,
+            kind: CandidateKind::Harmonic,
+            label,
+            reason,
+        });
+    }
+    if let Some(c) = &e.decision.choice {
+        if let Some((lag, r)) = c.longer {
+            let k = (lag / e.lag).round().max(1.0);
+            push(FrequencyCandidate {
+                hz: 1.0 / (lag * dt),
+                score: r,
+                ratio: e.lag / lag,
+                kind: CandidateKind::MultiplePeriod,
+                label: format!("{k:.0} cycles"),
+                reason: format!(
+                    "a period of {k:.0} cycles repeats about as well (periodicity {r:.2} against {:.2} at one cycle): the difference is within the cycle-to-cycle variability",
+                    c.r
+                ),
+            });
+        }
+        for &(lag, r) in &c.shorter {
+            let k = (e.lag / lag).round().max(2.0) as usize;
+            push(FrequencyCandidate {
+                hz: 1.0 / (lag * dt),
+                score: r,
+                ratio: e.lag / lag,
+                kind: CandidateKind::Harmonic,
+                label: format!("{} harmonic", ordinal(k)),
+                reason: format!(
+                    "the cycle does not repeat after 1/{k} of it: periodicity {r:.2} there against {:.2}",
+                    c.r
+                ),
+            });
+        }
+    }
+    // Other repeats of the pool, and DOFs with a rhythm of their own.
+    let floor = MIN_SCORE.max(0.5 * e.periodicity);
+    for (lag, r) in key_maxima(&e.pooled.curve(), e.ctx.max_lag) {
+        if r >= floor && !related(lag, e.lag) {
+            push(FrequencyCandidate {
+                hz: 1.0 / (lag * dt),
+                score: r,
+                ratio: e.lag / lag,
+                kind: CandidateKind::Unrelated,
+                label: "another repeat".into(),
+                reason: format!(
+                    "the used DOFs also repeat after {:.3} s (periodicity {r:.2}), which is not a multiple of the period",
+                    lag * dt
+                ),
+            });
+        }
+    }
+    for (i, c) in e.own.iter().enumerate() {
+        let Some(c) = c else { continue };
+        if c.r >= MIN_SCORE && !related(c.lag, e.lag) {
+            push(FrequencyCandidate {
+                hz: 1.0 / (c.lag * dt),
+                score: score_at(c.lag),
+                ratio: e.lag / c.lag,
+                kind: CandidateKind::Unrelated,
+                label: format!("own rhythm of `{}`", e.names[i]),
+                reason: format!(
+                    "`{}` alone repeats best at {:.3} Hz (periodicity {:.2})",
+                    e.names[i],
+                    1.0 / (c.lag * dt),
+                    c.r
+                ),
+            });
+        }
+    }
+    out.sort_by(|a, b| b.score.total_cmp(&a.score));
+    out.truncate(MAX_ALTERNATIVES);
+    out
+}
+
+/// Which DOFs the estimate may use; errors name an unknown DOF.
+fn select(names: &[String], from: Option<&[String]>) -> Result<Vec<bool>> {
+    let Some(from) = from else {
+        return Ok(vec![true; names.len()]);
+    };
+    if from.is_empty() {
+        return Err(PolicyError::Aperiodic {
+            reason: "frequency_from names no DOF".into(),
+        });
+    }
+    let mut selected = vec![false; names.len()];
+    for name in from {
+        match names.iter().position(|n| n == name) {
+            Some(i) => selected[i] = true,
+            None => {
+                return Err(PolicyError::Aperiodic {
+                    reason: format!(
+                        "frequency_from names `{name}`, which is not a DOF of the demonstration (DOFs: {})",
+                        names.join(", ")
+                    ),
+                });
+            }
+        }
+    }
+    Ok(selected)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::demo::{Demonstration, PreprocessOptions};
+    use std::f64::consts::TAU;
+
+    fn estimate(
+        f: impl Fn(f64) -> Vec<f64>,
+        dofs: usize,
+        dt: f64,
+        duration: f64,
+    ) -> FrequencyEstimate {
+        let times: Vec<f64> = (0..=(duration / dt) as usize)
+            .map(|i| i as f64 * dt)
+            .collect();
+        let rows = times.iter().map(|&t| f(t)).collect();
+        let names = (0..dofs).map(|i| format!("d{i}")).collect();
+        let demo = Demonstration::new(names, times, rows).expect("valid");
+        estimate_frequency(&demo.preprocess(&PreprocessOptions::default()).expect("ok"))
+            .expect("periodic")
+    }
+
+    #[test]
+    fn finds_the_fundamental_of_the_papers_fig2_signal() {
+        // sin(2πt) + cos(6πt): the 3 Hz harmonic is as strong as the 1 Hz base.
+        let e = estimate(
+            |t| vec![(TAU * t).sin() + (3.0 * TAU * t).cos()],
+            1,
+            1e-3,
+            10.0,
+        );
+        assert!((e.hz - 1.0).abs() < 1e-3, "{e:?}");
+        assert!(e.periodicity > 0.999);
+    }
+
+    #[test]
+    fn finds_a_base_weaker_than_its_second_harmonic() {
+        let f0 = 1.37;
+        let e = estimate(
+            |t| vec![0.4 * (TAU * f0 * t).sin() + (2.0 * TAU * f0 * t + 0.3).sin()],
+            1,
+            5e-3,
+            12.0,
+        );
+        assert!((e.hz - f0).abs() / f0 < 2e-3, "{e:?}");
+    }
+
+    #[test]
+    fn multi_dof_with_drift_and_offsets() {
+        let f0 = 0.83;
+        let e = estimate(
+            |t| {
+                vec![
+                    0.3 + 0.05 * t + (TAU * f0 * t).sin(),
+                    -1.0 + 0.5 * (TAU * f0 * t + 1.0).sin().powi(3),
+                    2.0,
+                ]
+            },
+            3,
+            1e-2,
+            20.0,
+        );
+        assert!((e.hz - f0).abs() / f0 < 5e-3, "{e:?}");
+    }
+
+    #[test]
+    fn short_records_of_under_two_periods_are_exact() {
+        for &(f0, duration) in &[(1.0, 1.5), (1.0, 2.0), (0.7, 2.0), (2.3, 1.1)] {
+            let e = estimate(|t| vec![(TAU * f0 * t).sin()], 1, 1e-3, duration);
+            assert!(
+                (e.hz - f0).abs() / f0 < 1e-4,
+                "{f0} Hz over {duration} s: {e:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn noisy_signals_stay_within_half_a_percent() {
+        let mut state = 7u64;
+        let mut noise = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.6
+        };
+        let f0 = 0.93;
+        let times: Vec<f64> = (0..6000).map(|i| i as f64 * 2e-3).collect();
+        let rows = times
+            .iter()
+            .map(|&t| vec![(TAU * f0 * t).sin() + 0.5 * (2.0 * TAU * f0 * t).sin() + noise()])
+            .collect();
+        let demo = Demonstration::new(vec!["a".into()], times, rows).expect("ok");
+        let e = estimate_frequency(&demo.preprocess(&PreprocessOptions::default()).expect("ok"))
+            .expect("periodic");
+        assert!((e.hz - f0).abs() / f0 < 5e-3, "{e:?}");
+        assert!(e.periodicity < 0.99 && e.periodicity > 0.5, "{e:?}");
+    }
+
+    #[test]
+    fn constant_data_is_aperiodic() {
+        let times: Vec<f64> = (0..100).map(|i| i as f64 * 0.01).collect();
+        let demo = Demonstration::new(vec!["a".into()], times, vec![vec![1.0]; 100]).expect("ok");
+        let err = estimate_frequency(&demo.preprocess(&PreprocessOptions::default()).expect("ok"));
+        assert!(matches!(err, Err(PolicyError::Aperiodic { .. })));
+    }
+}
