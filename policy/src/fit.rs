@@ -26,7 +26,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::demo::{Demonstration, PreprocessOptions, Preprocessed};
 use crate::error::{PolicyError, Result, check_positive, check_range};
-use crate::frequency::estimate_frequency;
+use crate::frequency::{FrequencyReport, analyze_frequency, check_frequency_from};
 use crate::kernels::{DEFAULT_KERNELS, DEFAULT_WIDTH, KernelBank, KernelEval};
 use crate::oscillator::{OscillatorState, kernel_phase_from_cycle_phase};
 use crate::pattern::{FORMAT_VERSION, Pattern};
@@ -107,6 +107,10 @@ pub struct FitOptions {
     /// a forcing evaluation per sample and a rollout over the whole
     /// demonstration, about as long as the regression itself.
     pub evaluate: bool,
+    /// DOF names the frequency extraction uses (default `None`: all DOFs;
+    /// the others are still scored in the report). Unknown names are an
+    /// error naming the DOF, also when the frequency is given.
+    pub frequency_from: Option<Vec<String>>,
 }
 
 impl Default for FitOptions {
@@ -124,6 +128,7 @@ impl Default for FitOptions {
             lambda: 0.9995,
             preprocess: PreprocessOptions::default(),
             evaluate: true,
+            frequency_from: None,
         }
     }
 }
@@ -162,6 +167,11 @@ pub struct FitReport {
     pub dofs: Vec<DofReport>,
     /// Human-readable warnings (few periods, poor fit, aperiodic data).
     pub warnings: Vec<String>,
+    /// The frequency extraction's analysis: confidence, each DOF's
+    /// periodicity and role, runner-up candidates (`None` when the
+    /// frequency was given, and in patterns saved before it existed).
+    #[serde(default)]
+    pub frequency_analysis: Option<FrequencyReport>,
 }
 
 /// A fitted pattern and its report (also stored in `pattern.report`).
@@ -209,17 +219,26 @@ pub fn fit_preprocessed(
     if !progress("frequency", 0.0) {
         return Err(PolicyError::Cancelled);
     }
-    let (frequency_hz, periodicity) = match opts.frequency_hz {
-        Some(f) => (check_positive("frequency", f)?, None),
+    if let Some(from) = &opts.frequency_from {
+        check_frequency_from(&pre.dof_names, from)?;
+    }
+    let (frequency_hz, periodicity, frequency_analysis) = match opts.frequency_hz {
+        Some(f) => (check_positive("frequency", f)?, None, None),
         None => {
-            let est = estimate_frequency(pre)?;
+            let est = analyze_frequency(pre, opts.frequency_from.as_deref())?;
             if est.periodicity < 0.5 {
                 warnings.push(format!(
                     "the data looks weakly periodic (autocorrelation {:.2} at one period)",
                     est.periodicity
                 ));
             }
-            (est.hz, Some(est.periodicity))
+            if est.confidence < 0.3 {
+                warnings.push(format!(
+                    "the base frequency is uncertain: {}; give the frequency or choose the DOFs (frequency_from)",
+                    est.summary()
+                ));
+            }
+            (est.hz, Some(est.periodicity), Some(est))
         }
     };
     let periods = pre.duration() * frequency_hz;
@@ -325,6 +344,7 @@ pub fn fit_preprocessed(
         dt: pre.dt,
         dofs,
         warnings,
+        frequency_analysis,
     };
     pattern.report = Some(report.clone());
     pattern.validate()?;

@@ -46,12 +46,17 @@
 //!    against 0.9136 Hz coherent).
 //!
 //! **The period rule** (shortest period that explains the data as well as
-//! its multiples). Among the candidates take the one with the highest
-//! score `r_best`; its dissimilarity `D_best = 1 − r_best` measures how much
+//! its multiples). Among the candidates take the best one — the lowest
+//! upper bound on its dissimilarity `1 − r`, the bound being wider where
+//! fewer cycles overlap (`(1 − r)(1 + √(τ/(n − τ)))`, so that a long lag
+//! compared over a sliver of the record does not win by chance); its
+//! dissimilarity `D_best = 1 − r_best` measures how much
 //! consecutive repeats differ (noise plus cycle-to-cycle variability). A
 //! candidate at `1/k` of that period (k = 2…8, a key maximum within 3 %)
 //! replaces it when `1 − r_k ≤ RATIO · D_best + EPS` ([`PERIOD_RATIO`],
-//! [`PERIOD_SLACK`]); the shortest such candidate wins. So a period of
+//! [`PERIOD_SLACK`]) and no pooled DOF is inverted at it (`r ≤ −`
+//! [`MIN_SCORE`]: that DOF does not repeat after `1/k` of a cycle, it
+//! changes sign); the shortest such candidate wins. So a period of
 //! three strides that fits a little better than one (stride-to-stride
 //! variability) yields the stride, while the step of a walk (half a
 //! stride) is rejected when the two steps differ by more than that: the
@@ -271,8 +276,9 @@ pub struct FrequencyReport {
     /// Base frequency, Hz.
     pub hz: f64,
     /// Confidence in [0, 1]: the pooled periodicity times the score-weighted
-    /// share of used DOFs whose own estimate agrees (within 3 %). Below
-    /// ~0.3 give the frequency or choose the DOFs.
+    /// share of used DOFs whose own period is the joint one or an integer
+    /// fraction of it (within 3 %). Below ~0.3 give the frequency or choose
+    /// the DOFs.
     pub confidence: f64,
     /// Pooled periodicity of the used DOFs at one period, in [0, 1].
     pub periodicity: f64,
@@ -383,7 +389,10 @@ pub fn analyze_frequency(demo: &Preprocessed, from: Option<&[String]>) -> Result
     };
     let own: Vec<Option<Choice>> = lags
         .iter()
-        .map(|l| l.as_ref().and_then(|l| choose(&curve_of(l), ctx.max_lag)))
+        .map(|l| {
+            l.as_ref()
+                .and_then(|l| choose(&curve_of(l), ctx.max_lag, |_| false))
+        })
         .collect();
 
     // First pass: the DOFs that repeat on their own, without the slow ones
@@ -476,9 +485,11 @@ pub fn analyze_frequency(demo: &Preprocessed, from: Option<&[String]>) -> Result
     let (mut agree, mut weight) = (0.0, 0.0);
     for m in &members {
         weight += m.weight;
+        // A DOF whose own period is the joint one, or a fraction of it (it
+        // sees both steps of a stride alike), supports the joint period.
         if own[m.dof]
             .as_ref()
-            .is_some_and(|c| (c.lag / lag - 1.0).abs() <= RATIO_TOLERANCE)
+            .is_some_and(|c| c.lag <= lag * (1.0 + RATIO_TOLERANCE) && related(c.lag, lag))
         {
             agree += m.weight;
         }
@@ -597,10 +608,14 @@ struct Choice {
 
 /// The period rule (module documentation) over the key maxima of `curve`:
 /// from the best-scoring maximum, step down to the shortest maximum at
-/// `1/k` of the current one (k = 2…8) that passes, until none does.
-fn choose(curve: &[f64], max_lag: usize) -> Option<Choice> {
+/// `1/k` of the current one (k = 2…8) that passes and that `veto` does not
+/// reject, until none does.
+fn choose(curve: &[f64], max_lag: usize, veto: impl Fn(f64) -> bool) -> Option<Choice> {
     let peaks = key_maxima(curve, max_lag);
-    let &(best_lag, best_r) = peaks.iter().max_by(|a, b| a.1.total_cmp(&b.1))?;
+    let n = curve.len() as f64;
+    let &(best_lag, best_r) = peaks
+        .iter()
+        .min_by(|a, b| dissimilarity_bound(**a, n).total_cmp(&dissimilarity_bound(**b, n)))?;
     let limit = PERIOD_RATIO * (1.0 - best_r).max(0.0) + PERIOD_SLACK;
     let (mut lag, mut r) = (best_lag, best_r);
     let shorter;
@@ -616,7 +631,7 @@ fn choose(curve: &[f64], max_lag: usize) -> Option<Choice> {
             if k < 2.0 || k > MAX_DIVISOR as f64 || (ratio - k).abs() > RATIO_TOLERANCE * k {
                 continue;
             }
-            if 1.0 - rl <= limit {
+            if 1.0 - rl <= limit && !veto(l) {
                 next = Some((l, rl));
                 break;
             }
@@ -638,6 +653,16 @@ fn choose(curve: &[f64], max_lag: usize) -> Option<Choice> {
     })
 }
 
+/// An upper bound on the dissimilarity `1 − r` of a key maximum
+/// `(lag, r)` in a record of `n` samples: the overlap compares about
+/// `(n − lag)/lag` cycles, so the measured dissimilarity is uncertain by a
+/// factor of about `√(lag/(n − lag))`. Candidates are ranked by this bound
+/// so that a long lag compared over a sliver of the record does not win by
+/// chance; on clean data (`r = 1`) it changes nothing.
+fn dissimilarity_bound((lag, r): (f64, f64), n: f64) -> f64 {
+    (1.0 - r).max(0.0) * (1.0 + (lag / (n - lag).max(1.0)).sqrt())
+}
+
 /// The joint period of a pool.
 #[derive(Debug, Clone)]
 struct Decision {
@@ -655,7 +680,21 @@ fn decide(
     ctx: Context,
 ) -> Result<Decision> {
     let pooled = pool(members, lags, det);
-    if let Some(c) = choose(&pooled.curve(), ctx.max_lag) {
+    // A member inverted at a shorter lag (the mediolateral sway half a
+    // stride later) shows that lag is not a period, however the pool
+    // averages it with the DOFs that see both halves alike.
+    let veto = |lag: f64| {
+        members.iter().any(|m| {
+            let l = if m.detrended {
+                det[m.dof].as_ref().map(|d| &d.lags)
+            } else {
+                lags[m.dof].as_ref()
+            };
+            l.and_then(|l| l.best_near(lag, (LAG_WINDOW * lag).max(1.0)))
+                .is_some_and(|(_, r)| r <= -MIN_SCORE)
+        })
+    };
+    if let Some(c) = choose(&pooled.curve(), ctx.max_lag, veto) {
         return Ok(Decision {
             lag: c.lag,
             choice: Some(c),
