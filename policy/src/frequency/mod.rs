@@ -33,7 +33,7 @@
 //!    (no lag repeats them) or as not following the joint period (their
 //!    own rhythm differs). The pool is rebuilt from the used DOFs and the
 //!    period chosen again (at most twice).
-//! 5. **Refinement.** Cycle-to-cycle: the pooled maxima near 1, 2, … K
+//! 5. **Refinement.** Cycle-to-cycle: the pooled maxima near 1, 2, … K ≤ 8
 //!    periods (while they stay above half the first one's height), fitted
 //!    by a line through the origin (precision grows with K). Phase-coherent:
 //!    the least-squares harmonic model (a line plus up to 6 harmonics of
@@ -50,13 +50,18 @@
 //! upper bound on its dissimilarity `1 − r`, the bound being wider where
 //! fewer cycles overlap (`(1 − r)(1 + √(τ/(n − τ)))`, so that a long lag
 //! compared over a sliver of the record does not win by chance); its
-//! dissimilarity `D_best = 1 − r_best` measures how much
-//! consecutive repeats differ (noise plus cycle-to-cycle variability). A
-//! candidate at `1/k` of that period (k = 2…8, a key maximum within 3 %)
-//! replaces it when `1 − r_k ≤ RATIO · D_best + EPS` ([`PERIOD_RATIO`],
-//! [`PERIOD_SLACK`]) and no pooled DOF is inverted at it (`r ≤ −`
-//! [`MIN_SCORE`]: that DOF does not repeat after `1/k` of a cycle, it
-//! changes sign); the shortest such candidate wins. So a period of
+//! dissimilarity `1 − r` measures how much repeats differ (noise plus
+//! cycle-to-cycle variability). A shorter candidate (a key maximum at a
+//! shorter lag, with `r ≥` [`MIN_SCORE`]) replaces it when its
+//! dissimilarity is at most `RATIO` times the lowest one at its own
+//! multiples (2…8 of its periods, measured near each; the best candidate
+//! counts when it is one of them) plus `EPS` ([`PERIOD_RATIO`],
+//! [`PERIOD_SLACK`]), and no pooled DOF is inverted at it (`r ≤ −`
+//! [`MIN_SCORE`]: that DOF does not repeat after that lag, it changes
+//! sign); the shortest such candidate wins. Comparing with its own
+//! multiples rather than with the best lag keeps a long lag that happens
+//! to align two clean halves of a record (a walk, a stop, the same walk)
+//! from overruling the stride. So a period of
 //! three strides that fits a little better than one (stride-to-stride
 //! variability) yields the stride, while the step of a walk (half a
 //! stride) is rejected when the two steps differ by more than that: the
@@ -116,9 +121,8 @@ pub const PERIOD_SLACK: f64 = 0.02;
 /// phase-coherent and the cycle-to-cycle estimates for the coherent one to
 /// be kept.
 pub const COHERENCE_CYCLES: f64 = 0.05;
-/// Largest ratio between a longer and a shorter period considered by the
-/// period rule.
-const MAX_DIVISOR: usize = 8;
+/// Most multiples of a candidate period the period rule compares it with.
+const MAX_MULTIPLE: usize = 8;
 /// Relative tolerance for a candidate to sit at `1/k` of another.
 const RATIO_TOLERANCE: f64 = 0.03;
 /// Relative half-width of the search window around a lag (tempo drift).
@@ -426,11 +430,41 @@ pub fn analyze_frequency(demo: &Preprocessed, from: Option<&[String]>) -> Result
             })
         })
         .collect();
+    let mut detrended: Vec<Option<Detrended>> = (0..names.len()).map(|_| None).collect();
+    if members.is_empty() {
+        // Nothing repeats as recorded: perhaps drift hides the rhythm.
+        // Remove a moving average over an eighth of the record (rhythms of
+        // eight or more cycles pass) and look again; the DOFs' roles are
+        // decided afterwards at the joint period.
+        for &i in &present {
+            let Some(x) = signals[i].as_ref().filter(|_| selected[i]) else {
+                continue;
+            };
+            let Some((y, _)) = remove_moving_average(x, n as f64 / 8.0) else {
+                continue;
+            };
+            let Some(yl) = lags_of(&[&y]).pop() else {
+                continue;
+            };
+            if let Some(c) = choose(&curve_of(&yl), ctx.max_lag, |_| false)
+                .filter(|c| c.r >= MIN_SCORE && c.lag <= n as f64 / 4.0)
+            {
+                members.push(Member {
+                    dof: i,
+                    weight: c.r,
+                    detrended: true,
+                });
+                detrended[i] = Some(Detrended {
+                    signal: y,
+                    lags: yl,
+                });
+            }
+        }
+    }
     if members.is_empty() {
         members = fallback.clone();
     }
 
-    let mut detrended: Vec<Option<Detrended>> = (0..names.len()).map(|_| None).collect();
     let mut decision = decide(&members, &lags, &signals, &detrended, ctx)?;
     let mut roles = Vec::new();
     for _round in 0..3 {
@@ -607,48 +641,58 @@ struct Choice {
 }
 
 /// The period rule (module documentation) over the key maxima of `curve`:
-/// from the best-scoring maximum, step down to the shortest maximum at
-/// `1/k` of the current one (k = 2…8) that passes and that `veto` does not
-/// reject, until none does.
+/// the shortest key maximum that repeats at least [`MIN_SCORE`], that
+/// `veto` does not reject, and whose dissimilarity is at most
+/// [`PERIOD_RATIO`] times that of its own multiples (2…8 periods, or the
+/// best maximum when it is one of them) plus [`PERIOD_SLACK`]; else the
+/// best one.
 fn choose(curve: &[f64], max_lag: usize, veto: impl Fn(f64) -> bool) -> Option<Choice> {
     let peaks = key_maxima(curve, max_lag);
     let n = curve.len() as f64;
     let &(best_lag, best_r) = peaks
         .iter()
         .min_by(|a, b| dissimilarity_bound(**a, n).total_cmp(&dissimilarity_bound(**b, n)))?;
-    let limit = PERIOD_RATIO * (1.0 - best_r).max(0.0) + PERIOD_SLACK;
-    let (mut lag, mut r) = (best_lag, best_r);
-    let shorter;
-    loop {
-        let mut failed = Vec::new();
-        let mut next = None;
-        for &(l, rl) in &peaks {
-            if l >= lag {
-                break;
-            }
-            let ratio = lag / l;
-            let k = ratio.round();
-            if k < 2.0 || k > MAX_DIVISOR as f64 || (ratio - k).abs() > RATIO_TOLERANCE * k {
-                continue;
-            }
-            if 1.0 - rl <= limit && !veto(l) {
-                next = Some((l, rl));
-                break;
-            }
-            failed.push((l, rl));
+    let mut shorter = Vec::new();
+    for &(lag, r) in &peaks {
+        if lag >= best_lag {
+            break;
         }
-        match next {
-            Some(step) => (lag, r) = step,
-            None => {
-                shorter = failed;
+        if r < MIN_SCORE {
+            continue;
+        }
+        let mut reference: Option<f64> = None;
+        for k in 2..=MAX_MULTIPLE {
+            let center = k as f64 * lag;
+            if center > max_lag as f64 {
                 break;
+            }
+            let half = (LAG_WINDOW * center).min(0.25 * lag).max(1.0);
+            if let Some((_, rk)) = curve.best_near(center, half) {
+                reference = Some(reference.map_or(1.0 - rk, |d: f64| d.min(1.0 - rk)));
+            }
+            if (best_lag - center).abs() <= half {
+                reference = Some(reference.map_or(1.0 - best_r, |d: f64| d.min(1.0 - best_r)));
             }
         }
+        let Some(reference) = reference else { continue };
+        if 1.0 - r <= PERIOD_RATIO * reference.max(0.0) + PERIOD_SLACK && !veto(lag) {
+            // Failed candidates at fractions of the chosen period are its
+            // harmonics; the rest are unrelated repeats.
+            shorter.retain(|&(l, _): &(f64, f64)| related(l, lag));
+            return Some(Choice {
+                lag,
+                r,
+                longer: Some((best_lag, best_r)),
+                shorter,
+            });
+        }
+        shorter.push((lag, r));
     }
+    shorter.retain(|&(l, _): &(f64, f64)| related(l, best_lag));
     Some(Choice {
-        lag,
-        r,
-        longer: (lag < best_lag).then_some((best_lag, best_r)),
+        lag: best_lag,
+        r: best_r,
+        longer: None,
         shorter,
     })
 }
@@ -900,7 +944,9 @@ fn refine(decision: &Decision, pooled: &Pool<'_>, used: &[&[f64]], ctx: Context)
 /// The period (samples) that best explains the pooled maxima near 1, 2, …
 /// K periods from `lag`: a weighted line through the origin, the maxima
 /// taken while they stay above half the first one's height (and above
-/// [`MIN_SCORE`]), at most 64 of them.
+/// [`MIN_SCORE`]), at most 8 of them (more would average the period over
+/// spans that a pause or a turn breaks: on a 29-stride walk with a 2.3-s
+/// stop, 64 multiples gave 0.916 Hz for 0.921 Hz).
 fn cycle_period(pooled: &Pool<'_>, lag: f64, max_lag: usize) -> Option<f64> {
     let (l1, r1) = pooled.best_near(lag, (LAG_WINDOW * lag).max(1.0))?;
     let floor = (0.5 * r1).max(MIN_SCORE);
@@ -909,7 +955,7 @@ fn cycle_period(pooled: &Pool<'_>, lag: f64, max_lag: usize) -> Option<f64> {
     if r1 < floor {
         return Some(est);
     }
-    for k in 2..=64usize {
+    for k in 2..=MAX_MULTIPLE {
         let center = k as f64 * est;
         if center > max_lag as f64 {
             break;
