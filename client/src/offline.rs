@@ -84,6 +84,14 @@ pub(crate) struct FitArgs {
     /// Resample onto this time step, seconds [default: the median step]
     #[arg(long, value_name = "SECONDS")]
     pub(crate) resample: Option<f64>,
+    /// Extract the base frequency from these DOFs only (comma-separated
+    /// names) [default: every periodic DOF]
+    #[arg(
+        long = "frequency-from",
+        value_name = "DOF[,DOF..]",
+        value_delimiter = ','
+    )]
+    pub(crate) frequency_from: Vec<String>,
     /// Print the fit report as JSON instead of a table.
     #[arg(long)]
     pub(crate) json: bool,
@@ -94,6 +102,7 @@ impl FitArgs {
         FitOptions {
             method: self.method.into(),
             frequency_hz: self.frequency,
+            frequency_from: (!self.frequency_from.is_empty()).then(|| self.frequency_from.clone()),
             kernels: self.kernels,
             width: self.width,
             mu: self.mu,

@@ -60,6 +60,48 @@ fn report_to_wire(r: &FitReport) -> v1::FitReport {
             })
             .collect(),
         warnings: r.warnings.clone(),
+        frequency_analysis: r.frequency_analysis.as_ref().map(analysis_to_wire),
+    }
+}
+
+fn analysis_to_wire(a: &motion_policy::FrequencyReport) -> v1::FrequencyAnalysis {
+    v1::FrequencyAnalysis {
+        confidence: a.confidence,
+        summary: a.summary(),
+        dofs: a
+            .dofs
+            .iter()
+            .map(|d| v1::DofPeriodicity {
+                name: d.name.clone(),
+                role: d.role.as_str().into(),
+                exclusion: d
+                    .exclusion
+                    .map(|e| e.as_str().to_owned())
+                    .unwrap_or_default(),
+                score: d.score,
+                own_hz: d.own_hz,
+                drift: d.drift,
+                reason: d.reason.clone(),
+            })
+            .collect(),
+        alternatives: a
+            .alternatives
+            .iter()
+            .map(|c| v1::FrequencyCandidate {
+                hz: c.hz,
+                score: c.score,
+                ratio: c.ratio,
+                kind: match c.kind {
+                    motion_policy::CandidateKind::Harmonic => "harmonic",
+                    motion_policy::CandidateKind::MultiplePeriod => "multiple_period",
+                    motion_policy::CandidateKind::Unrelated => "unrelated",
+                }
+                .into(),
+                label: c.label.clone(),
+                reason: c.reason.clone(),
+            })
+            .collect(),
+        refinement: a.refinement.as_str().into(),
     }
 }
 
@@ -120,6 +162,14 @@ pub fn fit_options(p: &v1::FitParameters) -> ServiceResult<FitOptions> {
         e0: finite("parameters.e0", p.e0)?.unwrap_or(d.e0),
         midpoint: (!p.midpoint.is_empty()).then(|| p.midpoint.clone()),
         lambda: finite("parameters.lambda", p.lambda)?.unwrap_or(d.lambda),
+        frequency_from: if p.frequency_from.is_empty() {
+            None
+        } else {
+            for (i, d) in p.frequency_from.iter().enumerate() {
+                validate::label(&format!("parameters.frequency_from[{i}]"), d)?;
+            }
+            Some(p.frequency_from.clone())
+        },
         preprocess: PreprocessOptions {
             dt: None,
             smoothing: finite("parameters.smoothing_s", p.smoothing_s)?.unwrap_or(0.0),
@@ -142,6 +192,7 @@ pub fn parameters_json(p: &v1::FitParameters) -> String {
         "midpoint": p.midpoint,
         "lambda": p.lambda,
         "smoothing_s": p.smoothing_s,
+        "frequency_from": p.frequency_from,
     })
     .to_string()
 }

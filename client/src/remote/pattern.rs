@@ -106,6 +106,14 @@ pub(crate) struct FitArgs {
     /// [default: 0, none]
     #[arg(long, value_name = "SECONDS")]
     smoothing: Option<f64>,
+    /// Extract the base frequency from these DOFs only (comma-separated
+    /// names) [default: every periodic DOF]
+    #[arg(
+        long = "frequency-from",
+        value_name = "DOF[,DOF..]",
+        value_delimiter = ','
+    )]
+    frequency_from: Vec<String>,
 }
 
 /// Parses `NAME` (latest) or `NAME@V` (version V ≥ 1).
@@ -275,6 +283,7 @@ fn fit_request(a: &FitArgs) -> v1::FitPatternRequest {
             midpoint: a.midpoint.clone(),
             lambda: a.lambda,
             smoothing_s: a.smoothing,
+            frequency_from: a.frequency_from.clone(),
         }),
     }
 }
