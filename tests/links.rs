@@ -1,6 +1,7 @@
 //! Remote robot links through the real daemon: a lost link holds at once
 //! (cause `link_lost`), silence on an open link holds after the watchdog
 //! (cause `silent`), and setpoints flow while the robot reports.
+#![allow(clippy::unwrap_used)]
 
 use std::time::{Duration, Instant};
 
