@@ -143,3 +143,39 @@ fn range_reason(min: f64, max: f64) -> &'static str {
         _ => "out of range",
     }
 }
+
+/// Checks that a slice has the `expected` length.
+pub(crate) fn check_len(what: &'static str, expected: usize, found: usize) -> Result<()> {
+    if expected != found {
+        return Err(PolicyError::DimensionMismatch {
+            what,
+            expected,
+            found,
+        });
+    }
+    Ok(())
+}
+
+/// Checks that every value of `v` is finite.
+pub(crate) fn check_finite_slice(name: &'static str, v: &[f64]) -> Result<()> {
+    match v.iter().find(|x| !x.is_finite()) {
+        Some(&value) => Err(PolicyError::InvalidParameter {
+            name,
+            value,
+            reason: "must be finite",
+        }),
+        None => Ok(()),
+    }
+}
+
+/// Checks that a scale factor is finite and in `(0, 100]`.
+pub(crate) fn check_scale(name: &'static str, v: f64) -> Result<f64> {
+    if !v.is_finite() || v <= 0.0 || v > 100.0 {
+        return Err(PolicyError::InvalidParameter {
+            name,
+            value: v,
+            reason: "must lie in (0, 100]",
+        });
+    }
+    Ok(v)
+}

@@ -33,33 +33,36 @@
 //! assert!(policy.position()[0].abs() < 0.05); // back to sin(2π·1 s) = 0
 //! ```
 
+mod config;
 mod demo;
 mod error;
+mod etd;
 mod fit;
+mod forcing;
 mod frequency;
 mod kernels;
 mod oscillator;
 mod pattern;
 mod policy;
 mod ramp;
+mod report;
 mod rls;
 mod rollout;
 
+pub use config::{
+    DT_RANGE, EffectiveParams, Frequency, Modulation, PhaseCoupling, PolicyConfig, TempoMode,
+};
 pub use demo::{Demonstration, PreprocessOptions, Preprocessed};
 pub use error::{PolicyError, Result};
-pub use fit::{
-    DofReport, FitMethod, FitOptions, FitReport, Fitted, fit, fit_preprocessed, fit_with_progress,
-};
+pub use fit::{FitOptions, Fitted, fit, fit_preprocessed, fit_with_progress};
 pub use frequency::{FrequencyEstimate, estimate_frequency};
 pub use kernels::{DEFAULT_KERNELS, DEFAULT_WIDTH, KernelBank, KernelEval};
 pub use oscillator::{
     OscillatorParams, OscillatorState, cycle_phase_from_kernel_phase, kernel_phase_from_cycle_phase,
 };
 pub use pattern::{FORMAT_VERSION, Pattern};
-pub use policy::{
-    DT_RANGE, EffectiveParams, Frequency, Modulation, PhaseCoupling, Policy, PolicyConfig,
-    TempoMode,
-};
+pub use policy::Policy;
 pub use ramp::Ramp;
+pub use report::{DofReport, FitMethod, FitReport};
 pub use rls::IncrementalLwr;
 pub use rollout::{Freeze, Rollout, RolloutSample, rollout};

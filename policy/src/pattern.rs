@@ -9,8 +9,8 @@ use std::f64::consts::TAU;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{PolicyError, Result, check_positive};
-use crate::fit::{FitMethod, FitReport};
 use crate::kernels::KernelBank;
+use crate::report::{FitMethod, FitReport};
 
 /// Version of the JSON format written by [`Pattern::to_json`].
 pub const FORMAT_VERSION: u32 = 1;

@@ -2,8 +2,9 @@
 //! the paper's perturbation experiment (Fig 3) and scheduled modulations
 //! (Fig 8).
 
+use crate::config::Modulation;
 use crate::error::{PolicyError, Result, check_positive};
-use crate::policy::{Modulation, Policy};
+use crate::policy::Policy;
 
 /// Blocks the "actual" position: between `start` and `end` (seconds) the
 /// measured position `ỹ` holds the value `y` had at `start`; outside it `ỹ`

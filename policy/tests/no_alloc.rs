@@ -1,43 +1,56 @@
-//! The tick never allocates: a counting global allocator (a test double
-//! wrapping the system allocator) checks `Policy::step` and
+//! The tick never allocates: the shared counting allocator of
+//! `motion-testkit` (a test double wrapping the system allocator) counts
+//! heap operations inside a window around `Policy::step` and
 //! `Policy::step_measured`, including while parameters ramp.
-#![allow(unsafe_code)]
 
 mod support;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use motion_policy::{Frequency, Modulation, Policy, PolicyConfig};
-
-struct CountingAlloc;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards every call to the system allocator unchanged.
-unsafe impl GlobalAlloc for CountingAlloc {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
+use motion_testkit::CountingAllocator;
 
 #[global_allocator]
-static GLOBAL: CountingAlloc = CountingAlloc;
+static ALLOC: CountingAllocator = CountingAllocator::new();
 
+/// Runs 2000 ticks (ideal and measured alternately, ramps in progress)
+/// inside one counting window; returns the heap operations counted there.
+fn count_ticks(p: &mut Policy) -> u64 {
+    let measured = vec![0.3; p.dofs()];
+    let windows = ALLOC.windows();
+    let t0 = p.ticks();
+    let (allocations, ticks) = ALLOC.count(|| {
+        for i in 0..2000 {
+            if i % 2 == 0 {
+                p.step();
+            } else {
+                p.step_measured(&measured).expect("one value per DOF");
+            }
+        }
+        p.ticks() - t0
+    });
+    // Positive control: the window opened and the ticks ran inside it.
+    assert!(ALLOC.windows() > windows, "the counting window opened");
+    assert_eq!(ticks, 2000, "the window saw the ticks");
+    assert!(p.position().iter().all(|y| y.is_finite()));
+    allocations
+}
+
+// One test function: the allocator's window counts are process-wide, so
+// two windows open at once on two test threads would count each other.
 #[test]
 fn ticks_do_not_allocate() {
     let pattern = support::fig2_pattern();
+
+    // Positive control: the same window around ticks that do allocate (a
+    // clone of the policy per tick) counts them.
+    let mut p = Policy::new(&pattern, &PolicyConfig::default()).expect("policy");
+    let (allocations, _) = ALLOC.count(|| {
+        for _ in 0..10 {
+            p.step();
+            std::hint::black_box(p.clone());
+        }
+    });
+    assert!(allocations >= 10, "counted {allocations}");
+
     let config = PolicyConfig {
         alpha_u: 200.0,
         alpha_y: 50.0,
@@ -52,21 +65,7 @@ fn ticks_do_not_allocate() {
         ..Modulation::default()
     })
     .expect("modulate");
-    let measured = [0.3];
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
-    for i in 0..2000 {
-        if i % 2 == 0 {
-            p.step();
-        } else {
-            p.step_measured(&measured).expect("one DOF");
-        }
-    }
-    let after = ALLOCATIONS.load(Ordering::Relaxed);
-    assert!(p.position()[0].is_finite());
-    assert_eq!(
-        after - before,
-        0,
-        "the tick allocated {} times",
-        after - before
-    );
+    assert!(p.is_ramping());
+    let allocations = count_ticks(&mut p);
+    assert_eq!(allocations, 0, "the tick allocated {allocations} times");
 }

@@ -1,0 +1,319 @@
+//! The learned forcing term of every DOF (paper eq 4),
+//! `f_j = Σ_i Ψ_i (w_z,ij z + w_b,ij √E0) / Σ_i Ψ_i`, evaluated at an
+//! oscillator state.
+//!
+//! On the usual uniform kernel grid the kernels are listed once by the
+//! recurrence of [`KernelEval::visit`], then each block of DOFs sums over
+//! them in registers. Each DOF sums its kernels in visit order with plain
+//! IEEE operations (no fused multiply-add), so the result is the same bit
+//! for bit on SSE2 or AVX2 lanes whatever the block width; an AVX2 build of
+//! the same loop is selected at run time when the CPU has it. Other banks
+//! take the general path over [`KernelEval::normalized`].
+
+use crate::kernels::KernelEval;
+use crate::oscillator::OscillatorState;
+use crate::pattern::Pattern;
+
+/// Lanes a weight row is padded to: the DOF loop then runs only blocks of
+/// 16 and 4 (four-wide vectors on AVX2), never single DOFs.
+const LANES: usize = 4;
+
+/// A pattern's weights laid out for evaluation, with scratch sized once.
+#[derive(Debug, Clone)]
+pub(crate) struct Forcing {
+    bank: KernelEval,
+    /// DOF count rounded up to a multiple of [`LANES`]; weight rows and
+    /// outputs are padded with zeros to it.
+    stride: usize,
+    /// `w_z` weights, kernel-major: `wz[i * stride + j]`.
+    wz: Vec<f64>,
+    /// Bias weights, kernel-major.
+    wb: Vec<f64>,
+    psi: Vec<f64>,
+    active: Vec<usize>,
+    visited: Visited,
+    /// The CPU has AVX2 (detected once; selects the wide loop).
+    avx2: bool,
+}
+
+impl Forcing {
+    /// Lays out a validated pattern's weights.
+    pub(crate) fn new(pattern: &Pattern) -> Self {
+        let n = pattern.dofs();
+        let nk = pattern.kernels.len();
+        let stride = n.div_ceil(LANES) * LANES;
+        let mut wz = vec![0.0; nk * stride];
+        let mut wb = vec![0.0; nk * stride];
+        for (j, w) in pattern.weights.iter().enumerate() {
+            for (i, pair) in w.iter().enumerate() {
+                wz[i * stride + j] = pair[0];
+                wb[i * stride + j] = pair[1];
+            }
+        }
+        Self {
+            bank: KernelEval::new(&pattern.kernels),
+            stride,
+            wz,
+            wb,
+            psi: vec![0.0; nk],
+            active: vec![0; nk],
+            visited: Visited::new(nk),
+            avx2: has_avx2(),
+        }
+    }
+
+    /// Length of an output buffer: the DOF count padded to a multiple of 4.
+    pub(crate) fn stride(&self) -> usize {
+        self.stride
+    }
+
+    /// Forcing `f_j` of every DOF at oscillator state `s` with frequency
+    /// `k` (rad/s) and energy `e0` into `out` (length [`stride`](Self::stride);
+    /// the padding gets zeros). Allocation-free.
+    #[inline]
+    pub(crate) fn eval(&mut self, s: OscillatorState, k: f64, e0: f64, out: &mut [f64]) {
+        debug_assert_eq!(out.len(), self.stride);
+        let phi = s.kernel_phase(k);
+        let (z, sqrt_e0) = (s.z, e0.sqrt());
+        if !self.bank.is_uniform() {
+            out.fill(0.0);
+            let n = self.stride;
+            let count = self.bank.normalized(phi, &mut self.psi, &mut self.active);
+            for &i in &self.active[..count] {
+                let (a, b) = (&self.wz[i * n..(i + 1) * n], &self.wb[i * n..(i + 1) * n]);
+                axpy2(out, a, b, self.psi[i] * z, self.psi[i] * sqrt_e0);
+            }
+            return;
+        }
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is true only when the CPU reported AVX2 at
+            // construction (`is_x86_feature_detected!`).
+            #[allow(unsafe_code)]
+            unsafe {
+                forcing_avx2(
+                    &self.bank,
+                    &self.wz,
+                    &self.wb,
+                    phi,
+                    z,
+                    sqrt_e0,
+                    &mut self.visited,
+                    out,
+                )
+            };
+            return;
+        }
+        forcing_uniform(
+            &self.bank,
+            &self.wz,
+            &self.wb,
+            phi,
+            z,
+            sqrt_e0,
+            &mut self.visited,
+            out,
+        );
+    }
+}
+
+/// True when the CPU supports AVX2.
+pub(crate) fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// `out += a·x + b·y`, elementwise (the general, non-uniform bank path).
+#[inline(always)]
+fn axpy2(out: &mut [f64], x: &[f64], y: &[f64], a: f64, b: f64) {
+    for ((o, &xv), &yv) in out.iter_mut().zip(x).zip(y) {
+        *o += a * xv + b * yv;
+    }
+}
+
+/// Scratch for one forcing evaluation: the kernels visited (an index may
+/// appear twice, once per image) with their `Ψ·z` and `Ψ·√E0`.
+#[derive(Debug, Clone)]
+struct Visited {
+    index: Vec<usize>,
+    pz: Vec<f64>,
+    pb: Vec<f64>,
+}
+
+impl Visited {
+    fn new(kernels: usize) -> Self {
+        let cap = 2 * kernels + 1;
+        Self {
+            index: vec![0; cap],
+            pz: vec![0.0; cap],
+            pb: vec![0.0; cap],
+        }
+    }
+}
+
+/// Forcing of every DOF for a uniform kernel grid: the kernels are listed
+/// first, then each block of DOFs accumulates over them in registers.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn forcing_uniform(
+    bank: &KernelEval,
+    wz: &[f64],
+    wb: &[f64],
+    phi: f64,
+    z: f64,
+    sqrt_e0: f64,
+    visited: &mut Visited,
+    out: &mut [f64],
+) {
+    let n = out.len();
+    let mut count = 0usize;
+    let sum = bank.visit(phi, visited, |v, i, psi| {
+        v.index[count] = i * n;
+        v.pz[count] = psi * z;
+        v.pb[count] = psi * sqrt_e0;
+        count += 1;
+    });
+    let inv = 1.0 / sum;
+    let (index, pz, pb) = (
+        &visited.index[..count],
+        &visited.pz[..count],
+        &visited.pb[..count],
+    );
+    // Blocks of 16 DOFs keep four independent vector accumulators in
+    // flight (the sum over kernels is a dependency chain), then blocks of
+    // 4 (`n` is a multiple of 4).
+    let mut j = 0;
+    while j + 16 <= n {
+        accumulate_block::<16>(index, pz, pb, wz, wb, j, inv, out);
+        j += 16;
+    }
+    while j + 4 <= n {
+        accumulate_block::<4>(index, pz, pb, wz, wb, j, inv, out);
+        j += 4;
+    }
+    while j < n {
+        accumulate_block::<1>(index, pz, pb, wz, wb, j, inv, out);
+        j += 1;
+    }
+}
+
+/// `out[j..j+B] = inv · Σ_e (pz_e · wz[e][j..] + pb_e · wb[e][j..])`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn accumulate_block<const B: usize>(
+    index: &[usize],
+    pz: &[f64],
+    pb: &[f64],
+    wz: &[f64],
+    wb: &[f64],
+    j: usize,
+    inv: f64,
+    out: &mut [f64],
+) {
+    let mut acc = [0.0f64; B];
+    for ((&base, &a), &b) in index.iter().zip(pz).zip(pb) {
+        let start = base + j;
+        let (Some(x), Some(y)) = (wz.get(start..start + B), wb.get(start..start + B)) else {
+            continue;
+        };
+        for l in 0..B {
+            acc[l] += a * x[l] + b * y[l];
+        }
+    }
+    for (o, v) in out[j..j + B].iter_mut().zip(acc) {
+        *o = v * inv;
+    }
+}
+
+/// [`forcing_uniform`] compiled for AVX2 (4-wide lanes; same results).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+fn forcing_avx2(
+    bank: &KernelEval,
+    wz: &[f64],
+    wb: &[f64],
+    phi: f64,
+    z: f64,
+    sqrt_e0: f64,
+    visited: &mut Visited,
+    out: &mut [f64],
+) {
+    forcing_uniform(bank, wz, wb, phi, z, sqrt_e0, visited, out);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 25-kernel bank and 30 DOFs of arbitrary weights, kernel-major.
+    fn setup() -> (KernelEval, usize, Vec<f64>, Vec<f64>) {
+        let bank =
+            KernelEval::new(&crate::KernelBank::uniform(25, crate::DEFAULT_WIDTH).expect("bank"));
+        let n = 32;
+        let wz: Vec<f64> = (0..25 * n)
+            .map(|i| ((i * 37) % 101) as f64 / 7.0 - 5.0)
+            .collect();
+        let wb: Vec<f64> = (0..25 * n)
+            .map(|i| ((i * 53) % 97) as f64 / 11.0 - 4.0)
+            .collect();
+        (bank, n, wz, wb)
+    }
+
+    #[test]
+    fn avx2_and_portable_paths_agree_bit_for_bit() {
+        if !has_avx2() {
+            // Without AVX2 the comparison would set a path against itself.
+            println!("skipped: no AVX2 on this host");
+            return;
+        }
+        let (bank, n, wz, wb) = setup();
+        let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
+        let mut v = Visited::new(25);
+        for step in 0..500 {
+            let phi = -3.2 + step as f64 * 0.013;
+            forcing_uniform(&bank, &wz, &wb, phi, 0.7, 0.9, &mut v, &mut a);
+            #[allow(unsafe_code)]
+            // SAFETY: AVX2 was detected above.
+            unsafe {
+                forcing_avx2(&bank, &wz, &wb, phi, 0.7, 0.9, &mut v, &mut b)
+            };
+            for (x, y) in a.iter().zip(&b) {
+                assert_eq!(x.to_bits(), y.to_bits());
+            }
+        }
+    }
+
+    #[test]
+    fn the_recurrence_path_agrees_with_the_general_path_to_rounding() {
+        let (bank, n, wz, wb) = setup();
+        let mut a = vec![0.0; n];
+        let mut c = vec![0.0; n];
+        let mut v = Visited::new(25);
+        let (mut psi, mut act) = (vec![0.0; 25], vec![0; 25]);
+        for step in 0..500 {
+            let phi = -3.2 + step as f64 * 0.013;
+            forcing_uniform(&bank, &wz, &wb, phi, 0.7, 0.9, &mut v, &mut a);
+            c.fill(0.0);
+            let count = bank.bank().normalized(phi, &mut psi, &mut act);
+            for &i in &act[..count] {
+                axpy2(
+                    &mut c,
+                    &wz[i * n..(i + 1) * n],
+                    &wb[i * n..(i + 1) * n],
+                    psi[i] * 0.7,
+                    psi[i] * 0.9,
+                );
+            }
+            for (x, y) in a.iter().zip(&c) {
+                assert!((x - y).abs() < 1e-12 * (1.0 + y.abs()), "{x} vs {y}");
+            }
+        }
+    }
+}
