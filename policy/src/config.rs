@@ -85,7 +85,9 @@ pub struct PolicyConfig {
     pub alpha_y: f64,
     /// Cycle phase to start at, rad; default the demonstration's.
     pub initial_phase: Option<f64>,
-    /// Position to start from per DOF; default the demonstration's first sample.
+    /// Position to start from per pattern DOF; default the demonstration's
+    /// first sample. (A group's members start from where this start leads
+    /// at their phase: see [`Policy::group`](crate::Policy::group).)
     pub initial_position: Option<Vec<f64>>,
 }
 
@@ -125,7 +127,10 @@ pub struct Modulation {
     pub amplitude_scale: Option<f64>,
     /// Frequency, absolute or relative to the fitted one.
     pub frequency: Option<Frequency>,
-    /// Offset added to the fitted midpoint, per DOF (length = DOFs).
+    /// Offset added to the fitted midpoint, in each DOF's unit: one per DOF
+    /// (length [`Policy::dofs`](crate::Policy::dofs)), or, for a group, one
+    /// per pattern DOF applied to every member's block (length
+    /// [`Policy::pattern_dofs`](crate::Policy::pattern_dofs)).
     pub midpoint_offset: Option<Vec<f64>>,
     /// New `α_u`.
     pub alpha_u: Option<f64>,

@@ -61,8 +61,8 @@ pub use oscillator::{
     OscillatorParams, OscillatorState, cycle_phase_from_kernel_phase, kernel_phase_from_cycle_phase,
 };
 pub use pattern::{FORMAT_VERSION, Pattern};
-pub use policy::Policy;
+pub use policy::{MAX_GROUP_MEMBERS, Policy};
 pub use ramp::Ramp;
 pub use report::{DofReport, FitMethod, FitReport};
 pub use rls::IncrementalLwr;
-pub use rollout::{Freeze, Rollout, RolloutSample, rollout};
+pub use rollout::{Freeze, Rollout, RolloutSample, rollout, rollout_blocking};

@@ -1,6 +1,23 @@
 //! The running multi-DOF policy: one oscillator driving one first-order
 //! transformation system per DOF (paper eqs 1–5, 7, 8; Fig 4), with smooth
-//! online modulation (Fig 8).
+//! online modulation (Fig 8), and its phase-locked groups: one pattern
+//! played by several members at phase offsets, on one time base.
+//!
+//! # Groups
+//! [`Policy::group`] plays a pattern of `n` DOFs on `M` members; DOF
+//! `m·n + j` is member `m`'s DOF `j`. Each member has its own oscillator,
+//! started on the limit cycle at the start phase plus `2π·offset_m`, and a
+//! reference oscillator at offset 0 gives the group phase ([`Policy::phase`])
+//! and drives no DOF. Every oscillator takes the same parameters every
+//! tick (one `k`, one `E0`, one slow-down), so on the limit cycle their
+//! phase differences stay the offsets; each member's phase is still
+//! measured on its own oscillator ([`Policy::member_phase`],
+//! [`Policy::phase_error_cycles`]). The perturbation coupling is the
+//! group's: `‖ỹ−y‖²` sums over every DOF of every member, so one blocked
+//! member slows every oscillator by the same factor (the group waits with
+//! it and resumes together), and each DOF's share `e_j²/Σe²` of the
+//! slow-down is taken against the group's sum. [`Policy::new`] is the
+//! one-member group at offset 0 (whose reference oscillator is member 0's).
 //!
 //! # Integration
 //! Each tick of length `h`:
@@ -17,6 +34,9 @@
 //! The step is allocation-free, branch-light and deterministic: the same
 //! pattern, configuration and inputs give bit-identical trajectories.
 //! Configuration, tempo modes and modulation are in [`crate::config`].
+
+use std::f64::consts::TAU;
+use std::ops::Range;
 
 use crate::config::{
     DT_RANGE, EffectiveParams, Frequency, MAX_MU_DT, Modulation, PhaseCoupling, PolicyConfig,
@@ -35,7 +55,10 @@ use crate::ramp::Ramp;
 /// A pattern being played: state, parameters and scratch buffers.
 #[derive(Debug, Clone)]
 pub struct Policy {
+    /// DOFs of all members (`members × pattern DOFs`).
     n: usize,
+    /// DOFs of the pattern, i.e. of one member.
+    pattern_dofs: usize,
     dt: f64,
     k0: f64,
     e0_fit: f64,
@@ -49,7 +72,15 @@ pub struct Policy {
 
     t: f64,
     ticks: u64,
-    osc: OscillatorState,
+    /// One oscillator per member.
+    osc: Vec<OscillatorState>,
+    /// Phase offset of each member, cycles in `[0, 1)`.
+    offsets: Vec<f64>,
+    /// The group's reference oscillator (offset 0, drives no DOF).
+    reference: OscillatorState,
+    /// The reference is member 0's oscillator (one member at offset 0):
+    /// the two would be the same numbers, so it is copied, not integrated.
+    reference_is_member: bool,
     y: Vec<f64>,
     ydot: Vec<f64>,
 
@@ -59,7 +90,7 @@ pub struct Policy {
     alpha_u: Ramp,
     alpha_y: Ramp,
 
-    // Scratch, sized once (length `forcing.stride()`).
+    // Scratch, sized once: one block of `forcing.stride()` per member.
     f_start: Vec<f64>,
     f_mid: Vec<f64>,
     f_end: Vec<f64>,
@@ -71,15 +102,34 @@ pub struct Policy {
 }
 
 impl Policy {
-    /// Builds a policy from a validated pattern.
+    /// Builds a policy from a validated pattern: the one-member group at
+    /// offset 0 (see [`Policy::group`]).
     pub fn new(pattern: &Pattern, config: &PolicyConfig) -> Result<Self> {
+        Self::group(pattern, &[0.0], config)
+    }
+
+    /// Builds a phase-locked group: `pattern` played by
+    /// `offsets_cycles.len()` members (1 to [`MAX_GROUP_MEMBERS`]) with
+    /// phase offsets in cycles (any finite value, wrapped into `[0, 1)`).
+    ///
+    /// DOF order is member-major: DOF `m · pattern.dofs() + j` is member
+    /// `m`'s DOF `j`, so [`dofs`](Self::dofs) is `members × pattern.dofs()`
+    /// and every per-DOF slice (positions, measurements, midpoints) has
+    /// that length. Member `m`'s oscillator starts on the limit cycle at
+    /// cycle phase `θ0 + 2π·offset_m` (`θ0` = `config.initial_phase` or the
+    /// pattern's); its positions start where the one-member policy with
+    /// the same configuration is after `offset_m` periods of the base
+    /// frequency (ideal tracking), so every member starts on the pattern
+    /// at its own phase. `config.initial_position`, when given, has
+    /// `pattern.dofs()` entries and is that one-member policy's start; use
+    /// [`reset`](Self::reset) to place each member explicitly.
+    pub fn group(pattern: &Pattern, offsets_cycles: &[f64], config: &PolicyConfig) -> Result<Self> {
         pattern.validate()?;
-        let n = pattern.dofs();
+        let pn = pattern.dofs();
         check_range("dt", config.dt, DT_RANGE.0, DT_RANGE.1)?;
         check_non_negative("alpha_u", config.alpha_u)?;
         check_non_negative("alpha_y", config.alpha_y)?;
-        let k0 = pattern.k0();
-        check_frequency(k0, config.dt)?;
+        check_frequency(pattern.k0(), config.dt)?;
         if pattern.mu * config.dt > MAX_MU_DT {
             return Err(PolicyError::InvalidParameter {
                 name: "mu",
@@ -87,8 +137,7 @@ impl Policy {
                 reason: "mu * dt must be <= 2.5 for a stable oscillator step",
             });
         }
-        let forcing = Forcing::new(pattern);
-        let stride = forcing.stride();
+        let offsets = check_offsets(offsets_cycles)?;
         let theta = config.initial_phase.unwrap_or(pattern.initial_phase);
         if !theta.is_finite() {
             return Err(PolicyError::InvalidParameter {
@@ -99,15 +148,45 @@ impl Policy {
         }
         let y0 = match &config.initial_position {
             Some(y) => {
-                check_len("initial position", n, y.len())?;
+                check_len("initial position", pn, y.len())?;
                 check_finite_slice("initial_position", y)?;
                 y.clone()
             }
             None => pattern.initial_position.clone(),
         };
-        let mut p = Self {
+        let mut p = Self::build(pattern, config, config.dt, theta, &offsets);
+        for (m, &offset) in offsets.iter().enumerate() {
+            let start = if offset == 0.0 {
+                y0.clone()
+            } else {
+                Self::warm_up(pattern, config, theta, &y0, offset)
+            };
+            p.y[m * pn..(m + 1) * pn].copy_from_slice(&start);
+        }
+        p.ydot = p.velocity_at_rest();
+        Ok(p)
+    }
+
+    /// The policy's state at time 0 with every member's positions at
+    /// zero; inputs are checked by the callers.
+    fn build(
+        pattern: &Pattern,
+        config: &PolicyConfig,
+        dt: f64,
+        theta: f64,
+        offsets: &[f64],
+    ) -> Self {
+        let pn = pattern.dofs();
+        let members = offsets.len();
+        let n = members * pn;
+        let k0 = pattern.k0();
+        let forcing = Forcing::new(pattern);
+        let blocks = members * forcing.stride();
+        let midpoint_fit: Vec<f64> = (0..n).map(|d| pattern.midpoint[d % pn]).collect();
+        Self {
             n,
-            dt: config.dt,
+            pattern_dofs: pn,
+            dt,
             k0,
             e0_fit: pattern.e0,
             mu: pattern.mu,
@@ -115,41 +194,107 @@ impl Policy {
             tempo: config.tempo,
             phase_coupling: config.phase_coupling,
             forcing,
-            midpoint_fit: pattern.midpoint.clone(),
             t: 0.0,
             ticks: 0,
-            osc: OscillatorState::on_limit_cycle(theta, pattern.e0, k0),
-            y: y0,
+            osc: offsets
+                .iter()
+                .map(|&o| OscillatorState::on_limit_cycle(member_theta(theta, o), pattern.e0, k0))
+                .collect(),
+            offsets: offsets.to_vec(),
+            reference: OscillatorState::on_limit_cycle(theta, pattern.e0, k0),
+            reference_is_member: offsets == [0.0],
+            y: vec![0.0; n],
             ydot: vec![0.0; n],
             e0: Ramp::new(pattern.e0),
             k: Ramp::new(k0),
-            midpoint: pattern.midpoint.iter().map(|&m| Ramp::new(m)).collect(),
+            midpoint: midpoint_fit.iter().map(|&m| Ramp::new(m)).collect(),
             alpha_u: Ramp::new(config.alpha_u),
             alpha_y: Ramp::new(config.alpha_y),
-            f_start: vec![0.0; stride],
-            f_mid: vec![0.0; stride],
-            f_end: vec![0.0; stride],
+            f_start: vec![0.0; blocks],
+            f_mid: vec![0.0; blocks],
+            f_end: vec![0.0; blocks],
             f_end_at: None,
-            etd: EtdWeights::new(pattern.beta, config.dt),
-            ym: pattern.midpoint.clone(),
-        };
-        p.ydot = p.velocity_at_rest();
-        Ok(p)
+            etd: EtdWeights::new(pattern.beta, dt),
+            ym: midpoint_fit.clone(),
+            midpoint_fit,
+        }
     }
 
+    /// Positions of the one-member policy (start `theta`, `y0`) after
+    /// `offset` periods of the base frequency, ideal tracking: ticks no
+    /// longer than `config.dt` that end exactly at that time.
+    fn warm_up(
+        pattern: &Pattern,
+        config: &PolicyConfig,
+        theta: f64,
+        y0: &[f64],
+        offset: f64,
+    ) -> Vec<f64> {
+        let duration = offset / pattern.frequency_hz;
+        // (The factor keeps a rounding excess from adding a tick.)
+        let ticks = (duration / config.dt * (1.0 - 1e-12)).ceil().max(1.0);
+        let mut single = Self::build(pattern, config, duration / ticks, theta, &[0.0]);
+        single.y.copy_from_slice(y0);
+        for _ in 0..ticks as u64 {
+            single.step();
+        }
+        single.y
+    }
+
+    /// `ẏ` of every DOF for the current state, as if the last tick ended here.
     fn velocity_at_rest(&mut self) -> Vec<f64> {
         let (k, e0) = (self.k.value(), self.e0.value());
-        let mut f = vec![0.0; self.forcing.stride()];
-        self.forcing.eval(self.osc, k, e0, &mut f);
+        let stride = self.forcing.stride();
+        let mut f = vec![0.0; stride];
         let s = self.tempo_factor(k);
-        (0..self.n)
-            .map(|j| s * (self.beta * (self.midpoint[j].value() - self.y[j]) + f[j]))
-            .collect()
+        let mut ydot = vec![0.0; self.n];
+        for (m, block) in ydot.chunks_mut(self.pattern_dofs).enumerate() {
+            self.forcing.eval(self.osc[m], k, e0, &mut f);
+            for (j, v) in block.iter_mut().enumerate() {
+                let d = m * self.pattern_dofs + j;
+                *v = s * (self.beta * (self.midpoint[d].value() - self.y[d]) + f[j]);
+            }
+        }
+        ydot
     }
 
-    /// Number of DOFs.
+    /// Number of DOFs: members × the pattern's DOFs.
     pub fn dofs(&self) -> usize {
         self.n
+    }
+    /// Number of members (1 for [`Policy::new`]).
+    pub fn members(&self) -> usize {
+        self.osc.len()
+    }
+    /// DOFs of one member (the pattern's DOF count).
+    pub fn pattern_dofs(&self) -> usize {
+        self.pattern_dofs
+    }
+    /// The DOF indices of member `m` (empty when `m ≥ members()`).
+    pub fn member_dofs(&self, m: usize) -> Range<usize> {
+        let m = m.min(self.members());
+        m * self.pattern_dofs..(m + 1).min(self.members()) * self.pattern_dofs
+    }
+    /// Member `m`'s phase offset, cycles in `[0, 1)` (NaN when
+    /// `m ≥ members()`).
+    pub fn member_offset(&self, m: usize) -> f64 {
+        self.offsets.get(m).copied().unwrap_or(f64::NAN)
+    }
+    /// Member `m`'s increasing cycle phase `θ_m ∈ [0, 2π)`, rad, measured
+    /// on its own oscillator (NaN when `m ≥ members()`).
+    pub fn member_phase(&self, m: usize) -> f64 {
+        match self.osc.get(m) {
+            Some(o) => o.cycle_phase(self.k.value()),
+            None => f64::NAN,
+        }
+    }
+    /// How far member `m` is from its place in the group, cycles:
+    /// `(θ_m − θ)/2π − offset_m` wrapped to `(−0.5, 0.5]`, with `θ` the
+    /// group phase (NaN when `m ≥ members()`).
+    pub fn phase_error_cycles(&self, m: usize) -> f64 {
+        let d = (self.member_phase(m) - self.phase()) / TAU - self.member_offset(m);
+        let e = d.rem_euclid(1.0);
+        if e > 0.5 { e - 1.0 } else { e }
     }
     /// Tick length, seconds.
     pub fn dt(&self) -> f64 {
@@ -171,17 +316,18 @@ impl Policy {
     pub fn velocity(&self) -> &[f64] {
         &self.ydot
     }
-    /// Oscillator state.
+    /// Oscillator state (of a group: its reference oscillator).
     pub fn oscillator(&self) -> OscillatorState {
-        self.osc
+        self.reference
     }
-    /// Oscillator energy `E`.
+    /// Oscillator energy `E` (of a group: of its reference oscillator).
     pub fn energy(&self) -> f64 {
-        self.osc.energy(self.k.value())
+        self.reference.energy(self.k.value())
     }
-    /// Increasing cycle phase `θ ∈ [0, 2π)`, rad.
+    /// Increasing cycle phase `θ ∈ [0, 2π)`, rad (of a group: the group
+    /// phase, on its reference oscillator).
     pub fn phase(&self) -> f64 {
-        cycle_phase_from_kernel_phase(self.osc.kernel_phase(self.k.value()))
+        cycle_phase_from_kernel_phase(self.reference.kernel_phase(self.k.value()))
     }
     /// Fitted base frequency `k0`, rad/s.
     pub fn base_k(&self) -> f64 {
@@ -191,7 +337,7 @@ impl Policy {
     pub fn base_e0(&self) -> f64 {
         self.e0_fit
     }
-    /// Fitted midpoint per DOF.
+    /// Fitted midpoint per DOF (every member's block is the pattern's).
     pub fn base_midpoint(&self) -> &[f64] {
         &self.midpoint_fit
     }
@@ -242,7 +388,11 @@ impl Policy {
     }
 
     /// Resolves a user-level modulation into parameter targets without
-    /// applying it (so callers can check limits first).
+    /// applying it (so callers can check limits first). In a group it acts
+    /// on every member: `midpoint_offset` has one value per DOF
+    /// ([`dofs`](Self::dofs)) or one per pattern DOF
+    /// ([`pattern_dofs`](Self::pattern_dofs)), applied to every member's
+    /// block.
     pub fn resolve(&self, m: &Modulation) -> Result<EffectiveParams> {
         check_non_negative("ramp", m.ramp)?;
         let mut out = self.targets();
@@ -265,10 +415,14 @@ impl Policy {
             out.k = k;
         }
         if let Some(off) = &m.midpoint_offset {
-            check_len("midpoint offset", self.n, off.len())?;
+            // One value per DOF, or (in a group) one per pattern DOF for
+            // every member's block.
+            if off.len() != self.pattern_dofs {
+                check_len("midpoint offset", self.n, off.len())?;
+            }
             check_finite_slice("midpoint_offset", off)?;
-            for (j, o) in off.iter().enumerate() {
-                out.midpoint[j] = self.midpoint_fit[j] + o;
+            for (d, mid) in out.midpoint.iter_mut().enumerate() {
+                *mid = self.midpoint_fit[d] + off[d % off.len()];
             }
         }
         if let Some(a) = m.alpha_u {
@@ -280,7 +434,8 @@ impl Policy {
         Ok(out)
     }
 
-    /// Applies a user-level modulation; returns the targets now in force.
+    /// Applies a user-level modulation (to every member from this tick on);
+    /// returns the targets now in force.
     pub fn modulate(&mut self, m: &Modulation) -> Result<EffectiveParams> {
         let targets = self.resolve(m)?;
         self.set_targets(&targets, m.ramp)?;
@@ -319,8 +474,10 @@ impl Policy {
         &self.ym
     }
 
-    /// Restarts at cycle phase `theta` (on the current limit cycle) and
-    /// position `y0`; time and tick count go back to zero.
+    /// Restarts at cycle phase `theta` (rad, on the current limit cycle) and
+    /// positions `y0` (one per DOF); time and tick count go back to zero. In
+    /// a group `theta` is the group phase and member `m` restarts at
+    /// `theta + 2π·offset_m`.
     pub fn reset(&mut self, theta: f64, y0: &[f64]) -> Result<()> {
         check_len("initial position", self.n, y0.len())?;
         check_finite_slice("initial_position", y0)?;
@@ -331,7 +488,11 @@ impl Policy {
                 reason: "must be finite",
             });
         }
-        self.osc = OscillatorState::on_limit_cycle(theta, self.e0.value(), self.k.value());
+        let (e0, k) = (self.e0.value(), self.k.value());
+        for (o, &offset) in self.osc.iter_mut().zip(&self.offsets) {
+            *o = OscillatorState::on_limit_cycle(member_theta(theta, offset), e0, k);
+        }
+        self.reference = OscillatorState::on_limit_cycle(theta, e0, k);
         self.y.copy_from_slice(y0);
         self.t = 0.0;
         self.ticks = 0;
@@ -385,24 +546,32 @@ impl Policy {
             slowdown,
             scale_z: self.phase_coupling == PhaseCoupling::TimeScaling,
         };
-        let start = self.osc;
-        let mid = osc_params.rk4(start, 0.5 * h);
-        let end = osc_params.rk4(mid, 0.5 * h);
-
-        // Forcing at the tick start: reuse the previous end when valid.
-        let mut buf = std::mem::take(&mut self.f_start);
-        if self.f_end_at == Some((k, e0)) {
-            std::mem::swap(&mut buf, &mut self.f_end);
-        } else {
-            self.forcing.eval(start, k, e0, &mut buf);
+        // Every member's oscillator, with the forcing at the tick start
+        // (reused from the previous end when valid), middle and end.
+        let stride = self.forcing.stride();
+        let fresh_start = self.f_end_at != Some((k, e0));
+        if !fresh_start {
+            std::mem::swap(&mut self.f_start, &mut self.f_end);
         }
-        self.f_start = buf;
-        let mut buf = std::mem::take(&mut self.f_mid);
-        self.forcing.eval(mid, k, e0, &mut buf);
-        self.f_mid = buf;
-        let mut buf = std::mem::take(&mut self.f_end);
-        self.forcing.eval(end, k, e0, &mut buf);
-        self.f_end = buf;
+        for (m, osc) in self.osc.iter_mut().enumerate() {
+            let block = m * stride..(m + 1) * stride;
+            let start = *osc;
+            let mid = osc_params.rk4(start, 0.5 * h);
+            let end = osc_params.rk4(mid, 0.5 * h);
+            if fresh_start {
+                self.forcing
+                    .eval(start, k, e0, &mut self.f_start[block.clone()]);
+            }
+            self.forcing
+                .eval(mid, k, e0, &mut self.f_mid[block.clone()]);
+            self.forcing.eval(end, k, e0, &mut self.f_end[block]);
+            *osc = end;
+        }
+        self.reference = if self.reference_is_member {
+            self.osc[0]
+        } else {
+            osc_params.rk4(osc_params.rk4(self.reference, 0.5 * h), 0.5 * h)
+        };
         self.f_end_at = Some((k, e0));
 
         let coupled_y = if measured.is_some() { alpha_y } else { 0.0 };
@@ -412,56 +581,72 @@ impl Policy {
         }
         let w = self.etd;
         let sb = s * self.beta;
-        let (f0, fm, f1) = (&self.f_start, &self.f_mid, &self.f_end);
-        let rows = self.y.iter_mut().zip(self.ydot.iter_mut()).zip(&self.ym);
         // DOFs that share the slow-down: see `PhaseCoupling::TimeScaling`.
         let shared = self.phase_coupling == PhaseCoupling::TimeScaling && slowdown < 1.0;
         let beta = self.beta;
-        match measured {
-            Some(m) => {
-                for (j, ((y, yd), &ym)) in rows.enumerate() {
-                    // A DOF's share of the error decides how much of the
-                    // oscillator's slow-down its own dynamics take: none for
-                    // the DOF(s) carrying the perturbation (eq 8 as printed),
-                    // all of it for DOFs that track, so they wait on their
-                    // path. With one DOF its share is 1: eq 8 exactly.
-                    let (sj, wj, lj) = if shared {
-                        let ej = m[j] - *y;
-                        let share = (ej * ej / e2).min(1.0);
-                        let sj = s * slowdown.powf(1.0 - share);
-                        if sj == s {
-                            (s, w, lambda)
+        let pn = self.pattern_dofs;
+        for (m, (y, ydot)) in self
+            .y
+            .chunks_mut(pn)
+            .zip(self.ydot.chunks_mut(pn))
+            .enumerate()
+        {
+            let f = m * stride..m * stride + pn;
+            let (f0, fm, f1) = (
+                &self.f_start[f.clone()],
+                &self.f_mid[f.clone()],
+                &self.f_end[f],
+            );
+            let rows = y
+                .iter_mut()
+                .zip(ydot.iter_mut())
+                .zip(&self.ym[m * pn..(m + 1) * pn]);
+            match measured {
+                Some(measured) => {
+                    let m = &measured[m * pn..(m + 1) * pn];
+                    for (j, ((y, yd), &ym)) in rows.enumerate() {
+                        // A DOF's share of the error decides how much of the
+                        // oscillator's slow-down its own dynamics take: none for
+                        // the DOF(s) carrying the perturbation (eq 8 as printed),
+                        // all of it for DOFs that track, so they wait on their
+                        // path. With one DOF its share is 1: eq 8 exactly.
+                        let (sj, wj, lj) = if shared {
+                            let ej = m[j] - *y;
+                            let share = (ej * ej / e2).min(1.0);
+                            let sj = s * slowdown.powf(1.0 - share);
+                            if sj == s {
+                                (s, w, lambda)
+                            } else {
+                                let lj = sj * beta + coupled_y;
+                                (sj, EtdWeights::new(lj, h), lj)
+                            }
                         } else {
-                            let lj = sj * beta + coupled_y;
-                            (sj, EtdWeights::new(lj, h), lj)
-                        }
-                    } else {
-                        (s, w, lambda)
-                    };
-                    let drive = sj * beta * ym + coupled_y * m[j];
-                    let g1 = drive + sj * f1[j];
-                    let next = wj.decay * *y
-                        + wj.w0 * (drive + sj * f0[j])
-                        + wj.wm * (drive + sj * fm[j])
-                        + wj.w1 * g1;
-                    *y = next;
-                    *yd = g1 - lj * next;
+                            (s, w, lambda)
+                        };
+                        let drive = sj * beta * ym + coupled_y * m[j];
+                        let g1 = drive + sj * f1[j];
+                        let next = wj.decay * *y
+                            + wj.w0 * (drive + sj * f0[j])
+                            + wj.wm * (drive + sj * fm[j])
+                            + wj.w1 * g1;
+                        *y = next;
+                        *yd = g1 - lj * next;
+                    }
                 }
-            }
-            None => {
-                for (j, ((y, yd), &ym)) in rows.enumerate() {
-                    let drive = sb * ym;
-                    let g1 = drive + s * f1[j];
-                    let next = w.decay * *y
-                        + w.w0 * (drive + s * f0[j])
-                        + w.wm * (drive + s * fm[j])
-                        + w.w1 * g1;
-                    *y = next;
-                    *yd = g1 - lambda * next;
+                None => {
+                    for (j, ((y, yd), &ym)) in rows.enumerate() {
+                        let drive = sb * ym;
+                        let g1 = drive + s * f1[j];
+                        let next = w.decay * *y
+                            + w.w0 * (drive + s * f0[j])
+                            + w.wm * (drive + s * fm[j])
+                            + w.w1 * g1;
+                        *y = next;
+                        *yd = g1 - lambda * next;
+                    }
                 }
             }
         }
-        self.osc = end;
         self.ticks += 1;
         self.t = self.ticks as f64 * h;
 
@@ -475,5 +660,44 @@ impl Policy {
                 *ym = r.value();
             }
         }
+    }
+}
+
+/// Most members a group may have.
+pub const MAX_GROUP_MEMBERS: usize = 64;
+
+/// Checks a group's offsets (1 to [`MAX_GROUP_MEMBERS`], finite) and wraps
+/// them into `[0, 1)` cycles.
+fn check_offsets(offsets: &[f64]) -> Result<Vec<f64>> {
+    if offsets.is_empty() || offsets.len() > MAX_GROUP_MEMBERS {
+        return Err(PolicyError::InvalidParameter {
+            name: "members",
+            value: offsets.len() as f64,
+            reason: "a group has 1 to 64 members",
+        });
+    }
+    offsets
+        .iter()
+        .map(|&o| {
+            if !o.is_finite() {
+                return Err(PolicyError::InvalidParameter {
+                    name: "offset",
+                    value: o,
+                    reason: "must be finite (cycles)",
+                });
+            }
+            let w = o.rem_euclid(1.0);
+            // rem_euclid gives 1.0 itself for tiny negative inputs.
+            Ok(if w >= 1.0 { 0.0 } else { w })
+        })
+        .collect()
+}
+
+/// Start phase (rad) of a member at `offset` cycles from phase `theta`.
+fn member_theta(theta: f64, offset: f64) -> f64 {
+    if offset == 0.0 {
+        theta
+    } else {
+        theta + TAU * offset
     }
 }

@@ -1,8 +1,10 @@
 //! Offline rollouts: run a policy for a while and record everything, with
-//! the paper's perturbation experiment (Fig 3) and scheduled modulations
-//! (Fig 8).
+//! the paper's perturbation experiment (Fig 3), on every DOF or on some
+//! (one member of a group, say), and scheduled modulations (Fig 8).
 
 use crate::config::Modulation;
+use std::ops::Range;
+
 use crate::error::{PolicyError, Result, check_positive};
 use crate::policy::Policy;
 
@@ -41,8 +43,12 @@ pub struct Rollout {
     pub dofs: usize,
     /// Times, seconds.
     pub t: Vec<f64>,
-    /// Cycle phase θ, rad.
+    /// Cycle phase θ, rad (of a group: the group phase).
     pub phase: Vec<f64>,
+    /// Members of the policy (1 unless it is a group).
+    pub members: usize,
+    /// Each member's cycle phase θ_m, rad, row-major `[row * members + m]`.
+    pub member_phase: Vec<f64>,
     /// Energy E.
     pub energy: Vec<f64>,
     /// Positions, row-major `[row * dofs + dof]`.
@@ -89,9 +95,21 @@ impl Rollout {
             .collect()
     }
 
+    /// Member `m`'s phase over time, rad.
+    pub fn member(&self, m: usize) -> Vec<f64> {
+        self.member_phase
+            .iter()
+            .skip(m)
+            .step_by(self.members.max(1))
+            .copied()
+            .collect()
+    }
+
     fn push(&mut self, p: &Policy, measured: Option<&[f64]>) {
         self.t.push(p.time());
         self.phase.push(p.phase());
+        self.member_phase
+            .extend((0..self.members).map(|m| p.member_phase(m)));
         self.energy.push(p.energy());
         self.y.extend_from_slice(p.position());
         self.ydot.extend_from_slice(p.velocity());
@@ -114,6 +132,20 @@ pub fn rollout(
     freeze: Option<Freeze>,
     schedule: &[(f64, Modulation)],
 ) -> Result<Rollout> {
+    let all = 0..policy.dofs();
+    rollout_blocking(policy, duration, freeze.map(|f| (f, all)), schedule)
+}
+
+/// Like [`rollout`], with the freeze on the DOFs `block.1` only (e.g.
+/// [`Policy::member_dofs`] of one member of a group): while it lasts the
+/// other DOFs' measured positions follow `y` exactly, so the coupling sees
+/// the blocked DOFs' error alone.
+pub fn rollout_blocking(
+    policy: &mut Policy,
+    duration: f64,
+    block: Option<(Freeze, Range<usize>)>,
+    schedule: &[(f64, Modulation)],
+) -> Result<Rollout> {
     check_positive("duration", duration)?;
     let steps = (duration / policy.dt()).round() as usize;
     if steps > 100_000_000 {
@@ -123,6 +155,17 @@ pub fn rollout(
             reason: "more than 100 million ticks",
         });
     }
+    if let Some((_, dofs)) = &block
+        && (dofs.start >= dofs.end || dofs.end > policy.dofs())
+    {
+        return Err(PolicyError::InvalidParameter {
+            name: "blocked DOFs",
+            value: dofs.end as f64,
+            reason: "the blocked DOFs must be a non-empty range of the policy's DOFs",
+        });
+    }
+    let freeze = block.as_ref().map(|b| b.0);
+    let blocked = block.map_or(0..0, |b| b.1);
     if let Some(f) = freeze
         && (!f.start.is_finite() || !f.end.is_finite() || f.end < f.start)
     {
@@ -135,10 +178,12 @@ pub fn rollout(
     let n = policy.dofs();
     let mut out = Rollout {
         dofs: n,
+        members: policy.members(),
         ..Rollout::default()
     };
     let cap = steps + 1;
     out.t.reserve(cap);
+    out.member_phase.reserve(cap * out.members);
     out.y.reserve(cap * n);
     out.ydot.reserve(cap * n);
     out.measured.reserve(cap * n);
@@ -155,6 +200,12 @@ pub fn rollout(
         let frozen = freeze.is_some_and(|f| t + 1e-12 >= f.start && t + 1e-12 < f.end);
         if frozen {
             let hold = held.get_or_insert_with(|| policy.position().to_vec());
+            // DOFs outside the block track their setpoint.
+            for (j, (h, y)) in hold.iter_mut().zip(policy.position()).enumerate() {
+                if !blocked.contains(&j) {
+                    *h = *y;
+                }
+            }
             policy.step_measured(hold)?;
             out.push(policy, Some(hold));
         } else {

@@ -1,7 +1,8 @@
 //! The tick never allocates: the shared counting allocator of
 //! `motion-testkit` (a test double wrapping the system allocator) counts
 //! heap operations inside a window around `Policy::step` and
-//! `Policy::step_measured`, including while parameters ramp.
+//! `Policy::step_measured`, including while parameters ramp, for one
+//! policy and for a phase-locked group.
 
 mod support;
 
@@ -68,4 +69,20 @@ fn ticks_do_not_allocate() {
     assert!(p.is_ramping());
     let allocations = count_ticks(&mut p);
     assert_eq!(allocations, 0, "the tick allocated {allocations} times");
+
+    // A two-member group, ramping too.
+    let mut g = Policy::group(&pattern, &[0.0, 0.5], &config).expect("group");
+    g.modulate(&Modulation {
+        frequency: Some(Frequency::Scale(0.8)),
+        midpoint_offset: Some(vec![0.1]),
+        ramp: 0.5,
+        ..Modulation::default()
+    })
+    .expect("modulate");
+    assert!(g.is_ramping());
+    let allocations = count_ticks(&mut g);
+    assert_eq!(
+        allocations, 0,
+        "the group's tick allocated {allocations} times"
+    );
 }
