@@ -73,7 +73,7 @@ pub fn measure_tick_cost<B: Backend>(
     };
     config.check(policy.dofs(), backend.joints())?;
     let frame_every = u64::from(config.frame_every.max(1));
-    let layout = crate::frame::FrameLayout::new(policy.dofs());
+    let layout = crate::frame::FrameLayout::of(&policy);
     let (_commands, rt_commands) = RingBuffer::new(1);
     let (rt_garbage, _garbage) = RingBuffer::new(1);
     let (rt_frames, mut frames) = RingBuffer::new(layout.len());

@@ -37,6 +37,9 @@ pub struct Frame {
     pub setpoint: Vec<f64>,
     /// The parameters in force at this tick (mid-ramp values).
     pub params: EffectiveParams,
+    /// Each member's own cycle phase, rad (one entry for a single-robot
+    /// session; a group has one per member, see `Policy::group`).
+    pub member_phases: Vec<f64>,
 }
 
 /// Scalar slots at the head of a frame record.
@@ -87,21 +90,33 @@ pub(crate) struct FrameSource<'a> {
     pub(crate) mapping: &'a [usize],
 }
 
-/// The layout of one frame record of a `dofs`-DOF session: [`Scalar`]s,
-/// then one block of `dofs` values per [`Block`].
+/// The layout of one frame record of a `dofs`-DOF session of `members`
+/// members: [`Scalar`]s, then one block of `dofs` values per [`Block`],
+/// then one phase per member.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct FrameLayout {
     dofs: usize,
+    members: usize,
 }
 
 impl FrameLayout {
-    pub(crate) fn new(dofs: usize) -> Self {
-        Self { dofs }
+    pub(crate) fn new(dofs: usize, members: usize) -> Self {
+        Self { dofs, members }
+    }
+
+    /// The layout of `policy`'s frames.
+    pub(crate) fn of(policy: &Policy) -> Self {
+        Self::new(policy.dofs(), policy.members())
     }
 
     /// `f64` values per record.
     pub(crate) fn len(self) -> usize {
-        SCALARS + BLOCKS * self.dofs
+        SCALARS + BLOCKS * self.dofs + self.members
+    }
+
+    fn members_block(self) -> Range<usize> {
+        let start = SCALARS + BLOCKS * self.dofs;
+        start..start + self.members
     }
 
     fn block(self, b: Block) -> Range<usize> {
@@ -141,6 +156,9 @@ impl FrameLayout {
             *o = src.setpoint[j];
         }
         out[self.block(Block::Midpoint)].copy_from_slice(p.midpoint());
+        for (m, o) in out[self.members_block()].iter_mut().enumerate() {
+            *o = p.member_phase(m);
+        }
     }
 
     /// Reads a record written by [`encode`](Self::encode) (allocates: the
@@ -167,6 +185,7 @@ impl FrameLayout {
                 alpha_y: s(Scalar::AlphaY),
                 midpoint: b(Block::Midpoint),
             },
+            member_phases: v[self.members_block()].to_vec(),
         }
     }
 }
@@ -198,7 +217,7 @@ mod tests {
         for _ in 0..123 {
             policy.step();
         }
-        let layout = FrameLayout::new(2);
+        let layout = FrameLayout::of(&policy);
         let mut record = vec![f64::NAN; layout.len()];
         let src = FrameSource {
             t: 0.123,
@@ -227,5 +246,6 @@ mod tests {
         assert_eq!(f.measured, [0.25, -0.5]);
         assert_eq!(f.setpoint, [0.75, -0.125], "mapped joints only");
         assert_eq!(f.params, policy.effective());
+        assert_eq!(f.member_phases, [policy.member_phase(0)]);
     }
 }

@@ -137,7 +137,7 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
         backend.read(0.0, &mut joint_meas);
         let safety = SafetyFilter::new(limits, &joint_meas, dt);
         let last = safety.last().to_vec();
-        let layout = FrameLayout::new(n);
+        let layout = FrameLayout::of(&policy);
         let buf = Buffers {
             joint_meas,
             measured: vec![0.0; n],

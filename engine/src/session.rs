@@ -50,7 +50,7 @@ pub fn spawn<B: Backend, C: Clock>(
     config: SessionConfig,
 ) -> Result<SessionHandle, EngineError> {
     config.check(policy.dofs(), backend.joints())?;
-    let layout = FrameLayout::new(policy.dofs());
+    let layout = FrameLayout::of(&policy);
     let (commands, rt_commands) = RingBuffer::new(COMMANDS);
     let (rt_garbage, garbage) = RingBuffer::new(COMMANDS + config.schedule.len());
     let (rt_frames, frames) = RingBuffer::new(layout.len() * config.frame_capacity.max(1));

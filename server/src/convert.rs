@@ -14,7 +14,9 @@ use crate::error::{ServiceError, ServiceResult};
 use crate::fleet::RobotStatus;
 use crate::library::PatternSel;
 use crate::robots::{NewRobot, RobotDef, RobotKind};
-use crate::sessions::{Perturbation, SessionView, StartSpec, StatsView, ViewState, WatchSample};
+use crate::sessions::{
+    MemberSpec, Perturbation, SessionView, StartSpec, StatsView, ViewState, WatchSample,
+};
 use crate::storage::{
     AuditRecord, DemoInfo, EventRecord, PatternRecord, RobotBackend, TokenRecord,
 };
@@ -259,26 +261,64 @@ pub fn modulation(m: &v1::Modulation) -> ServiceResult<Modulation> {
     })
 }
 
-/// A session start by `owner`.
-pub fn start_spec(req: &v1::StartSessionRequest, owner: &str) -> ServiceResult<StartSpec> {
-    validate::name("robot", &req.robot)?;
-    let mut mapping = Vec::with_capacity(req.mapping.len());
-    for (i, m) in req.mapping.iter().enumerate() {
-        validate::label(&format!("mapping[{i}].dof"), &m.dof)?;
-        validate::label(&format!("mapping[{i}].joint"), &m.joint)?;
+fn mapping(field: &str, m: &[v1::DofMapping]) -> ServiceResult<Vec<(String, String)>> {
+    let mut mapping = Vec::with_capacity(m.len());
+    for (i, m) in m.iter().enumerate() {
+        validate::label(&format!("{field}[{i}].dof"), &m.dof)?;
+        validate::label(&format!("{field}[{i}].joint"), &m.joint)?;
         if mapping.iter().any(|(d, _): &(String, String)| *d == m.dof) {
             return Err(ServiceError::invalid(
-                "mapping",
+                field,
                 format!("DOF `{}` is mapped twice", m.dof),
             ));
         }
         mapping.push((m.dof.clone(), m.joint.clone()));
     }
+    Ok(mapping)
+}
+
+fn keepalive(k: f64) -> ServiceResult<Option<f64>> {
+    match k {
+        0.0 => Ok(None),
+        k => Ok(Some(in_range("keepalive_s", k, 0.05, 10.0, "s")?)),
+    }
+}
+
+/// A group start by `owner`: a name, 1–16 members at offsets in [0, 1)
+/// cycles.
+pub fn group_spec(req: &v1::StartGroupRequest, owner: &str) -> ServiceResult<StartSpec> {
+    validate::name("name", &req.name)?;
+    if req.members.is_empty() || req.members.len() > crate::sessions::MAX_MEMBERS {
+        return Err(ServiceError::invalid(
+            "members",
+            format!(
+                "{} members; a group has 1 to {}",
+                req.members.len(),
+                crate::sessions::MAX_MEMBERS
+            ),
+        ));
+    }
+    let mut members = Vec::with_capacity(req.members.len());
+    for (i, m) in req.members.iter().enumerate() {
+        validate::name(&format!("members[{i}].robot"), &m.robot)?;
+        let offset = m.offset_cycles;
+        if !(offset >= 0.0 && offset < 1.0) {
+            return Err(ServiceError::invalid(
+                format!("members[{i}].offset_cycles"),
+                format!("{offset} cycles is outside [0, 1)"),
+            ));
+        }
+        members.push(MemberSpec {
+            robot: m.robot.clone(),
+            offset_cycles: offset,
+            mapping: mapping(&format!("members[{i}].mapping"), &m.mapping)?,
+        });
+    }
     Ok(StartSpec {
-        robot: req.robot.clone(),
+        group: Some(req.name.clone()),
+        members,
         pattern: pattern_sel(req.pattern.as_ref(), "pattern")?,
         tick_hz: validate::tick_hz(req.tick_hz)?,
-        mapping,
         soft_start_s: in_range(
             "soft_start_s",
             req.soft_start_s.unwrap_or(1.0),
@@ -289,10 +329,33 @@ pub fn start_spec(req: &v1::StartSessionRequest, owner: &str) -> ServiceResult<S
         modulation: modulation(&req.modulation.clone().unwrap_or_default())?,
         owner: owner.to_owned(),
         take_over: req.take_over,
-        keepalive_s: match req.keepalive_s {
-            0.0 => None,
-            k => Some(in_range("keepalive_s", k, 0.05, 10.0, "s")?),
-        },
+        keepalive_s: keepalive(req.keepalive_s)?,
+    })
+}
+
+/// A session start by `owner`.
+pub fn start_spec(req: &v1::StartSessionRequest, owner: &str) -> ServiceResult<StartSpec> {
+    validate::name("robot", &req.robot)?;
+    Ok(StartSpec {
+        group: None,
+        members: vec![MemberSpec {
+            robot: req.robot.clone(),
+            offset_cycles: 0.0,
+            mapping: mapping("mapping", &req.mapping)?,
+        }],
+        pattern: pattern_sel(req.pattern.as_ref(), "pattern")?,
+        tick_hz: validate::tick_hz(req.tick_hz)?,
+        soft_start_s: in_range(
+            "soft_start_s",
+            req.soft_start_s.unwrap_or(1.0),
+            0.0,
+            30.0,
+            "s",
+        )?,
+        modulation: modulation(&req.modulation.clone().unwrap_or_default())?,
+        owner: owner.to_owned(),
+        take_over: req.take_over,
+        keepalive_s: keepalive(req.keepalive_s)?,
     })
 }
 
@@ -315,6 +378,12 @@ pub fn stop_mode(mode: i32, decay_s: f64) -> ServiceResult<StopMode> {
 /// [0, 600] s starting [0, 600] s from now.
 pub fn perturbation(req: &v1::PerturbSessionRequest) -> ServiceResult<Perturbation> {
     let start_in_s = in_range("start_in_s", req.start_in_s, 0.0, 600.0, "s")?;
+    let robot = if req.robot.is_empty() {
+        None
+    } else {
+        validate::name("robot", &req.robot)?;
+        Some(req.robot.clone())
+    };
     let duration_s = in_range("duration_s", req.duration_s, 0.0, 600.0, "s")?;
     if !req.push_link.is_empty() {
         if !req.joints.is_empty() {
@@ -325,6 +394,7 @@ pub fn perturbation(req: &v1::PerturbSessionRequest) -> ServiceResult<Perturbati
         }
         validate::label("push_link", &req.push_link)?;
         return Ok(Perturbation::Push {
+            robot,
             link: req.push_link.clone(),
             force_n: validate::force(&req.force_n)?,
             start_in_s,
@@ -344,6 +414,7 @@ pub fn perturbation(req: &v1::PerturbSessionRequest) -> ServiceResult<Perturbati
         validate::label(&format!("joints[{i}]"), j)?;
     }
     Ok(Perturbation::Block {
+        robot,
         joints: req.joints.clone(),
         start_in_s,
         duration_s,
@@ -482,6 +553,34 @@ impl From<&RobotDef> for v1::Robot {
             session_id,
             created_ms: r.created_ms,
             warnings: r.warnings.clone(),
+        }
+    }
+}
+
+impl From<&SessionView> for v1::GroupInfo {
+    fn from(v: &SessionView) -> Self {
+        Self {
+            name: v.group.clone(),
+            session_id: v.id.clone(),
+            state: state_to_wire(v.state) as i32,
+            phase: v.stats.phase,
+            members: v
+                .members
+                .iter()
+                .map(|m| v1::GroupMember {
+                    robot: m.robot.clone(),
+                    session_id: v.id.clone(),
+                    offset_cycles: m.offset_cycles,
+                    phase: m.phase,
+                    phase_error_cycles: m.phase_error_cycles,
+                    joints: m.joints.clone(),
+                })
+                .collect(),
+            owner: v.owner.clone(),
+            library: v.library.clone(),
+            version: v.version,
+            tick: v.tick,
+            parameters: v.params.as_ref().map(params_to_wire),
         }
     }
 }

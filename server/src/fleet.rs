@@ -54,7 +54,7 @@ pub async fn snapshot(state: &AppState, caller: &Caller) -> ServiceResult<Vec<Ro
             link,
             sessions: live
                 .iter()
-                .filter(|s| s.robot() == r.name)
+                .filter(|s| s.drives(&r.name))
                 .map(|s| s.view())
                 .collect(),
             last_fault,

@@ -16,6 +16,7 @@ pub mod demonstration_api;
 pub mod error;
 pub mod fleet;
 pub mod fleet_api;
+pub mod group_api;
 pub mod library;
 pub mod link;
 pub mod paging;
@@ -37,6 +38,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use motion_proto::v1::audit_service_server::AuditServiceServer;
 use motion_proto::v1::demonstration_service_server::DemonstrationServiceServer;
 use motion_proto::v1::fleet_service_server::FleetServiceServer;
+use motion_proto::v1::group_service_server::GroupServiceServer;
 use motion_proto::v1::pattern_service_server::PatternServiceServer;
 use motion_proto::v1::robot_service_server::RobotServiceServer;
 use motion_proto::v1::session_service_server::SessionServiceServer;
@@ -184,6 +186,7 @@ pub async fn serve(
         .max_decoding_message_size(max)
         .max_encoding_message_size(max);
     let fleet = FleetServiceServer::new(fleet_api::FleetApi::new(state.clone()));
+    let groups = GroupServiceServer::new(group_api::GroupApi::new(state.clone()));
     let access = access_api::AccessApi::new(state.clone(), auth.clone());
     let tokens = TokenServiceServer::new(access.clone());
     let audit = AuditServiceServer::new(access);
@@ -202,6 +205,9 @@ pub async fn serve(
         .await;
     health_reporter
         .set_serving::<FleetServiceServer<fleet_api::FleetApi>>()
+        .await;
+    health_reporter
+        .set_serving::<GroupServiceServer<group_api::GroupApi>>()
         .await;
     health_reporter
         .set_serving::<TokenServiceServer<access_api::AccessApi>>()
@@ -243,6 +249,7 @@ pub async fn serve(
         .add_service(sessions)
         .add_service(robots)
         .add_service(fleet)
+        .add_service(groups)
         .add_service(tokens)
         .add_service(audit)
         .serve_with_incoming_shutdown(incoming, async move {

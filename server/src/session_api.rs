@@ -33,7 +33,9 @@ impl SessionApi {
     async fn controlled(&self, caller: &Caller, id: &str) -> ServiceResult<Arc<Session>> {
         let session = self.state.sessions.live(id).await?;
         caller.note(format!("session {id}"), session.robot());
-        caller.require_robot(session.robot())?;
+        for robot in session.robots() {
+            caller.require_robot(robot)?;
+        }
         caller.require_control(id, session.owner())?;
         Ok(session)
     }
@@ -77,6 +79,12 @@ impl SessionApi {
     }
 }
 
+/// Every robot of a session label (`a` or, for a group, `a,b`) must be in
+/// the caller's scope.
+fn require_robots(caller: &Caller, label: &str) -> ServiceResult<()> {
+    label.split(',').try_for_each(|r| caller.require_robot(r))
+}
+
 type WatchStream = Pin<Box<dyn Stream<Item = Result<v1::WatchSessionResponse, Status>> + Send>>;
 type AliveStream = ReceiverStream<Result<v1::KeepSessionAliveResponse, Status>>;
 
@@ -89,12 +97,14 @@ impl SessionService for SessionApi {
     ) -> Result<Response<v1::StartSessionResponse>, Status> {
         let caller = caller(&request)?;
         let spec = convert::start_spec(request.get_ref(), &caller.identity)?;
-        caller.note(format!("robot {}", spec.robot), &spec.robot);
-        caller.require_robot(&spec.robot)?;
+        for m in &spec.members {
+            caller.note(format!("robot {}", m.robot), &m.robot);
+            caller.require_robot(&m.robot)?;
+        }
         let (view, took_over) = self.state.sessions.start(&self.state.robots, spec).await?;
         caller.note(format!("session {}", view.id), &view.robot);
-        if let Some(t) = took_over {
-            caller.note_detail(format!("took over {t}"));
+        if !took_over.is_empty() {
+            caller.note_detail(format!("took over {}", took_over.join(", ")));
         }
         Ok(Response::new(v1::StartSessionResponse {
             session: Some((&view).into()),
@@ -121,7 +131,7 @@ impl SessionService for SessionApi {
     ) -> Result<Response<v1::GetSessionResponse>, Status> {
         let caller = caller(&request)?;
         let view = self.state.sessions.view(&request.get_ref().id).await?;
-        caller.require_robot(&view.robot)?;
+        require_robots(&caller, &view.robot)?;
         Ok(Response::new(v1::GetSessionResponse {
             session: Some((&view).into()),
         }))
@@ -156,7 +166,7 @@ impl SessionService for SessionApi {
             sessions: page
                 .items
                 .iter()
-                .filter(|v| caller.in_scope(&v.robot))
+                .filter(|v| v.robot.split(',').all(|r| caller.in_scope(r)))
                 .map(Into::into)
                 .collect(),
             next_page_token: page.next_token,
@@ -183,7 +193,7 @@ impl SessionService for SessionApi {
             );
         }
         let session = self.state.sessions.live(&req.id).await?;
-        caller.require_robot(session.robot())?;
+        require_robots(&caller, session.robot())?;
         let rx = session.watch(rate)?;
         let stream = ReceiverStream::new(rx).map(|s| Ok((&s).into()));
         Ok(Response::new(Box::pin(stream)))
@@ -234,7 +244,7 @@ impl SessionService for SessionApi {
     ) -> Result<Response<v1::ListSessionEventsResponse>, Status> {
         let caller = caller(&request)?;
         let id = &request.get_ref().id;
-        caller.require_robot(&self.state.sessions.view(id).await?.robot)?;
+        require_robots(&caller, &self.state.sessions.view(id).await?.robot)?;
         let events = self.state.sessions.events(id).await?;
         Ok(Response::new(v1::ListSessionEventsResponse {
             events: events.iter().map(Into::into).collect(),

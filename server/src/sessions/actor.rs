@@ -69,8 +69,8 @@ pub(super) struct Actor {
     pub(super) controls: mpsc::Receiver<Control>,
     pub(super) events: EventLog,
     pub(super) storage: Storage,
-    /// The remote robot's slot, freed when the session ends.
-    pub(super) remote: Option<Arc<RemoteSlot>>,
+    /// The remote robots' slots, freed when the session ends.
+    pub(super) remotes: Vec<Arc<RemoteSlot>>,
     /// CPU requested for the RT thread.
     pub(super) pinned_to: Option<usize>,
     /// The registry to leave at the end.
@@ -179,6 +179,12 @@ impl Actor {
     /// Moves the RT thread's frames to the watchers.
     fn publish(&mut self, frames: &mut Vec<motion_engine::Frame>) {
         self.handle.drain_frames(frames);
+        if let Some(f) = frames.last() {
+            let mut s = self.session.snapshot.locked();
+            s.member_phases.clone_from(&f.member_phases);
+            s.frame_phase = f.phase;
+            s.tick = f.tick;
+        }
         if let Some(tx) = self.session.watchers.locked().as_ref() {
             for f in frames.drain(..) {
                 // No receivers is fine; lagging receivers lose samples.
@@ -239,7 +245,7 @@ impl Actor {
     async fn finish(mut self) {
         self.controls.close();
         *self.session.watchers.locked() = None;
-        if let Some(slot) = &self.remote {
+        for slot in &self.remotes {
             slot.detach(&self.session.id);
         }
         let stats = self.handle.stats();
@@ -249,13 +255,14 @@ impl Actor {
                 .fault()
                 .map_or("unknown", motion_engine::Fault::as_str);
             tracing::error!(session = %self.session.id, ticks = stats.ticks, fault, "session faulted: the RT thread stopped the robot and ended");
-            self.faults.locked().insert(
-                self.session.robot.clone(),
-                (
-                    crate::storage::unix_ms(),
-                    format!("session `{}` faulted ({fault})", self.session.id),
-                ),
+            let what = (
+                crate::storage::unix_ms(),
+                format!("session `{}` faulted ({fault})", self.session.id),
             );
+            let mut faults = self.faults.locked();
+            for robot in self.session.robots() {
+                faults.insert(robot.to_owned(), what.clone());
+            }
             "faulted"
         } else {
             "stopped"

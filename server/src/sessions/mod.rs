@@ -32,8 +32,11 @@ use motion_engine::{SessionState, StopMode};
 
 pub use envelope::{Envelope, check_limits};
 pub use events::{EventLog, StatsView};
-pub use session::{FIRST_BEAT_S, FRAME_HZ, Feed, Perturbation, Session, SessionView, ViewState};
-pub use start::{StartSpec, map_dofs};
+pub use session::{
+    FIRST_BEAT_S, FRAME_HZ, Feed, MemberView, Perturbation, Session, SessionView, ViewState,
+    wrap_half,
+};
+pub use start::{MAX_MEMBERS, MemberSpec, StartSpec, map_dofs};
 pub use watch::{WATCH_BUFFER, WatchSample};
 
 use crate::error::{ServiceError, ServiceResult};
@@ -191,7 +194,29 @@ impl Sessions {
         self.live
             .locked()
             .values()
-            .any(|s| s.robot() == robot && s.is_live())
+            .any(|s| s.drives(robot) && s.is_live())
+    }
+
+    /// The live session of group `name`.
+    pub fn group(&self, name: &str) -> Option<Arc<Session>> {
+        self.live
+            .locked()
+            .values()
+            .find(|s| s.group() == name)
+            .cloned()
+    }
+
+    /// Every live group's session, by name.
+    pub fn groups(&self) -> Vec<Arc<Session>> {
+        let mut g: Vec<Arc<Session>> = self
+            .live
+            .locked()
+            .values()
+            .filter(|s| !s.group().is_empty())
+            .cloned()
+            .collect();
+        g.sort_by(|a, b| a.group().cmp(b.group()));
+        g
     }
 
     /// Stops every live session with a hold and waits up to `timeout` for
@@ -239,6 +264,8 @@ fn view_of_row(r: &SessionRow) -> SessionView {
         owner: r.owner.clone(),
         group: r.group.clone(),
         keepalive_s: None,
+        members: Vec::new(),
+        tick: 0,
     }
 }
 

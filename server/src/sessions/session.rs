@@ -4,6 +4,7 @@
 //! stopping) and hands the rest to the session's actor, which owns the RT
 //! thread's handle.
 
+use std::ops::Range;
 use std::sync::{Arc, Mutex};
 
 use motion_engine::{SessionState, StopMode, TrackerFeed};
@@ -64,6 +65,46 @@ pub struct SessionView {
     pub group: String,
     /// Keep-alive window of an attached session, s (`None`: not attached).
     pub keepalive_s: Option<f64>,
+    /// The robots it drives, with their phases at one tick (live sessions;
+    /// one member for a single-robot session).
+    pub members: Vec<MemberView>,
+    /// Tick at which the member phases were taken.
+    pub tick: u64,
+}
+
+/// One robot of a session, as shown.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MemberView {
+    /// Robot name.
+    pub robot: String,
+    /// Phase offset, cycles.
+    pub offset_cycles: f64,
+    /// Its own cycle phase, rad (NaN before the first frame).
+    pub phase: f64,
+    /// Member phase − group phase − offset, cycles in (−0.5, 0.5].
+    pub phase_error_cycles: f64,
+    /// Joint each pattern DOF drives on this robot.
+    pub joints: Vec<String>,
+}
+
+/// `x` wrapped to (−0.5, 0.5].
+pub fn wrap_half(x: f64) -> f64 {
+    let w = x - x.round();
+    if w <= -0.5 { w + 1.0 } else { w }
+}
+
+/// One robot of a running session.
+#[derive(Debug, Clone)]
+pub(super) struct Member {
+    pub(super) robot: String,
+    pub(super) offset_cycles: f64,
+    pub(super) simulated: bool,
+    /// Its joints among the session's backend joints.
+    pub(super) joint_range: Range<usize>,
+    /// Its links among the session's backend links (simulated robots).
+    pub(super) link_range: Range<usize>,
+    /// Joint each pattern DOF drives (the robot's own names).
+    pub(super) joints: Vec<String>,
 }
 
 /// A perturbation of a simulated robot, by name (resolved by the session).
@@ -71,6 +112,9 @@ pub struct SessionView {
 pub enum Perturbation {
     /// Hold these joints where they are (the paper's Fig 3).
     Block {
+        /// The group member whose joints they are (`None`: the session's
+        /// only robot).
+        robot: Option<String>,
         /// Robot joint names.
         joints: Vec<String>,
         /// Delay from now, s.
@@ -80,6 +124,8 @@ pub enum Perturbation {
     },
     /// Push a link with a constant world-frame force.
     Push {
+        /// The group member whose link it is (`None`: the only robot).
+        robot: Option<String>,
         /// Link name.
         link: String,
         /// Force, N (x, y, z; z up).
@@ -99,6 +145,12 @@ pub(super) struct Snapshot {
     pub(super) targets: EffectiveParams,
     /// A stop was requested: no more modulations or perturbations.
     pub(super) stopping: bool,
+    /// Each member's phase in the latest frame, rad.
+    pub(super) member_phases: Vec<f64>,
+    /// The group phase in the same frame, rad.
+    pub(super) frame_phase: f64,
+    /// The latest frame's tick.
+    pub(super) tick: u64,
 }
 
 /// One running session.
@@ -111,12 +163,15 @@ pub struct Session {
     pub(super) version: u32,
     pub(super) tick_hz: f64,
     pub(super) dof_names: Vec<String>,
+    /// DOFs of the pattern (a group has members × this many).
+    pub(super) pattern_dofs: usize,
     pub(super) joints: Vec<String>,
     /// Every joint of the robot, in backend order (for perturbations).
     pub(super) robot_joints: Vec<String>,
-    /// Links of a simulated robot (for pushes); empty for remote robots.
+    /// Links of the simulated members (for pushes), in backend order.
     pub(super) links: Vec<String>,
-    pub(super) simulated: bool,
+    /// The robots, in backend order.
+    pub(super) members: Vec<Member>,
     pub(super) started_ms: i64,
     /// Wall-clock time of tick 0, ns since the Unix epoch.
     pub(super) origin_unix_ns: i64,
@@ -193,9 +248,25 @@ impl Session {
         &self.id
     }
 
-    /// The robot it drives.
+    /// The robot it drives (for a group: the members' names, joined by
+    /// commas).
     pub fn robot(&self) -> &str {
         &self.robot
+    }
+
+    /// The robots it drives.
+    pub fn robots(&self) -> impl Iterator<Item = &str> {
+        self.members.iter().map(|m| m.robot.as_str())
+    }
+
+    /// Whether it drives `robot`.
+    pub fn drives(&self, robot: &str) -> bool {
+        self.robots().any(|r| r == robot)
+    }
+
+    /// The group it plays for (empty: a single-robot session).
+    pub fn group(&self) -> &str {
+        &self.group
     }
 
     /// Whether the session has not ended yet.
@@ -222,6 +293,24 @@ impl Session {
             owner: self.owner.clone(),
             group: self.group.clone(),
             keepalive_s: self.keepalive.as_ref().map(|k| k.window.as_secs_f64()),
+            members: self
+                .members
+                .iter()
+                .enumerate()
+                .map(|(i, m)| {
+                    let phase = snap.member_phases.get(i).copied().unwrap_or(f64::NAN);
+                    MemberView {
+                        robot: m.robot.clone(),
+                        offset_cycles: m.offset_cycles,
+                        phase,
+                        phase_error_cycles: wrap_half(
+                            (phase - snap.frame_phase) / std::f64::consts::TAU - m.offset_cycles,
+                        ),
+                        joints: m.joints.clone(),
+                    }
+                })
+                .collect(),
+            tick: snap.tick,
         }
     }
 
@@ -258,7 +347,7 @@ impl Session {
         allow_clamping: bool,
     ) -> ServiceResult<EffectiveParams> {
         self.refuse_if_stopping("modulations")?;
-        let dofs = self.dof_names.len();
+        let dofs = self.pattern_dofs;
         if let Some(m) = &mut modulation.midpoint_offset
             && m.len() == 1
             && dofs > 1
@@ -276,25 +365,43 @@ impl Session {
     /// Blocks joints or pushes a link of a simulated robot.
     pub async fn perturb(&self, p: Perturbation) -> ServiceResult<()> {
         self.refuse_if_stopping("perturbations")?;
-        if !self.simulated {
+        let robot = match &p {
+            Perturbation::Push { robot, .. } | Perturbation::Block { robot, .. } => robot.clone(),
+        };
+        let member = self.member(robot.as_deref())?;
+        if !member.simulated {
             return Err(ServiceError::FailedPrecondition(format!(
-                "session `{}` drives a remote robot; perturbations apply to simulated robots (a remote robot's own measurements already feed the policy)",
-                self.id
+                "robot `{}` of session `{}` is remote; perturbations apply to simulated robots (a remote robot's own measurements already feed the policy)",
+                member.robot, self.id
             )));
         }
+        let group = !self.group.is_empty();
+        let qualify = |name: &str| {
+            if group {
+                format!("{}:{name}", member.robot)
+            } else {
+                name.to_owned()
+            }
+        };
         match p {
             Perturbation::Push {
                 link,
                 force_n,
                 start_in_s,
                 duration_s,
+                ..
             } => {
-                let index = self.links.iter().position(|l| *l == link).ok_or_else(|| {
-                    ServiceError::invalid(
-                        "push_link",
-                        format!("robot `{}` has no link `{link}`", self.robot),
-                    )
-                })?;
+                let wanted = qualify(&link);
+                let index = self.links[member.link_range.clone()]
+                    .iter()
+                    .position(|l| *l == wanted)
+                    .map(|i| member.link_range.start + i)
+                    .ok_or_else(|| {
+                        ServiceError::invalid(
+                            "push_link",
+                            format!("robot `{}` has no link `{link}`", member.robot),
+                        )
+                    })?;
                 self.request(|reply| Control::Push {
                     link: index,
                     force: force_n,
@@ -308,10 +415,18 @@ impl Session {
                 joints,
                 start_in_s,
                 duration_s,
+                ..
             } => {
                 let mut mask = vec![false; self.robot_joints.len()];
                 for name in &joints {
-                    mask[self.joint_index(name)?] = true;
+                    let i = self.joint_index(&qualify(name))?;
+                    if !member.joint_range.contains(&i) {
+                        return Err(ServiceError::invalid(
+                            "joints",
+                            format!("robot `{}` has no joint `{name}`", member.robot),
+                        ));
+                    }
+                    mask[i] = true;
                 }
                 self.request(|reply| Control::Block {
                     mask,
@@ -380,6 +495,26 @@ impl Session {
             accepted: 0,
             dropped: 0,
         })
+    }
+
+    /// The member a perturbation names (`None`: the only one).
+    fn member(&self, robot: Option<&str>) -> ServiceResult<&Member> {
+        match robot {
+            None if self.members.len() == 1 => Ok(&self.members[0]),
+            None => Err(ServiceError::invalid(
+                "robot",
+                format!(
+                    "session `{}` drives a group ({}); name the member robot",
+                    self.id, self.robot
+                ),
+            )),
+            Some(r) => self.members.iter().find(|m| m.robot == r).ok_or_else(|| {
+                ServiceError::invalid(
+                    "robot",
+                    format!("session `{}` does not drive robot `{r}`", self.id),
+                )
+            }),
+        }
     }
 
     /// Index of a robot joint by name (INVALID_ARGUMENT `joints` if absent).

@@ -1,16 +1,21 @@
 //! Starting a session: from a validated [`StartSpec`] to a running RT
 //! thread and its actor.
 //!
-//! The work that can take more than a millisecond (building the policy,
-//! the envelope rollout, a simulated robot's physics world) runs on the
-//! blocking pool, so a start never stalls the API or a robot's link.
+//! A session plays one pattern on one or more robots (its *members*): a
+//! single-robot session is a group of one member at offset 0 (its policy is
+//! `Policy::new`'s, bit for bit), a phase-locked group has several, driven
+//! through one `MultiBackend` by one RT thread, so they share one time
+//! base, one rhythm and one coupling (a block of one member makes them all
+//! wait). The work that can take more than a millisecond (building the
+//! policy, the envelope rollout, simulated robots' physics worlds) runs on
+//! the blocking pool, so a start never stalls the API or a robot's link.
 
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use motion_engine::{
-    Backend, JointLimits, MonotonicClock, RemoteLinkEnds, SessionConfig, remote_backend, spawn,
-    tracked,
+    Backend, GroupMember, JointLimits, MonotonicClock, MultiBackend, RemoteLinkEnds, SessionConfig,
+    remote_backend, spawn, tracked,
 };
 use motion_policy::{EffectiveParams, Modulation, Pattern, Policy, PolicyConfig};
 use motion_sim::{HumanoidModel, HumanoidSim, SimOptions};
@@ -27,7 +32,7 @@ use super::actor::Actor;
 use super::envelope::{Envelope, check_limits};
 use super::events::{EventLog, StatsView};
 use super::session::{
-    FIRST_BEAT_S, FRAME_HZ, KeepAlive, KeepAliveState, Session, SessionView, Snapshot,
+    FIRST_BEAT_S, FRAME_HZ, KeepAlive, KeepAliveState, Member, Session, SessionView, Snapshot,
 };
 
 /// How long a start waits for a just-linked remote robot's first state.
@@ -39,28 +44,51 @@ const CONTROL_QUEUE: usize = 16;
 /// Frames and events buffered for watchers (each watcher has its own
 /// buffer after that).
 const BROADCAST: usize = 256;
+/// Most members of a group.
+pub const MAX_MEMBERS: usize = 16;
+
+/// One robot of a session.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MemberSpec {
+    /// Robot name.
+    pub robot: String,
+    /// Phase offset, cycles in [0, 1).
+    pub offset_cycles: f64,
+    /// Explicit DOF → joint names on this robot; DOFs not named map to the
+    /// joint of the same name.
+    pub mapping: Vec<(String, String)>,
+}
 
 /// A session to start, validated at the boundary.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StartSpec {
-    /// Robot name.
-    pub robot: String,
+    /// The group's name (`None`: a single-robot session).
+    pub group: Option<String>,
+    /// The robots (one for a single-robot session; 1..=[`MAX_MEMBERS`]).
+    pub members: Vec<MemberSpec>,
     /// Pattern to play.
     pub pattern: PatternSel,
     /// Tick rate, Hz (validated: [100, 2000]).
     pub tick_hz: f64,
-    /// Explicit DOF → joint names; empty maps DOFs to joints of the same name.
-    pub mapping: Vec<(String, String)>,
     /// Soft start, s (validated: [0, 30]).
     pub soft_start_s: f64,
     /// Initial modulation.
     pub modulation: Modulation,
     /// Identity starting it (the session's owner).
     pub owner: String,
-    /// Take over a remote robot another session drives.
+    /// Take over remote robots other sessions drive.
     pub take_over: bool,
     /// Keep-alive window of an attached session, s (validated: [0.05, 10]).
     pub keepalive_s: Option<f64>,
+}
+
+/// One member, resolved.
+struct Resolved {
+    def: RobotDef,
+    spec: MemberSpec,
+    limits: Vec<JointLimits>,
+    /// Pattern DOF → this robot's joint.
+    mapping: Vec<usize>,
 }
 
 /// What the blocking pool prepares.
@@ -69,7 +97,8 @@ struct Prepared {
     shadow: Policy,
     envelope: Envelope,
     targets: EffectiveParams,
-    sim: Option<HumanoidSim>,
+    /// A physics world per simulated member (`None` for remote ones).
+    sims: Vec<Option<HumanoidSim>>,
 }
 
 fn prepare(
@@ -77,13 +106,18 @@ fn prepare(
     spec: &StartSpec,
     limits: &[JointLimits],
     mapping: &[usize],
-    model: Option<&HumanoidModel>,
+    models: &[Option<Arc<HumanoidModel>>],
 ) -> ServiceResult<Prepared> {
     let config = PolicyConfig {
         dt: 1.0 / spec.tick_hz,
         ..PolicyConfig::default()
     };
-    let mut policy = Policy::new(pattern, &config)?;
+    let offsets: Vec<f64> = spec.members.iter().map(|m| m.offset_cycles).collect();
+    let mut policy = if offsets.len() == 1 {
+        Policy::new(pattern, &config)?
+    } else {
+        Policy::group(pattern, &offsets, &config)?
+    };
     let mut shadow = policy.clone();
     let envelope = Envelope::of(pattern)?;
     let targets = shadow.resolve(&spec.modulation)?;
@@ -97,15 +131,20 @@ fn prepare(
     )?;
     shadow.set_targets(&targets, 0.0)?;
     policy.set_targets(&targets, 0.0)?;
-    let sim = model
-        .map(|m| HumanoidSim::new(m, &SimOptions::default(), 1.0 / spec.tick_hz))
-        .transpose()?;
+    let sims = models
+        .iter()
+        .map(|m| {
+            m.as_ref()
+                .map(|m| HumanoidSim::new(m, &SimOptions::default(), 1.0 / spec.tick_hz))
+                .transpose()
+        })
+        .collect::<Result<_, _>>()?;
     Ok(Prepared {
         policy,
         shadow,
         envelope,
         targets,
-        sim,
+        sims,
     })
 }
 
@@ -180,21 +219,68 @@ fn unix_ns_at(at: std::time::Instant) -> i64 {
 
 impl Sessions {
     /// Starts a session (see the module docs); answers once the RT thread
-    /// runs, with the session it took the robot over from (`s3 of alice`),
-    /// if any.
+    /// runs, with the sessions it took robots over from (`s3 of alice`).
     pub async fn start(
         &self,
         robots: &Robots,
         spec: StartSpec,
-    ) -> ServiceResult<(SessionView, Option<String>)> {
-        let robot = robots.resolve(&self.storage, &spec.robot).await?;
+    ) -> ServiceResult<(SessionView, Vec<String>)> {
+        if spec.members.is_empty() || spec.members.len() > MAX_MEMBERS {
+            return Err(ServiceError::invalid(
+                "members",
+                format!("{} members; 1 to {MAX_MEMBERS}", spec.members.len()),
+            ));
+        }
+        if let Some(name) = &spec.group
+            && self.group(name).is_some()
+        {
+            return Err(ServiceError::AlreadyExists {
+                kind: "group",
+                name: name.clone(),
+            });
+        }
         let record = library::resolve(&self.storage, &spec.pattern).await?;
-        let limits = robot.limits();
-        let mapping = map_dofs(&record.pattern, &spec.mapping, &limits, &robot.name)?;
-        let model = match &robot.kind {
-            RobotKind::Simulated(m) => Some(m.clone()),
-            RobotKind::Remote(_) => None,
-        };
+        let mut members = Vec::with_capacity(spec.members.len());
+        for (i, m) in spec.members.iter().enumerate() {
+            if spec.members[..i].iter().any(|o| o.robot == m.robot) {
+                return Err(ServiceError::invalid(
+                    "members",
+                    format!("robot `{}` is a member twice", m.robot),
+                ));
+            }
+            let def = robots.resolve(&self.storage, &m.robot).await?;
+            let limits = def.limits();
+            let mapping = map_dofs(&record.pattern, &m.mapping, &limits, &def.name)?;
+            members.push(Resolved {
+                def,
+                spec: m.clone(),
+                limits,
+                mapping,
+            });
+        }
+        let group = spec.group.is_some();
+        // The session's joints: every member's, in member order.
+        let mut limits = Vec::new();
+        let mut mapping = Vec::new();
+        let mut joint_ranges = Vec::new();
+        for m in &members {
+            let base = limits.len();
+            mapping.extend(m.mapping.iter().map(|j| base + j));
+            limits.extend(m.limits.iter().cloned().map(|mut l| {
+                if group {
+                    l.name = format!("{}:{}", m.def.name, l.name);
+                }
+                l
+            }));
+            joint_ranges.push(base..limits.len());
+        }
+        let models: Vec<Option<Arc<HumanoidModel>>> = members
+            .iter()
+            .map(|m| match &m.def.kind {
+                RobotKind::Simulated(model) => Some(model.clone()),
+                RobotKind::Remote(_) => None,
+            })
+            .collect();
         let prepared = {
             let (pattern, spec, limits, mapping) = (
                 record.pattern.clone(),
@@ -203,43 +289,89 @@ impl Sessions {
                 mapping.clone(),
             );
             tokio::task::spawn_blocking(move || {
-                prepare(&pattern, &spec, &limits, &mapping, model.as_deref())
+                prepare(&pattern, &spec, &limits, &mapping, &models)
             })
             .await
             .map_err(|e| ServiceError::Internal(format!("session preparation: {e}")))??
         };
-        let mut took_over = None;
-        if spec.take_over
-            && let RobotKind::Remote(slot) = &robot.kind
-        {
-            took_over = self.take_over(slot, &spec.owner).await?;
+        let mut took_over = Vec::new();
+        if spec.take_over {
+            for m in &members {
+                if let RobotKind::Remote(slot) = &m.def.kind
+                    && let Some(t) = self.take_over(slot, &spec.owner).await?
+                {
+                    took_over.push(t);
+                }
+            }
         }
-        let (backend, remote) = self.backend(&robot, &limits, prepared.sim).await?;
+        let mut backends = Vec::with_capacity(members.len());
+        let mut remotes = Vec::new();
+        let mut link_ranges = Vec::new();
+        let mut links_total = 0;
+        for (m, sim) in members.iter().zip(prepared.sims) {
+            let (backend, remote) = self.backend(&m.def, &m.limits, sim).await?;
+            let links = match &m.def.kind {
+                RobotKind::Simulated(model) => model.links().len(),
+                RobotKind::Remote(_) => 0,
+            };
+            link_ranges.push(links_total..links_total + links);
+            links_total += links;
+            backends.push(GroupMember { backend, links });
+            if let Some(r) = remote {
+                remotes.push(r);
+            }
+        }
+        let qualified = |m: &Resolved, name: &str| {
+            if group {
+                format!("{}:{name}", m.def.name)
+            } else {
+                name.to_owned()
+            }
+        };
+        let dof_names: Vec<String> = members
+            .iter()
+            .flat_map(|m| record.pattern.dof_names.iter().map(move |d| (m, d)))
+            .map(|(m, d)| qualified(m, d))
+            .collect();
         let joints: Vec<String> = mapping.iter().map(|&j| limits[j].name.clone()).collect();
+        let robot_label = members
+            .iter()
+            .map(|m| m.def.name.as_str())
+            .collect::<Vec<_>>()
+            .join(",");
         let db_id = self
             .storage
             .insert_session(&NewSessionRow {
-                robot: &robot.name,
+                robot: &robot_label,
                 library: &record.library,
                 version: record.version,
                 tick_hz: spec.tick_hz,
-                dof_names: &record.pattern.dof_names,
+                dof_names: &dof_names,
                 joints: &joints,
                 owner: &spec.owner,
-                group: "",
+                group: spec.group.as_deref().unwrap_or(""),
             })
             .await?;
         let id = format!("s{db_id}");
-        let remote_slot = match remote {
-            Some((slot, ends)) => {
-                if let Err(e) = slot.attach(&robot.name, &id, ends) {
-                    // Another start won the robot meanwhile.
-                    let _ = self.storage.end_session(db_id, "stopped", "{}").await;
-                    return Err(e);
+        let mut attached: Vec<Arc<RemoteSlot>> = Vec::new();
+        for (slot, robot, ends) in remotes {
+            if let Err(e) = slot.attach(&robot, &id, ends) {
+                // Another start won the robot meanwhile.
+                for s in &attached {
+                    s.detach(&id);
                 }
-                Some(slot)
+                let _ = self.storage.end_session(db_id, "stopped", "{}").await;
+                return Err(e);
             }
-            None => None,
+            attached.push(slot);
+        }
+        let backend: Box<dyn Backend> = if backends.len() == 1 {
+            backends
+                .pop()
+                .map(|m| m.backend)
+                .ok_or_else(|| ServiceError::Internal("no backend".into()))?
+        } else {
+            Box::new(MultiBackend::new(backends)?)
         };
         let (backend, tracker) = tracked(backend, self.settings.watchdog_s);
         let session_config = SessionConfig {
@@ -258,38 +390,64 @@ impl Sessions {
         let handle = match spawn(prepared.policy, backend, clock, session_config) {
             Ok(h) => h,
             Err(e) => {
-                if let Some(slot) = &remote_slot {
-                    slot.detach(&id);
+                for s in &attached {
+                    s.detach(&id);
                 }
                 let _ = self.storage.end_session(db_id, "faulted", "{}").await;
                 return Err(e.into());
             }
         };
+        let session_members: Vec<Member> = members
+            .iter()
+            .zip(&joint_ranges)
+            .zip(&link_ranges)
+            .map(|((m, joint_range), link_range)| Member {
+                robot: m.def.name.clone(),
+                offset_cycles: m.spec.offset_cycles,
+                simulated: matches!(m.def.kind, RobotKind::Simulated(_)),
+                joint_range: joint_range.clone(),
+                link_range: link_range.clone(),
+                joints: m
+                    .mapping
+                    .iter()
+                    .map(|&j| m.limits[j].name.clone())
+                    .collect(),
+            })
+            .collect();
+        let links: Vec<String> = members
+            .iter()
+            .flat_map(|m| match &m.def.kind {
+                RobotKind::Simulated(model) => model
+                    .links()
+                    .iter()
+                    .map(|l| qualified(m, l))
+                    .collect::<Vec<_>>(),
+                RobotKind::Remote(_) => Vec::new(),
+            })
+            .collect();
         let (control, controls) = mpsc::channel(CONTROL_QUEUE);
         let (samples, _) = broadcast::channel(BROADCAST);
         let watchers = Arc::new(Mutex::new(Some(samples)));
         let session = Arc::new(Session {
             id: id.clone(),
             db_id,
-            robot: robot.name.clone(),
+            robot: robot_label.clone(),
             library: record.library.clone(),
             version: record.version,
             tick_hz: spec.tick_hz,
-            dof_names: record.pattern.dof_names.clone(),
+            dof_names,
+            pattern_dofs: record.pattern.dofs(),
             joints,
             robot_joints: limits.iter().map(|l| l.name.clone()).collect(),
-            links: match &robot.kind {
-                RobotKind::Simulated(m) => m.links().to_vec(),
-                RobotKind::Remote(_) => Vec::new(),
-            },
-            simulated: matches!(robot.kind, RobotKind::Simulated(_)),
+            links,
+            members: session_members,
             started_ms: crate::storage::unix_ms(),
             origin_unix_ns,
             control,
             tracker: Mutex::new(Some(tracker)),
             watchers: watchers.clone(),
             owner: spec.owner.clone(),
-            group: String::new(),
+            group: spec.group.clone().unwrap_or_default(),
             keepalive: spec.keepalive_s.map(|w| KeepAlive {
                 window: Duration::from_secs_f64(w),
                 state: Mutex::new(KeepAliveState::Until(
@@ -301,6 +459,9 @@ impl Sessions {
                 stats: StatsView::from(&handle.stats()),
                 targets: prepared.targets.clone(),
                 stopping: false,
+                member_phases: Vec::new(),
+                frame_phase: f64::NAN,
+                tick: 0,
             }),
         });
         self.live.locked().insert(id.clone(), session.clone());
@@ -308,13 +469,17 @@ impl Sessions {
         events.record(
             "started",
             serde_json::json!({
-                "robot": robot.name,
+                "robot": robot_label,
+                "group": spec.group,
+                "members": spec.members.iter().map(|m| serde_json::json!({"robot": m.robot, "offset_cycles": m.offset_cycles})).collect::<Vec<_>>(),
                 "library": record.library,
                 "version": record.version,
                 "tick_hz": spec.tick_hz,
                 "soft_start_s": spec.soft_start_s,
                 "dofs": session.dof_names,
                 "joints": session.joints,
+                "owner": spec.owner,
+                "took_over": took_over,
                 "e0": prepared.targets.e0,
                 "frequency_hz": prepared.targets.k / std::f64::consts::TAU,
             }),
@@ -330,19 +495,20 @@ impl Sessions {
             controls,
             events,
             storage: self.storage.clone(),
-            remote: remote_slot,
+            remotes: attached,
             pinned_to,
             registry: self.live.clone(),
             faults: self.faults.clone(),
             released: false,
         };
         tokio::spawn(actor.run());
-        tracing::info!(session = %id, robot = %robot.name, library = %record.library, version = record.version, tick_hz = spec.tick_hz, "session started");
+        tracing::info!(session = %id, robot = %robot_label, group = ?spec.group, library = %record.library, version = record.version, tick_hz = spec.tick_hz, "session started");
         Ok((session.view(), took_over))
     }
 
     /// Stops the session driving a remote robot on behalf of `by` and
-    /// waits (up to [`TAKE_OVER_WAIT`]) until it has let go of the robot.
+    /// waits (up to [`TAKE_OVER_WAIT`]) until it has let go of the robot;
+    /// returns who was taken over (`s3 of alice`).
     async fn take_over(&self, slot: &RemoteSlot, by: &str) -> ServiceResult<Option<String>> {
         let Some(other) = slot.session_id() else {
             return Ok(None);
@@ -367,16 +533,19 @@ impl Sessions {
         Ok(Some(taken))
     }
 
-    /// The robot's backend: a fresh physics world for a simulated robot; for
+    /// A robot's backend: a fresh physics world for a simulated robot; for
     /// a remote robot, which must be linked, have reported a pose (the soft
     /// start begins there) and be free, the RT side of its queues (the link
-    /// side goes into its slot).
+    /// side goes into its slot, with the robot's name).
     async fn backend(
         &self,
         robot: &RobotDef,
         limits: &[JointLimits],
         sim: Option<HumanoidSim>,
-    ) -> ServiceResult<(Box<dyn Backend>, Option<(Arc<RemoteSlot>, RemoteLinkEnds)>)> {
+    ) -> ServiceResult<(
+        Box<dyn Backend>,
+        Option<(Arc<RemoteSlot>, String, RemoteLinkEnds)>,
+    )> {
         match (&robot.kind, sim) {
             (RobotKind::Simulated(_), Some(sim)) => Ok((Box::new(sim), None)),
             (RobotKind::Remote(slot), _) => {
@@ -406,7 +575,7 @@ impl Sessions {
                     ))
                 })?;
                 let (be, ends) = remote_backend(limits.to_vec(), pose);
-                Ok((Box::new(be), Some((slot.clone(), ends))))
+                Ok((Box::new(be), Some((slot.clone(), robot.name.clone(), ends))))
             }
             (RobotKind::Simulated(_), None) => Err(ServiceError::Internal(
                 "a simulated robot's world was not built".into(),

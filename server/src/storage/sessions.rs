@@ -139,7 +139,8 @@ impl Storage {
         robot: &str,
     ) -> Result<Vec<SessionRow>> {
         let rows = sqlx::query(select_sessions!(
-            "WHERE id < ? AND (? = 0 OR ended_ms IS NULL) AND (? = '' OR robot = ?)
+            "WHERE id < ? AND (? = 0 OR ended_ms IS NULL)
+               AND (? = '' OR instr(',' || robot || ',', ',' || ? || ',') > 0)
              ORDER BY id DESC LIMIT ?"
         ))
         .bind(before.unwrap_or(i64::MAX))
