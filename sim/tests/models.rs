@@ -1,0 +1,473 @@
+//! Robot models people bring (issue 14): URDFs with visual-only content
+//! that strict parsers refuse, ball joints chained through massless links,
+//! continuous and mimic joints, fixed chains of frames, and meshes that
+//! are not available. Each fixture in `tests/urdf/` loads with the
+//! adaptations its summary lines name, and plays for a second of a
+//! simulated-time session with every joint finite and inside its range.
+
+use std::sync::{Arc, Mutex};
+
+use motion_engine::{Backend, Frame, JointLimits, SessionConfig, SimulatedClock, spawn};
+use motion_policy::{Demonstration, FitOptions, Policy, PolicyConfig, fit};
+use motion_sim::{HumanoidModel, HumanoidSim, LIMIT_TOLERANCE, SimOptions};
+
+fn fixture(name: &str) -> String {
+    let path = format!("{}/tests/urdf/{name}", env!("CARGO_MANIFEST_DIR"));
+    std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"))
+}
+
+fn load(name: &str) -> HumanoidModel {
+    HumanoidModel::from_urdf(&fixture(name)).unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
+fn index(model: &HumanoidModel, name: &str) -> usize {
+    model
+        .joints()
+        .iter()
+        .position(|j| j.limits.name == name)
+        .unwrap_or_else(|| panic!("no driven joint {name}"))
+}
+
+/// What the spy saw of every joint, driven and mimic, over a session.
+#[derive(Debug, Default)]
+struct Seen {
+    ticks: usize,
+    min: Vec<f64>,
+    max: Vec<f64>,
+    mimic_min: Vec<f64>,
+    mimic_max: Vec<f64>,
+    /// Largest |mimic − (multiplier · master + offset)| after the first
+    /// 0.2 s, for mimics whose target is not clamped, rad.
+    mimic_error: f64,
+    nonfinite: Option<String>,
+}
+
+/// A backend spy around the simulator: records every joint's angle
+/// (not only the mapped ones that frames carry) at each read.
+struct SpyBackend {
+    sim: HumanoidSim,
+    model: HumanoidModel,
+    mimic: Vec<f64>,
+    seen: Arc<Mutex<Seen>>,
+}
+
+impl Backend for SpyBackend {
+    fn joints(&self) -> &[JointLimits] {
+        self.sim.joints()
+    }
+
+    fn read(&mut self, t: f64, measured: &mut [f64]) -> bool {
+        let fresh = self.sim.read(t, measured);
+        self.sim.mimic_angles(&mut self.mimic);
+        let mut s = self.seen.lock().expect("seen");
+        s.ticks += 1;
+        let names = self.model.joints().iter().map(|j| j.limits.name.as_str());
+        let mimic_names = self.model.mimic_joints().iter().map(|m| m.name.as_str());
+        for (name, v) in names
+            .chain(mimic_names)
+            .zip(measured.iter().chain(&self.mimic))
+        {
+            if !v.is_finite() && s.nonfinite.is_none() {
+                s.nonfinite = Some(format!("{name} = {v} at {t} s"));
+            }
+        }
+        for (k, &v) in measured.iter().enumerate() {
+            s.min[k] = s.min[k].min(v);
+            s.max[k] = s.max[k].max(v);
+        }
+        for (k, (&v, m)) in self.mimic.iter().zip(self.model.mimic_joints()).enumerate() {
+            s.mimic_min[k] = s.mimic_min[k].min(v);
+            s.mimic_max[k] = s.mimic_max[k].max(v);
+            let want = m.multiplier * measured[m.master] + m.offset;
+            if t > 0.2 && (m.lower..=m.upper).contains(&want) {
+                s.mimic_error = s.mimic_error.max((v - want).abs());
+            }
+        }
+        fresh
+    }
+
+    fn write(&mut self, t: f64, positions: &[f64], velocities: &[f64]) {
+        self.sim.write(t, positions, velocities);
+    }
+}
+
+/// A 1 Hz pattern for the driven joints `joints`, each swinging `amp`
+/// rad (at most 30% of its range) about `mid` (clamped inside its range).
+fn pattern_for(model: &HumanoidModel, joints: &[(usize, f64, f64)]) -> motion_policy::Pattern {
+    let times: Vec<f64> = (0..400).map(|i| i as f64 / 100.0).collect();
+    let limits: Vec<&JointLimits> = joints
+        .iter()
+        .map(|&(k, _, _)| &model.joints()[k].limits)
+        .collect();
+    let rows = times
+        .iter()
+        .map(|&t| {
+            let w = std::f64::consts::TAU * t;
+            joints
+                .iter()
+                .zip(&limits)
+                .enumerate()
+                .map(|(i, (&(_, mid, amp), l))| {
+                    let a = amp.min(0.3 * (l.upper - l.lower));
+                    let mid = mid.clamp(l.lower + a + 0.05, l.upper - a - 0.05);
+                    mid + a * (w + i as f64).sin()
+                })
+                .collect()
+        })
+        .collect();
+    let names = limits.iter().map(|l| l.name.clone()).collect();
+    let demo = Demonstration::new(names, times, rows).expect("demo");
+    fit(&demo, &FitOptions::default()).expect("fit").pattern
+}
+
+/// Plays `pattern` on `model` for `seconds` of simulated time; returns the
+/// frames and what the spy saw, after checking every joint stayed finite
+/// and inside its range (plus [`LIMIT_TOLERANCE`]).
+fn play(
+    model: &HumanoidModel,
+    pattern: &motion_policy::Pattern,
+    mapping: Vec<usize>,
+    seconds: f64,
+) -> (Vec<Frame>, Seen) {
+    let policy = Policy::new(pattern, &PolicyConfig::default()).expect("policy");
+    let ticks = (seconds / policy.dt()).round() as u64;
+    let sim = HumanoidSim::new(model, &SimOptions::default(), policy.dt()).expect("sim");
+    let n = model.joints().len();
+    let m = model.mimic_joints().len();
+    let seen = Arc::new(Mutex::new(Seen {
+        min: vec![f64::INFINITY; n],
+        max: vec![f64::NEG_INFINITY; n],
+        mimic_min: vec![f64::INFINITY; m],
+        mimic_max: vec![f64::NEG_INFINITY; m],
+        ..Seen::default()
+    }));
+    let spy = SpyBackend {
+        sim,
+        model: model.clone(),
+        mimic: vec![0.0; m],
+        seen: seen.clone(),
+    };
+    let config = SessionConfig {
+        mapping,
+        soft_start: 0.3,
+        frame_every: 1,
+        frame_capacity: 10_000,
+        max_ticks: Some(ticks),
+        ..SessionConfig::default()
+    };
+    let mut handle = spawn(policy, spy, SimulatedClock::new(), config).expect("spawn");
+    let mut frames = Vec::new();
+    while !handle.is_finished() {
+        handle.drain_frames(&mut frames);
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    handle.drain_frames(&mut frames);
+    handle.join();
+    let seen = Arc::try_unwrap(seen)
+        .expect("the session ended")
+        .into_inner()
+        .expect("seen");
+    assert!(
+        seen.ticks as u64 >= ticks,
+        "{}: {} ticks of {ticks}",
+        model.name(),
+        seen.ticks
+    );
+    assert_eq!(seen.nonfinite, None, "{}", model.name());
+    for (k, j) in model.joints().iter().enumerate() {
+        let l = &j.limits;
+        assert!(
+            seen.min[k] >= l.lower - LIMIT_TOLERANCE && seen.max[k] <= l.upper + LIMIT_TOLERANCE,
+            "{}: {} went [{}, {}] outside [{}, {}]",
+            model.name(),
+            l.name,
+            seen.min[k],
+            seen.max[k],
+            l.lower,
+            l.upper
+        );
+    }
+    for (k, mj) in model.mimic_joints().iter().enumerate() {
+        assert!(
+            seen.mimic_min[k] >= mj.lower - LIMIT_TOLERANCE
+                && seen.mimic_max[k] <= mj.upper + LIMIT_TOLERANCE,
+            "{}: mimic {} went [{}, {}] outside [{}, {}]",
+            model.name(),
+            mj.name,
+            seen.mimic_min[k],
+            seen.mimic_max[k],
+            mj.lower,
+            mj.upper
+        );
+    }
+    assert!(frames.len() as u64 >= ticks - 1, "{} frames", frames.len());
+    (frames, seen)
+}
+
+/// Worst |measured − previous setpoint| of pattern DOF `dof` after `from` s.
+fn tracking_error(frames: &[Frame], dof: usize, from: f64) -> f64 {
+    frames
+        .windows(2)
+        .filter(|w| w[0].t >= from)
+        .map(|w| (w[1].measured[dof] - w[0].setpoint[dof]).abs())
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn empty_textures_materials_by_name_and_missing_meshes_load_and_play() {
+    let model = load("icub_like.urdf");
+    assert_eq!(model.joints().len(), 13);
+    assert_eq!(
+        model.warnings().len(),
+        1,
+        "one summary line: {:?}",
+        model.warnings()
+    );
+    let w = &model.warnings()[0];
+    assert!(
+        w.starts_with("skipped 14 collision meshes of 14 collision shapes")
+            && w.contains("(28 <visual>) is not read"),
+        "{w}"
+    );
+    let (elbow, pitch) = (index(&model, "l_elbow"), index(&model, "l_shoulder_pitch"));
+    let pattern = pattern_for(&model, &[(elbow, 1.0, 0.4), (pitch, -0.6, 0.4)]);
+    let (frames, _) = play(&model, &pattern, vec![elbow, pitch], 1.0);
+    assert!(tracking_error(&frames, 0, 0.5) < 0.05);
+}
+
+#[test]
+fn ball_joints_through_massless_links_load_and_play() {
+    let model = load("human36.urdf");
+    assert_eq!(model.joints().len(), 36);
+    let lines = model.warnings();
+    assert_eq!(lines.len(), 1, "{lines:?}");
+    assert!(
+        lines[0].starts_with(
+            "20 links moved by joints had no mass or inertia (lumbar_virtual, lumbar_virtual2, thorax_virtual, thorax_virtual2, +16 more); each got 0.1% of the mass"
+        ),
+        "{}",
+        lines[0]
+    );
+    // Drive one ball joint's three axes: they must follow through the
+    // two virtual links.
+    let hip: Vec<usize> = [
+        "left_upperleg_rotx",
+        "left_upperleg_roty",
+        "left_upperleg_rotz",
+    ]
+    .iter()
+    .map(|n| index(&model, n))
+    .collect();
+    let pattern = pattern_for(
+        &model,
+        &[(hip[0], 0.0, 0.3), (hip[1], -0.5, 0.4), (hip[2], 0.0, 0.3)],
+    );
+    let (frames, _) = play(&model, &pattern, hip, 1.0);
+    for dof in 0..3 {
+        let e = tracking_error(&frames, dof, 0.5);
+        assert!(e < 0.05, "hip axis {dof}: tracking error {e} rad");
+    }
+}
+
+#[test]
+fn continuous_and_mimic_joints_load_and_play() {
+    let model = load("gripper_arm.urdf");
+    let driven: Vec<&str> = model
+        .joints()
+        .iter()
+        .map(|j| j.limits.name.as_str())
+        .collect();
+    assert_eq!(
+        driven,
+        [
+            "shoulder",
+            "elbow",
+            "wrist_roll",
+            "wrist_flex",
+            "finger_driver",
+            "tool_spin"
+        ]
+    );
+    let mimics: Vec<(&str, usize, f64, f64)> = model
+        .mimic_joints()
+        .iter()
+        .map(|m| (m.name.as_str(), m.master, m.multiplier, m.offset))
+        .collect();
+    assert_eq!(
+        mimics,
+        [
+            ("left_finger_joint", 4, -1.0, 0.0),
+            ("right_finger_joint", 4, 1.0, 0.0),
+            // A mimic of a mimic: −0.5 · (−1 · driver) + 0.05.
+            ("left_tip_joint", 4, 0.5, 0.05),
+        ]
+    );
+    let lines = model.warnings().join("\n");
+    assert!(
+        lines.contains("3 mimic joints follow their master's target and are not session DOFs")
+            && lines.contains("welded 1 joint that sessions do not drive")
+            && lines.contains("palm_slider (prismatic, at 0 m)"),
+        "{lines}"
+    );
+    assert_eq!(model.warnings().len(), 2, "{lines}");
+    // The continuous wrist turns past π without wrapping; the fingers
+    // follow their driver.
+    let (roll, fingers) = (index(&model, "wrist_roll"), index(&model, "finger_driver"));
+    let pattern = pattern_for(&model, &[(roll, 3.5, 0.9), (fingers, 0.4, 0.3)]);
+    // Two seconds: the wrist's 6 rad/s limit takes ~0.6 s to reach 3.5 rad.
+    let (frames, seen) = play(&model, &pattern, vec![roll, fingers], 2.0);
+    let top = frames
+        .iter()
+        .map(|f| f.measured[0])
+        .fold(f64::MIN, f64::max);
+    assert!(
+        top > std::f64::consts::PI + 0.3,
+        "wrist peaked at {top} rad"
+    );
+    assert!(tracking_error(&frames, 0, 1.0) < 0.05);
+    assert!(
+        seen.mimic_error < 0.05,
+        "mimic error {} rad",
+        seen.mimic_error
+    );
+    assert!(
+        seen.mimic_min[0] < -0.3 && seen.mimic_max[1] > 0.3 && seen.mimic_max[2] > 0.25,
+        "the fingers did not follow: {seen:?}"
+    );
+}
+
+#[test]
+fn fixed_chains_floating_and_empty_range_joints_load_and_play() {
+    let model = load("fixed_frames.urdf");
+    let driven: Vec<&str> = model
+        .joints()
+        .iter()
+        .map(|j| j.limits.name.as_str())
+        .collect();
+    assert_eq!(driven, ["hip_yaw", "hip_pitch", "knee", "ankle"]);
+    assert_eq!(model.warnings().len(), 1, "{:?}", model.warnings());
+    let w = &model.warnings()[0];
+    assert!(
+        w.contains("welded 2 joints")
+            && w.contains("payload_mount (floating, at its origin)")
+            && w.contains("locked_joint (revolute with the empty range [0.3, 0.3] rad)"),
+        "{w}"
+    );
+    assert!(HumanoidSim::link_index(&model, "camera_optical_frame").is_some());
+    let (knee, hip) = (index(&model, "knee"), index(&model, "hip_pitch"));
+    let pattern = pattern_for(&model, &[(knee, 1.0, 0.5), (hip, -0.5, 0.5)]);
+    let (frames, _) = play(&model, &pattern, vec![knee, hip], 1.0);
+    assert!(tracking_error(&frames, 0, 0.5) < 0.05);
+}
+
+#[test]
+fn missing_meshes_give_one_summary_line_not_one_per_link() {
+    let model = load("humanoid_meshes.urdf");
+    assert_eq!(model.joints().len(), 29);
+    assert_eq!(model.warnings().len(), 1, "{:?}", model.warnings());
+    assert!(
+        model.warnings()[0].starts_with(
+            "skipped 49 collision meshes of 49 collision shapes: meshes are not loaded"
+        ),
+        "{}",
+        model.warnings()[0]
+    );
+    assert!(HumanoidModel::default_humanoid().warnings().is_empty());
+    let knee = index(&model, "l_knee");
+    let pattern = pattern_for(&model, &[(knee, 1.0, 0.4)]);
+    play(&model, &pattern, vec![knee], 1.0);
+}
+
+#[test]
+fn the_adapted_physics_keeps_the_same_dynamics_as_the_authored_model() {
+    // The virtual-link rule is harmless: the same leg with its hip built
+    // as one revolute joint or as three through virtual links (the other
+    // two held at 0) moves and sags the same under gravity with soft
+    // motors.
+    let leg = |virtual_links: bool| {
+        let thigh = r#"<link name="thigh"><inertial><origin xyz="0 0 -0.2"/><mass value="6"/><inertia ixx="0.085" ixy="0" ixz="0" iyy="0.085" iyz="0" izz="0.011"/></inertial></link>"#;
+        let base = r#"<link name="pelvis"><inertial><mass value="10"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/></inertial></link>"#;
+        let j = |name: &str, p: &str, c: &str, axis: &str| {
+            format!(
+                r#"<joint name="{name}" type="revolute"><parent link="{p}"/><child link="{c}"/><axis xyz="{axis}"/><limit lower="-2" upper="2" effort="500" velocity="10"/></joint>"#
+            )
+        };
+        let body = if virtual_links {
+            format!(
+                r#"<link name="v1"/><link name="v2"/>{}{}{}"#,
+                j("hip_x", "pelvis", "v1", "1 0 0"),
+                j("hip_y", "v1", "v2", "0 1 0"),
+                j("hip_z", "v2", "thigh", "0 0 1")
+            )
+        } else {
+            j("hip_y", "pelvis", "thigh", "0 1 0")
+        };
+        let model =
+            HumanoidModel::from_urdf(&format!(r#"<robot name="leg">{base}{thigh}{body}</robot>"#))
+                .expect("leg");
+        let opts = SimOptions {
+            stiffness: 400.0,
+            damping: 40.0,
+            ..SimOptions::default()
+        };
+        let mut sim = HumanoidSim::new(&model, &opts, 1e-3).expect("sim");
+        let n = sim.joints().len();
+        let y = index(&model, "hip_y");
+        let mut target = vec![0.0; n];
+        let mut m = vec![0.0; n];
+        let mut trace = Vec::with_capacity(3000);
+        for k in 0..3000 {
+            target[y] = 1.2 * (k as f64 / 1000.0).min(1.0);
+            sim.write(k as f64 * 1e-3, &target, &vec![0.0; n]);
+            sim.read(k as f64 * 1e-3, &mut m);
+            trace.push(m[y]);
+        }
+        trace
+    };
+    let (plain, chained) = (leg(false), leg(true));
+    let settled = plain[plain.len() - 1];
+    assert!(settled < 1.15, "no sag: {settled}");
+    // The whole motion, not only where it settles: the ramp's lag depends
+    // on the inertia the joint moves.
+    let worst = plain
+        .iter()
+        .zip(&chained)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    println!("settled at {settled} rad; worst difference {worst} rad");
+    assert!(
+        worst < 0.0005,
+        "one joint and through virtual links differ by up to {worst} rad"
+    );
+}
+
+#[test]
+fn a_joint_that_moves_only_a_virtual_link_tracks_its_target() {
+    // A pan joint whose child is a massless frame (a camera mount written
+    // without <inertial>): without the virtual-link rule the joint has no
+    // inertia at all, and its effort-limited motor does not follow (it
+    // measured 1.18 rad off a 0.5 rad sine); with it, it tracks like any
+    // joint.
+    let urdf = r#"<robot name="pan">
+        <link name="base"><inertial><mass value="5"/><inertia ixx="0.05" ixy="0" ixz="0" iyy="0.05" iyz="0" izz="0.05"/></inertial></link>
+        <link name="camera_frame"/>
+        <joint name="pan" type="revolute"><parent link="base"/><child link="camera_frame"/>
+          <origin xyz="0.1 0 0.2"/><axis xyz="0 0 1"/><limit lower="-2" upper="2" effort="5" velocity="10"/></joint>
+        </robot>"#;
+    let model = HumanoidModel::from_urdf(urdf).expect("pan");
+    assert!(model.warnings()[0].starts_with("1 link moved by joints had no mass"));
+    let mut sim = HumanoidSim::new(&model, &SimOptions::default(), 1e-3).expect("sim");
+    let mut m = [0.0];
+    let mut worst = 0.0f64;
+    let w = std::f64::consts::TAU;
+    for k in 0..2000 {
+        let t = k as f64 * 1e-3;
+        sim.read(t, &mut m);
+        let want = 0.5 * (w * (t - 1e-3)).sin();
+        if t > 0.5 {
+            worst = worst.max((m[0] - want).abs());
+        }
+        sim.write(t, &[0.5 * (w * t).sin()], &[0.5 * w * (w * t).cos()]);
+    }
+    assert!(worst < 0.01, "pan tracking error {worst} rad");
+}
