@@ -236,6 +236,14 @@ fn empty_textures_materials_by_name_and_missing_meshes_load_and_play() {
 }
 
 #[test]
+fn the_icub_fixture_is_refused_by_a_strict_parser() {
+    // The fixture reproduces the refusal of issue 14 (urdf-rs, which the
+    // loader used before, requires a filename on every <texture>).
+    let e = urdf_rs::read_from_string(&fixture("icub_like.urdf")).expect_err("urdf-rs");
+    assert!(e.to_string().contains("filename"), "{e}");
+}
+
+#[test]
 fn ball_joints_through_massless_links_load_and_play() {
     let model = load("human36.urdf");
     assert_eq!(model.joints().len(), 36);
@@ -470,4 +478,47 @@ fn a_joint_that_moves_only_a_virtual_link_tracks_its_target() {
         sim.write(t, &[0.5 * (w * t).sin()], &[0.5 * w * (w * t).cos()]);
     }
     assert!(worst < 0.01, "pan tracking error {worst} rad");
+}
+
+#[test]
+fn summary_lines_do_not_grow_with_the_model() {
+    // 200 links in a binary tree, each with two missing collision meshes, a
+    // visual, and every other link virtual; mimics, welds and narrowed
+    // ranges throughout: still one line per kind of adaptation.
+    let mut urdf = String::from(r#"<robot name="long">"#);
+    let inertial = r#"<inertial><mass value="0.5"/><inertia ixx="0.001" ixy="0" ixz="0" iyy="0.001" iyz="0" izz="0.001"/></inertial>"#;
+    let mesh =
+        r#"<collision><geometry><mesh filename="package://x/a.stl"/></geometry></collision>"#;
+    for i in 0..200 {
+        let body = if i % 2 == 0 { inertial } else { "" };
+        urdf.push_str(&format!(
+            r#"<link name="l{i}">{body}{mesh}{mesh}<visual><geometry><mesh filename="v.dae"/></geometry></visual></link>"#
+        ));
+        if i > 0 {
+            let p = (i - 1) / 2;
+            let (kind, limit, extra) = match i % 5 {
+                0 => ("prismatic", r#"<limit lower="0" upper="0.1"/>"#, ""),
+                1 => ("revolute", r#"<limit lower="-20" upper="20"/>"#, ""),
+                2 => (
+                    "revolute",
+                    r#"<limit lower="-1" upper="1"/>"#,
+                    r#"<mimic joint="j1"/>"#,
+                ),
+                _ => ("continuous", "", ""),
+            };
+            urdf.push_str(&format!(
+                r#"<joint name="j{i}" type="{kind}"><parent link="l{p}"/><child link="l{i}"/><origin xyz="0 0 -0.01"/><axis xyz="0 1 0"/>{limit}{extra}</joint>"#
+            ));
+        }
+    }
+    urdf.push_str("</robot>");
+    let model = HumanoidModel::from_urdf(&urdf).expect("long chain");
+    let lines = model.warnings();
+    assert_eq!(lines.len(), 5, "{lines:#?}");
+    for l in lines {
+        assert!(l.len() < 400, "{} characters: {l}", l.len());
+        assert!(!l.contains('\n'), "{l}");
+    }
+    assert!(lines[0].starts_with("skipped 400 collision meshes of 400 collision shapes"));
+    assert!(lines.iter().any(|l| l.contains("+") && l.contains("more")));
 }
