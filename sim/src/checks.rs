@@ -127,7 +127,7 @@ pub(crate) fn value(item: String, field: &str, v: f64, expected: String) -> SimE
 
 /// Eigenvalues of the symmetric inertia `[ixx, ixy, ixz, iyy, iyz, izz]`,
 /// ascending (the closed form for symmetric 3×3 matrices).
-fn eigenvalues(i: &[f64; 6]) -> [f64; 3] {
+pub(crate) fn eigenvalues(i: &[f64; 6]) -> [f64; 3] {
     let [a, d, e, b, f, c] = *i;
     let p1 = d * d + e * e + f * f;
     let q = (a + b + c) / 3.0;

@@ -300,6 +300,7 @@ pub(crate) fn resolve_mimics(
             lower: joints[k].lower,
             upper: joints[k].upper,
             effort: joints[k].effort,
+            max_velocity: joints[k].velocity,
         });
     }
     Ok((driven, mimics))

@@ -36,7 +36,7 @@ mod sim;
 
 pub use cost::{CostEstimate, StepCost};
 pub use model::{HumanoidModel, MimicJoint, ModelJoint};
-pub use sim::{HumanoidSim, SimOptions};
+pub use sim::{HumanoidSim, SPEED_CAP, SimOptions};
 
 /// The default humanoid's URDF (29 revolute joints, our own model; see
 /// `scripts/make_humanoid.py`).
@@ -90,10 +90,16 @@ pub const MAX_MIMIC_MULTIPLIER: f64 = 100.0;
 /// Fraction of its nearest massive neighbour's mass and mean inertia a
 /// virtual (massless) moving link gets (see [`HumanoidModel`]'s rules).
 pub const VIRTUAL_FRACTION: f64 = 1e-3;
-/// How far past its URDF range a simulated joint may be pushed, rad: the
-/// limits are velocity-level constraints, so a strong push can overshoot
-/// them briefly (measured in `tests/limits.rs`).
-pub const LIMIT_TOLERANCE: f64 = 0.05;
+/// Smallest ratio of a link's smallest to largest principal moment of
+/// inertia the physics gets (smaller ones are raised; see
+/// [`HumanoidModel`]'s rules). A thin rod 1 m long and 4 mm thick is at it.
+pub const MIN_INERTIA_RATIO: f64 = 1e-4;
+/// How far past its URDF range a simulated joint's angle may read, rad:
+/// after every physics step a joint pushed past its range is put back at
+/// the limit (a hard stop), so only `f32` rounding of the limit remains
+/// (1e-6 rad at 4π). Checked under blocks, pushes and holds in
+/// `tests/limits.rs`.
+pub const LIMIT_TOLERANCE: f64 = 1e-5;
 /// Most ticks [`HumanoidModel::measure_step_cost`] runs.
 pub const MAX_MEASURE_TICKS: usize = 10_000;
 

@@ -33,6 +33,13 @@
 //!   links has no inertia at all, and its effort-limited motor does not
 //!   follow (a massless camera pan ended 1.18 rad off a 0.5 rad sine).
 //!   A model in which no link has both a mass and an inertia is refused.
+//! - **Degenerate inertias**: a link whose smallest principal moment of
+//!   inertia is below [`MIN_INERTIA_RATIO`] of its largest (a point or a
+//!   line: `iyy="0"` with the others positive) has it raised to that, by
+//!   adding the difference to the diagonal. rapier inverts each body's
+//!   inertia in `f32`, and a zero moment made a shoulder jump 1.85 rad in
+//!   one tick (found by `tests/fuzz.rs`, kept in `tests/urdf/regressions/`);
+//!   a physical thin rod (1 m × 4 mm) is at the ratio.
 //! - **Not loaded**: meshes (collision shapes are not simulated at all: the
 //!   robot has a fixed pelvis and makes no contacts, so masses and inertias
 //!   come from `<inertial>`), and everything visual (see `reader.rs`).
@@ -41,11 +48,14 @@ use std::collections::VecDeque;
 
 use motion_engine::JointLimits;
 
-use crate::checks::{Tree, check_joint, check_link};
+use crate::checks::{Tree, check_joint, check_link, eigenvalues};
 use crate::cost::{self, CostEstimate};
 use crate::joints::{Adapted, adapt_joint, resolve_mimics};
-use crate::reader::{self, Document, Inertial, JointKind, Pose, RawLink};
-use crate::{CONTINUOUS_RANGE, DEFAULT_HUMANOID_URDF, MAX_JOINTS, SimError, VIRTUAL_FRACTION};
+use crate::reader::{self, Document, JointKind, Pose, RawLink};
+use crate::{
+    CONTINUOUS_RANGE, DEFAULT_HUMANOID_URDF, MAX_JOINTS, MIN_INERTIA_RATIO, SimError,
+    VIRTUAL_FRACTION,
+};
 
 /// Below this a mass (kg) counts as none: the URDF convention for a
 /// frame-only link is no `<inertial>` at all, and such tiny values are
@@ -81,6 +91,8 @@ pub struct MimicJoint {
     pub upper: f64,
     /// Effort limit, N·m (0 = not given).
     pub effort: f64,
+    /// Velocity limit, rad/s: its target moves at most this fast.
+    pub max_velocity: f64,
 }
 
 /// A parsed, validated humanoid model: what a robot definition stores and
@@ -141,6 +153,7 @@ impl HumanoidModel {
         let mut links: Vec<RawLink> = doc.links.clone();
         let moving: Vec<bool> = joints.iter().map(|j| j.moving()).collect();
         add_virtual_inertia(&tree, &moving, &mut links, &mut notes)?;
+        balance_inertia(&mut links, &mut notes);
 
         let model_joints = driven
             .iter()
@@ -230,6 +243,7 @@ pub(crate) struct Notes {
     pub(crate) mimics: Vec<String>,
     pub(crate) mimics_ignored: Vec<String>,
     pub(crate) virtual_links: Vec<String>,
+    pub(crate) balanced: Vec<String>,
 }
 
 impl Notes {
@@ -253,6 +267,15 @@ impl Notes {
                 plural(self.virtual_links.len(), "s"),
                 list(&self.virtual_links),
                 VIRTUAL_FRACTION * 100.0
+            ));
+        }
+        if !self.balanced.is_empty() {
+            out.push(format!(
+                "raised the smallest principal inertia of {} link{} to {} of the largest (a point or line inertia, which rapier's f32 solver cannot invert): {}",
+                self.balanced.len(),
+                plural(self.balanced.len(), "s"),
+                MIN_INERTIA_RATIO,
+                list(&self.balanced)
             ));
         }
         if !self.mimics.is_empty() {
@@ -396,11 +419,12 @@ fn add_virtual_inertia(
         let link = &mut links[v];
         let i = &mut link.inertial;
         if mass[v] <= MASSLESS_KG {
-            *i = Inertial {
-                origin: Pose::default(),
-                mass: VIRTUAL_FRACTION * m_ref,
-                inertia: [0.0; 6],
-            };
+            // An inertia given without a mass keeps its frame; otherwise
+            // the mass sits at the link's origin.
+            i.mass = VIRTUAL_FRACTION * m_ref;
+            if inertia[v] <= 0.0 {
+                i.origin = Pose::default();
+            }
         }
         if inertia[v] <= 0.0 {
             let s = VIRTUAL_FRACTION * i_ref;
@@ -409,6 +433,23 @@ fn add_virtual_inertia(
         notes.virtual_links.push(link.name.clone());
     }
     Ok(())
+}
+
+/// Raises degenerate inertias (see the module rules): adds `δ` to the
+/// diagonal, which lifts every principal moment by `δ`, so that the
+/// smallest is [`MIN_INERTIA_RATIO`] of the largest.
+fn balance_inertia(links: &mut [RawLink], notes: &mut Notes) {
+    for l in links.iter_mut() {
+        let i = &mut l.inertial.inertia;
+        let [lo, _, hi] = eigenvalues(i);
+        if hi > 0.0 && lo < MIN_INERTIA_RATIO * hi {
+            let delta = MIN_INERTIA_RATIO * hi - lo;
+            i[0] += delta;
+            i[3] += delta;
+            i[5] += delta;
+            notes.balanced.push(l.name.clone());
+        }
+    }
 }
 
 /// The robot rapier-urdf builds the world from: links with their
@@ -588,5 +629,80 @@ mod tests {
             e.contains("no link has both a mass and an inertia (moving: b)"),
             "{e}"
         );
+    }
+}
+
+#[cfg(test)]
+mod inertia_tests {
+    use super::*;
+
+    fn link<'a>(m: &'a HumanoidModel, name: &str) -> &'a urdf_rs::Link {
+        m.robot()
+            .links
+            .iter()
+            .find(|l| l.name == name)
+            .expect("link")
+    }
+
+    const BASE: &str = r#"<link name="a"><inertial><mass value="10"/><inertia ixx="0.3" ixy="0" ixz="0" iyy="0.3" iyz="0" izz="0.3"/></inertial></link>"#;
+
+    fn one(child: &str) -> HumanoidModel {
+        HumanoidModel::from_urdf(&format!(
+            r#"<robot name="r">{BASE}<link name="b">{child}</link>
+            <joint name="j" type="continuous"><parent link="a"/><child link="b"/><origin xyz="0 0 -0.1"/></joint></robot>"#
+        ))
+        .expect("model")
+    }
+
+    #[test]
+    fn a_virtual_link_gets_a_thousandth_of_its_neighbour() {
+        let m = one("");
+        let b = &link(&m, "b").inertial;
+        assert!((b.mass.value - 0.01).abs() < 1e-12, "{}", b.mass.value);
+        assert!((b.inertia.ixx - 3e-4).abs() < 1e-12 && b.inertia.ixx == b.inertia.izz);
+        assert_eq!(*b.origin.xyz, [0.0; 3]);
+    }
+
+    #[test]
+    fn an_inertia_given_without_a_mass_keeps_its_inertia_and_frame() {
+        // Found by tests/fuzz.rs: the rule once replaced the whole
+        // <inertial>, leaving a point mass on the joint axis.
+        let m = one(
+            r#"<inertial><origin xyz="0 0 -0.2"/><inertia ixx="0.02" ixy="0" ixz="0" iyy="0.03" iyz="0" izz="0.04"/></inertial>"#,
+        );
+        let b = &link(&m, "b").inertial;
+        assert!((b.mass.value - 0.01).abs() < 1e-12);
+        assert_eq!(
+            (b.inertia.ixx, b.inertia.iyy, b.inertia.izz),
+            (0.02, 0.03, 0.04)
+        );
+        assert_eq!(*b.origin.xyz, [0.0, 0.0, -0.2]);
+    }
+
+    #[test]
+    fn a_zero_principal_moment_is_raised_and_reported() {
+        let m = one(
+            r#"<inertial><mass value="1"/><inertia ixx="0.02" ixy="0" ixz="0" iyy="0" iyz="0" izz="0.04"/></inertial>"#,
+        );
+        let b = &link(&m, "b").inertial;
+        let [lo, _, hi] = eigenvalues(&[
+            b.inertia.ixx,
+            b.inertia.ixy,
+            b.inertia.ixz,
+            b.inertia.iyy,
+            b.inertia.iyz,
+            b.inertia.izz,
+        ]);
+        assert!((lo / hi - MIN_INERTIA_RATIO).abs() < 1e-6, "{lo} {hi}");
+        assert!(
+            m.warnings()[0].starts_with("raised the smallest principal inertia of 1 link"),
+            "{:?}",
+            m.warnings()
+        );
+        // A physical thin rod is left alone.
+        let rod = one(
+            r#"<inertial><mass value="1"/><inertia ixx="0.08" ixy="0" ixz="0" iyy="0.08" iyz="0" izz="0.0001"/></inertial>"#,
+        );
+        assert!(rod.warnings().is_empty(), "{:?}", rod.warnings());
     }
 }

@@ -76,7 +76,27 @@ struct Follower {
     offset: f64,
     lower: f64,
     upper: f64,
+    /// Its velocity limit, rad/s, and its last target, rad.
+    max_velocity: f64,
+    target: f64,
 }
+
+/// The hard stop and speed cap of one simulated joint.
+#[derive(Debug, Clone, Copy)]
+struct Stop {
+    handle: MultibodyJointHandle,
+    /// Range, rad.
+    lower: f32,
+    upper: f32,
+    /// Fastest it may turn, rad/s ([`SPEED_CAP`] × its velocity limit).
+    speed: f32,
+}
+
+/// A joint turns at most this many times its URDF velocity limit: fast
+/// enough never to touch a tracked pattern (the engine keeps setpoints
+/// under the limit) or a back-driven push, and it bounds the energy a
+/// pathological model can build up before its state stops being finite.
+pub const SPEED_CAP: f64 = 4.0;
 
 /// The humanoid in its physics world, as a session backend.
 pub struct HumanoidSim {
@@ -84,6 +104,11 @@ pub struct HumanoidSim {
     /// Multibody joint of each driven joint, in joint order.
     handles: Vec<MultibodyJointHandle>,
     followers: Vec<Follower>,
+    /// Hard stops of every simulated joint (driven, then mimic).
+    stops: Vec<Stop>,
+    /// The physics produced a non-finite state: it is no longer stepped
+    /// (rapier panics on a NaN joint coordinate), and angles read NaN.
+    broken: bool,
     /// Rigid body of each URDF link (for pushes), in file order.
     link_bodies: Vec<Option<RigidBodyHandle>>,
     limits: Vec<JointLimits>,
@@ -118,13 +143,17 @@ impl HumanoidSim {
         if !(dt.is_finite() && dt > 0.0 && dt <= 0.1) {
             return Err(SimError::Options(format!("tick {dt} s outside (0, 0.1]")));
         }
-        for (what, v) in [
-            ("stiffness", options.stiffness),
-            ("damping", options.damping),
-            ("gravity", options.gravity),
+        // Plausible ranges: 1e7 1/s² is ω ≈ 3,200 rad/s, past anything a
+        // 1 kHz tick resolves; 100 m/s² is four times Jupiter's gravity.
+        for (what, v, max) in [
+            ("stiffness", options.stiffness, 1e7),
+            ("damping", options.damping, 1e5),
+            ("gravity", options.gravity, 100.0),
         ] {
-            if !(v.is_finite() && (0.0..=1e9).contains(&v)) {
-                return Err(SimError::Options(format!("{what} = {v} outside [0, 1e9]")));
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                return Err(SimError::Options(format!(
+                    "{what} = {v} outside [0, {max}]"
+                )));
             }
         }
         if !(1..=16).contains(&options.solver_iterations) {
@@ -229,15 +258,35 @@ impl HumanoidSim {
                     offset: m.offset,
                     lower: m.lower,
                     upper: m.upper,
+                    max_velocity: m.max_velocity,
+                    target: 0.0f64.clamp(m.lower, m.upper),
                 })
             })
             .collect::<Result<Vec<_>, SimError>>()?;
         let limits = model.joint_limits();
         let n = limits.len();
+        let stop = |handle, lower: f64, upper: f64, v: f64| Stop {
+            handle,
+            lower: lower as f32,
+            upper: upper as f32,
+            speed: (SPEED_CAP * v) as f32,
+        };
+        let stops = handles
+            .iter()
+            .zip(&limits)
+            .map(|(&h, l)| stop(h, l.lower, l.upper, l.max_velocity))
+            .chain(
+                followers
+                    .iter()
+                    .map(|f| stop(f.handle, f.lower, f.upper, f.max_velocity)),
+            )
+            .collect();
         let mut sim = Self {
             world,
             handles,
             followers,
+            stops,
+            broken: false,
             link_bodies,
             limits,
             options: options.clone(),
@@ -295,8 +344,13 @@ impl HumanoidSim {
         Ok(sim)
     }
 
-    /// Joint angles now, rad, in joint order.
+    /// Joint angles now, rad, in joint order (NaN once the physics broke,
+    /// see [`HumanoidSim::is_broken`]).
     pub fn angles(&self, out: &mut [f64]) {
+        if self.broken {
+            out.fill(f64::NAN);
+            return;
+        }
         for (o, &h) in out.iter_mut().zip(&self.handles) {
             *o = self
                 .world
@@ -333,6 +387,13 @@ impl HumanoidSim {
                 .and_then(|(mb, link)| mb.link(link))
                 .map_or(f64::NAN, |l| f64::from(l.joint().coords()[3]));
         }
+    }
+
+    /// Whether the physics produced a non-finite state (a model that
+    /// cannot be simulated stably). It is then no longer stepped, and
+    /// every angle reads NaN, which the session treats as a fault.
+    pub fn is_broken(&self) -> bool {
+        self.broken
     }
 
     /// Index of the link named `name`, for [`Backend::push`].
@@ -403,11 +464,20 @@ impl HumanoidSim {
                 damping as f32,
             );
         }
-        for f in &self.followers {
+        let dt = f64::from(world.integration_parameters.dt) * f64::from(options.substeps);
+        for f in self.followers.iter_mut() {
+            // Its own rate limit, as the engine's filter does for driven
+            // joints: a multiplier must not make it outrun its motor.
             let (p, v) = targets[f.master];
-            let raw = f.multiplier * p + f.offset;
-            let target = raw.clamp(f.lower, f.upper);
-            let v = if target == raw { f.multiplier * v } else { 0.0 };
+            let raw = (f.multiplier * p + f.offset).clamp(f.lower, f.upper);
+            let step = f.max_velocity * dt;
+            let target = f.target + (raw - f.target).clamp(-step, step);
+            let v = if target == f.multiplier * p + f.offset {
+                (f.multiplier * v).clamp(-f.max_velocity, f.max_velocity)
+            } else {
+                (target - f.target) / dt
+            };
+            f.target = target;
             if let Some((mb, link)) = world.multibody_joints.get_mut(f.handle)
                 && let Some(l) = mb.link_mut(link)
             {
@@ -442,10 +512,67 @@ impl HumanoidSim {
         }
         self.pushes.retain(|(w, _, _)| w.end > t);
         for _ in 0..self.options.substeps {
+            if self.broken {
+                break;
+            }
             self.world.step();
+            self.hard_stops();
         }
         self.t =
             t + f64::from(self.world.integration_parameters.dt) * f64::from(self.options.substeps);
+    }
+}
+
+impl HumanoidSim {
+    /// Puts every joint pushed past its range back at the limit, with its
+    /// outward velocity zeroed (an inelastic hard stop), and caps every
+    /// joint's speed at [`SPEED_CAP`] × its velocity limit. rapier's limits
+    /// are velocity-level constraints (one solver iteration), so a strong
+    /// push on a light link overshot them (a 10 g fingertip by 0.135 rad,
+    /// found by `tests/fuzz.rs`); real joints have mechanical stops. A
+    /// non-finite state marks the simulator broken.
+    fn hard_stops(&mut self) {
+        let PhysicsWorld {
+            bodies,
+            multibody_joints,
+            ..
+        } = &mut self.world;
+        for s in &self.stops {
+            let Some((mb, id)) = multibody_joints.get_mut(s.handle) else {
+                continue;
+            };
+            let Some(link) = mb.link(id) else { continue };
+            let q = link.joint().coords()[3];
+            let dof = link.assembly_id();
+            {
+                let mut velocities = mb.generalized_velocity_mut();
+                let Some(v) = velocities.get_mut(dof) else {
+                    continue;
+                };
+                if !(q.is_finite() && v.is_finite()) {
+                    self.broken = true;
+                    return;
+                }
+                let outward = (q > s.upper && *v > 0.0) || (q < s.lower && *v < 0.0);
+                *v = if outward {
+                    0.0
+                } else {
+                    v.clamp(-s.speed, s.speed)
+                };
+            }
+            if (s.lower..=s.upper).contains(&q) {
+                continue;
+            }
+            if let Some(l) = mb.link_mut(id) {
+                // Twice: far past the range, `q + (limit − q)` rounds in f32.
+                for _ in 0..2 {
+                    let q = l.joint.coords()[3];
+                    l.joint.apply_displacement(&[q.clamp(s.lower, s.upper) - q]);
+                }
+            }
+            mb.forward_kinematics(bodies, false);
+            mb.update_rigid_bodies(bodies, false);
+        }
     }
 }
 
