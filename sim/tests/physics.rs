@@ -162,18 +162,54 @@ fn a_push_deflects_a_link_and_it_recovers() {
 }
 
 #[test]
-fn runs_are_bit_identical() {
+fn runs_are_bit_identical_in_every_joint_angle_and_velocity() {
+    // Two runs with a block and a push: every joint's angle and velocity
+    // at every tick, bit for bit (not one joint of 29).
     let model = HumanoidModel::default_humanoid();
+    let knee = joint(&model, "l_knee");
+    let hand = HumanoidSim::link_index(&model, "r_hand").expect("link");
     let run = || {
         let mut sim = HumanoidSim::new(&model, &SimOptions::default(), DT).expect("sim");
-        drive(&mut sim, 1.0, 0.3, 3).1
+        let n = sim.joints().len();
+        let mut mask = vec![false; n];
+        mask[knee] = true;
+        sim.block(0.3, 0.6, mask).expect("block");
+        assert!(sim.push(0.4, 0.5, hand, [0.0, -200.0, 50.0]));
+        let limits = sim.joints().to_vec();
+        let (mut angles, mut speeds) = (vec![0.0; n], vec![0.0; n]);
+        let (mut pos, mut vel) = (vec![0.0; n], vec![0.0; n]);
+        let mut trace = Vec::with_capacity(1000 * 2 * n);
+        for k in 0..1000 {
+            let t = k as f64 * DT;
+            sim.read(t, &mut angles);
+            sim.velocities(&mut speeds);
+            trace.extend(angles.iter().chain(&speeds).map(|v| v.to_bits()));
+            let w = std::f64::consts::TAU;
+            for (j, l) in limits.iter().enumerate() {
+                let a = 0.3f64.min(0.4 * (l.upper - l.lower));
+                let mid = 0.0f64.clamp(l.lower + a + 0.05, l.upper - a - 0.05);
+                let s = (t / 0.3).min(1.0);
+                pos[j] = s * (mid + a * (w * t + j as f64).sin());
+                vel[j] = s * a * w * (w * t + j as f64).cos();
+            }
+            sim.write(t, &pos, &vel);
+        }
+        trace
     };
     let (a, b) = (run(), run());
-    assert!(
-        a.iter()
-            .zip(&b)
-            .all(|(x, y)| x.1.to_bits() == y.1.to_bits())
-    );
+    assert_eq!(a.len(), 1000 * 2 * 29);
+    // The velocities are real (a positive control: not all zero).
+    assert!(a.iter().any(|&v| f64::from_bits(v).abs() > 0.5));
+    if let Some(i) = a.iter().zip(&b).position(|(x, y)| x != y) {
+        let (tick, k) = (i / 58, i % 58);
+        let what = if k < 29 { "angle" } else { "velocity" };
+        panic!(
+            "tick {tick}: {what} of joint {} differs: {} vs {}",
+            model.joints()[k % 29].limits.name,
+            f64::from_bits(a[i]),
+            f64::from_bits(b[i])
+        );
+    }
 }
 
 #[test]
