@@ -23,9 +23,10 @@ use crate::{HumanoidModel, HumanoidSim, LIMIT_TOLERANCE, MAX_MEASURE_TICKS, SimE
 /// `n·d²` multiply-adds and factors it (two LU decompositions) in about
 /// `d³`, so `work = Σ (n·d² + d³)` over the multibodies. Multiply by
 /// [`SimOptions::substeps`] × [`SimOptions::solver_iterations`] for a tick.
-/// On the default humanoid (`work` ≈ 2,900) one 1 kHz tick measured about
-/// 0.1 ms in an optimised build (`benches/step.rs` prints both figures for
-/// the shipped humanoid and a 256-joint chain).
+/// Measured in an optimised build (`benches/step.rs`, `BENCHMARKS.md`):
+/// 6–9 ns per unit of `work`, from the default humanoid (`work` ≈ 11,000,
+/// a median of ~0.1 ms per 1 kHz tick) to a 253-DOF single multibody
+/// (`work` ≈ 3.2e7, 191 ms per tick).
 #[derive(Debug, Clone, PartialEq)]
 pub struct CostEstimate {
     /// Degrees of freedom simulated: driven joints plus mimic joints.

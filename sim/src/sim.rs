@@ -4,6 +4,10 @@
 //! order, with its `<inertial>`) and multibody joints; every branch that
 //! leaves the fixed root is its own multibody. Each driven joint has a PD
 //! position motor; each mimic joint's motor follows its master's target.
+//! After every physics step, hard stops put any joint pushed past its
+//! range back at the limit and a speed cap bounds every joint's velocity,
+//! so angles stay in range and finite whatever the model, the targets or
+//! the pushes (`tests/limits.rs`, `tests/fuzz.rs`).
 
 use std::collections::HashMap;
 use std::path::Path;
