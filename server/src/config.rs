@@ -77,6 +77,12 @@ pub struct Config {
     /// them off CPU 0; empty: not pinned).
     #[arg(long, env = "MOTION_RT_CPUS", value_delimiter = ',')]
     pub rt_cpus: Vec<usize>,
+    /// Share of each RT CPU the sessions may use together (admission
+    /// control: a session's share is its measured tick cost over its tick
+    /// period; a start beyond the limit is refused with
+    /// RESOURCE_EXHAUSTED).
+    #[arg(long, env = "MOTION_RT_LOAD_LIMIT", default_value_t = 0.9)]
+    pub rt_load_limit: f64,
     /// gRPC address clients use to reach this daemon (shown in the fleet
     /// view; default: the listen address).
     #[arg(long, env = "MOTION_ADVERTISE")]
@@ -258,6 +264,12 @@ impl Config {
             return invalid(
                 "link_watchdog_s",
                 format!("= {} must lie in [0.001, 60] s", self.link_watchdog_s),
+            );
+        }
+        if !(self.rt_load_limit > 0.0 && self.rt_load_limit <= 1.0) {
+            return invalid(
+                "rt_load_limit",
+                format!("= {} must lie in (0, 1]", self.rt_load_limit),
             );
         }
         if self.max_concurrent_fits == 0 {

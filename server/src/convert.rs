@@ -302,7 +302,7 @@ pub fn group_spec(req: &v1::StartGroupRequest, owner: &str) -> ServiceResult<Sta
     for (i, m) in req.members.iter().enumerate() {
         validate::name(&format!("members[{i}].robot"), &m.robot)?;
         let offset = m.offset_cycles;
-        if !(offset >= 0.0 && offset < 1.0) {
+        if !(0.0..1.0).contains(&offset) {
             return Err(ServiceError::invalid(
                 format!("members[{i}].offset_cycles"),
                 format!("{offset} cycles is outside [0, 1)"),

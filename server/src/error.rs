@@ -106,7 +106,9 @@ fn engine_code(e: &EngineError) -> Code {
 
 fn sim_code(e: &SimError) -> Code {
     match e {
-        SimError::Parse(_) | SimError::Model(_) => Code::InvalidArgument,
+        SimError::Parse(_) | SimError::Model(_) | SimError::Value { .. } => Code::InvalidArgument,
+        SimError::TooLarge { .. } => Code::ResourceExhausted,
+        SimError::Unstable { .. } => Code::FailedPrecondition,
         SimError::Options(_) => Code::Internal,
     }
 }

@@ -160,6 +160,12 @@ pub async fn serve(
             sessions::SessionSettings {
                 watchdog_s: config.link_watchdog_s,
                 rt_cpus: config.rt_cpus.clone(),
+                rt_load_limit: config.rt_load_limit,
+                rt_cpu_count: if config.rt_cpus.is_empty() {
+                    motion_engine::usable_cpus().len().max(1)
+                } else {
+                    config.rt_cpus.len()
+                },
             },
         )),
         robots: Arc::new(robots::Robots::new(builtin)),

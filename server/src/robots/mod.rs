@@ -205,10 +205,12 @@ impl Robots {
         }
         let model = match &new.urdf {
             None => None,
-            Some(urdf) => Some(
-                HumanoidModel::from_urdf(urdf)
-                    .map_err(|e| ServiceError::invalid("urdf", e.to_string()))?,
-            ),
+            Some(urdf) => Some(HumanoidModel::from_urdf(urdf).map_err(|e| match e {
+                motion_sim::SimError::TooLarge { .. } => {
+                    ServiceError::ResourceExhausted(format!("urdf: {e}"))
+                }
+                e => ServiceError::invalid("urdf", e.to_string()),
+            })?),
         };
         let joints = match (new.backend, &model, new.joints.is_empty()) {
             (RobotBackend::Simulated, None, _) => {

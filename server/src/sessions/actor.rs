@@ -71,6 +71,8 @@ pub(super) struct Actor {
     pub(super) storage: Storage,
     /// The remote robots' slots, freed when the session ends.
     pub(super) remotes: Vec<Arc<RemoteSlot>>,
+    /// Its CPU share, given back when the actor ends.
+    pub(super) _load: super::start::Load,
     /// CPU requested for the RT thread.
     pub(super) pinned_to: Option<usize>,
     /// The registry to leave at the end.

@@ -36,7 +36,7 @@ pub use session::{
     FIRST_BEAT_S, FRAME_HZ, Feed, MemberView, Perturbation, Session, SessionView, ViewState,
     wrap_half,
 };
-pub use start::{MAX_MEMBERS, MemberSpec, StartSpec, map_dofs};
+pub use start::{MAX_MEMBERS, MAX_TICK_SHARE, MemberSpec, StartSpec, map_dofs};
 pub use watch::{WATCH_BUFFER, WatchSample};
 
 use crate::error::{ServiceError, ServiceResult};
@@ -51,6 +51,10 @@ pub struct SessionSettings {
     pub watchdog_s: f64,
     /// CPUs to pin RT threads to, round robin (empty: not pinned).
     pub rt_cpus: Vec<usize>,
+    /// Share of each RT CPU the sessions may use together, (0, 1].
+    pub rt_load_limit: f64,
+    /// CPUs the RT threads run on (`rt_cpus`, or every usable CPU).
+    pub rt_cpu_count: usize,
 }
 
 /// Which sessions a listing shows.
@@ -72,6 +76,8 @@ pub struct Sessions {
     settings: SessionSettings,
     /// Round-robin position in `rt_cpus`.
     next_cpu: AtomicUsize,
+    /// CPU share reserved by the live sessions (sum of tick cost / period).
+    load: Arc<Mutex<f64>>,
 }
 
 /// The row id of a session id `s<id>`.
@@ -88,6 +94,7 @@ impl Sessions {
             storage,
             settings,
             next_cpu: AtomicUsize::new(0),
+            load: Arc::default(),
         }
     }
 

@@ -46,6 +46,23 @@ const CONTROL_QUEUE: usize = 16;
 const BROADCAST: usize = 256;
 /// Most members of a group.
 pub const MAX_MEMBERS: usize = 16;
+/// Largest share of its tick period one session's tick may take.
+pub const MAX_TICK_SHARE: f64 = 0.8;
+
+/// A session's reserved CPU share (tick cost / period), given back when
+/// it drops (the session ended, or its start failed after admission).
+#[derive(Debug)]
+pub(super) struct Load {
+    share: f64,
+    total: Arc<Mutex<f64>>,
+}
+
+impl Drop for Load {
+    fn drop(&mut self) {
+        let mut t = self.total.locked();
+        *t = (*t - self.share).max(0.0);
+    }
+}
 
 /// One robot of a session.
 #[derive(Debug, Clone, PartialEq)]
@@ -99,7 +116,15 @@ struct Prepared {
     targets: EffectiveParams,
     /// A physics world per simulated member (`None` for remote ones).
     sims: Vec<Option<HumanoidSim>>,
+    /// Measured compute of one tick (policy, filter and every physics
+    /// world), seconds.
+    tick_cost_s: f64,
 }
+
+/// Ticks measured for admission: enough for a stable median, a few ms.
+const COST_TICKS: usize = 200;
+/// Time a simulated member's cost measurement may take.
+const COST_BUDGET: Duration = Duration::from_millis(500);
 
 fn prepare(
     pattern: &Pattern,
@@ -131,20 +156,38 @@ fn prepare(
     )?;
     shadow.set_targets(&targets, 0.0)?;
     policy.set_targets(&targets, 0.0)?;
+    let dt = 1.0 / spec.tick_hz;
     let sims = models
         .iter()
         .map(|m| {
             m.as_ref()
-                .map(|m| HumanoidSim::new(m, &SimOptions::default(), 1.0 / spec.tick_hz))
+                .map(|m| HumanoidSim::new(m, &SimOptions::default(), dt))
                 .transpose()
         })
         .collect::<Result<_, _>>()?;
+    // What a tick costs here, off the RT thread, on throwaway backends:
+    // the policy and filter against ideal tracking, plus each physics world.
+    let ideal = motion_engine::KinematicRobot::new(
+        limits.to_vec(),
+        limits.iter().map(|l| 0.5 * (l.lower + l.upper)).collect(),
+    );
+    let mut tick_cost_s =
+        motion_engine::measure_tick_cost(policy.clone(), ideal, mapping, COST_TICKS)?
+            .median
+            .as_secs_f64();
+    for m in models.iter().flatten() {
+        tick_cost_s += m
+            .measure_step_cost(&SimOptions::default(), dt, COST_TICKS, COST_BUDGET)?
+            .median
+            .as_secs_f64();
+    }
     Ok(Prepared {
         policy,
         shadow,
         envelope,
         targets,
         sims,
+        tick_cost_s,
     })
 }
 
@@ -294,6 +337,7 @@ impl Sessions {
             .await
             .map_err(|e| ServiceError::Internal(format!("session preparation: {e}")))??
         };
+        let load = self.admit(prepared.tick_cost_s, spec.tick_hz)?;
         let mut took_over = Vec::new();
         if spec.take_over {
             for m in &members {
@@ -496,6 +540,7 @@ impl Sessions {
             events,
             storage: self.storage.clone(),
             remotes: attached,
+            _load: load,
             pinned_to,
             registry: self.live.clone(),
             faults: self.faults.clone(),
@@ -504,6 +549,37 @@ impl Sessions {
         tokio::spawn(actor.run());
         tracing::info!(session = %id, robot = %robot_label, group = ?spec.group, library = %record.library, version = record.version, tick_hz = spec.tick_hz, "session started");
         Ok((session.view(), took_over))
+    }
+
+    /// Reserves the CPU share of a session whose tick costs `cost_s` at
+    /// `tick_hz`, or refuses it with RESOURCE_EXHAUSTED: one tick must fit
+    /// in [`MAX_TICK_SHARE`] of its period, and every session's share
+    /// together in `rt_load_limit` × the CPUs the RT threads may use.
+    fn admit(&self, cost_s: f64, tick_hz: f64) -> ServiceResult<Load> {
+        let period = 1.0 / tick_hz;
+        let share = cost_s / period;
+        if !(0.0..=MAX_TICK_SHARE).contains(&share) {
+            return Err(ServiceError::ResourceExhausted(format!(
+                "one tick of this session costs {:.0} us here, {:.0} % of its {:.0} us period (at most {:.0} %): use a simpler model or a lower tick_hz",
+                cost_s * 1e6,
+                share * 100.0,
+                period * 1e6,
+                MAX_TICK_SHARE * 100.0
+            )));
+        }
+        let capacity = self.settings.rt_load_limit * self.settings.rt_cpu_count as f64;
+        let mut total = self.load.locked();
+        if *total + share > capacity {
+            return Err(ServiceError::ResourceExhausted(format!(
+                "the running sessions use {:.2} CPUs of the {capacity:.2} sessions may use ({} x {} CPUs); this one needs {share:.2} more: stop a session or raise --rt-load-limit",
+                *total, self.settings.rt_load_limit, self.settings.rt_cpu_count
+            )));
+        }
+        *total += share;
+        Ok(Load {
+            share,
+            total: self.load.clone(),
+        })
     }
 
     /// Stops the session driving a remote robot on behalf of `by` and
