@@ -501,23 +501,15 @@ async fn health_reports_serving() {
 /// The API from another language: the Python client in `client/python`,
 /// generated from our `.proto` files with grpcio-tools, against a real
 /// daemon. Needs `pip install -r client/python/requirements.txt` (done by
-/// `.ci/run`); without grpcio the test says so and fails when
-/// `MOTION_REQUIRE_PYTHON=1` (as in CI), else it reports a skip.
+/// `.ci/run`). Without grpcio the build script (`tests/build.rs`) marks it
+/// ignored, so the test summary shows it was not run and why; with
+/// `MOTION_REQUIRE_PYTHON=1` (CI) a missing grpcio fails the build.
 #[tokio::test]
+#[cfg_attr(
+    not(have_grpcio),
+    ignore = "grpcio is not installed: pip install -r client/python/requirements.txt"
+)]
 async fn python_client_uploads_fits_and_reads_back() {
-    let have_grpc = std::process::Command::new("python3")
-        .args(["-c", "import grpc, grpc_tools"])
-        .status()
-        .map(|s| s.success())
-        .unwrap_or(false);
-    if !have_grpc {
-        assert!(
-            std::env::var("MOTION_REQUIRE_PYTHON").as_deref() != Ok("1"),
-            "grpcio / grpcio-tools are not installed (pip install -r client/python/requirements.txt)"
-        );
-        eprintln!("SKIPPED python_client_uploads_fits_and_reads_back: grpcio not installed");
-        return;
-    }
     let (_dir, db) = temp_db();
     let d = Daemon::start(&db).await;
     let _ = d.channel().await;

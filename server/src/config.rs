@@ -25,7 +25,12 @@ pub enum LogFormat {
 /// motiond: learns rhythmic movements from demonstrations and serves them
 /// over gRPC (motion.v1).
 #[derive(Debug, Clone, Parser, Serialize, Deserialize)]
-#[command(name = "motiond", version, about)]
+#[command(
+    name = "motiond",
+    version,
+    about,
+    after_help = "Logs: MOTION_LOG sets the filter (e.g. MOTION_LOG=debug, or MOTION_LOG=motion_server=debug,info); --log-format json for machines. Every option can also come from its MOTION_* variable or a --config TOML file."
+)]
 pub struct Config {
     /// Optional TOML file with any of the options below, named like the
     /// flags with underscores (`max_samples = 100000`); flags and

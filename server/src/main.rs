@@ -28,10 +28,17 @@ async fn run() -> anyhow::Result<()> {
         return offline(&config, command).await;
     }
     let filter = EnvFilter::try_from_env("MOTION_LOG").unwrap_or_else(|_| EnvFilter::new("info"));
+    // Colours only on a terminal, never in JSON (journald and files get
+    // plain text).
+    use std::io::IsTerminal;
     match config.log_format {
-        LogFormat::Human => tracing_subscriber::fmt().with_env_filter(filter).init(),
+        LogFormat::Human => tracing_subscriber::fmt()
+            .with_env_filter(filter)
+            .with_ansi(std::io::stdout().is_terminal())
+            .init(),
         LogFormat::Json => tracing_subscriber::fmt()
             .json()
+            .with_ansi(false)
             .with_env_filter(filter)
             .init(),
     }

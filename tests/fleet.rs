@@ -1,0 +1,199 @@
+//! The fleet view of one daemon serving two simulated and two remote
+//! robots, each in its own session, plus a group across the two simulated
+//! ones: the snapshot and the watch stream show each robot with its link
+//! and the sessions on it.
+#![allow(clippy::unwrap_used)]
+
+use std::time::Duration;
+
+use motion_proto::v1;
+use motion_tests::*;
+use tokio_stream::StreamExt;
+
+fn knee_json() -> String {
+    let times: Vec<f64> = (0..3000).map(|i| f64::from(i) * 1e-3).collect();
+    let demo = motion_policy::Demonstration::new(
+        vec!["l_knee".into()],
+        times.clone(),
+        times
+            .iter()
+            .map(|t| vec![0.6 + 0.3 * (std::f64::consts::TAU * t).sin()])
+            .collect(),
+    )
+    .unwrap();
+    motion_policy::fit(
+        &demo,
+        &motion_policy::FitOptions {
+            frequency_hz: Some(1.0),
+            ..Default::default()
+        },
+    )
+    .unwrap()
+    .pattern
+    .to_json()
+}
+
+fn start(robot: &str) -> v1::StartSessionRequest {
+    v1::StartSessionRequest {
+        robot: robot.into(),
+        pattern: Some(v1::PatternRef {
+            library: "knee".into(),
+            version: 0,
+        }),
+        soft_start_s: Some(0.2),
+        ..Default::default()
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_fleet_shows_every_robot_its_link_and_its_sessions() {
+    let (_dir, db) = temp_db();
+    let d = Daemon::start(&db).await;
+    d.patterns()
+        .await
+        .import_pattern(v1::ImportPatternRequest {
+            library: "knee".into(),
+            pattern_json: knee_json(),
+        })
+        .await
+        .unwrap();
+    let mut rc = v1::robot_service_client::RobotServiceClient::new(d.channel().await);
+    rc.add_robot(v1::AddRobotRequest {
+        name: "sim2".into(),
+        backend: v1::BackendKind::Simulated as i32,
+        urdf: motion_sim::DEFAULT_HUMANOID_URDF.into(),
+        ..Default::default()
+    })
+    .await
+    .unwrap();
+    for arm in ["arm1", "arm2"] {
+        rc.add_robot(v1::AddRobotRequest {
+            name: arm.into(),
+            backend: v1::BackendKind::Remote as i32,
+            joints: vec![v1::Joint {
+                name: "l_knee".into(),
+                lower: -0.5,
+                upper: 2.5,
+                max_velocity: 10.0,
+                max_effort: 0.0,
+            }],
+            ..Default::default()
+        })
+        .await
+        .unwrap();
+    }
+    let mut robots = Vec::new();
+    for arm in ["arm1", "arm2"] {
+        robots.push(
+            FakeRobot::link(
+                d.channel().await,
+                arm,
+                &["l_knee"],
+                vec![0.6],
+                Duration::from_millis(1),
+            )
+            .await,
+        );
+    }
+    let mut sc = v1::session_service_client::SessionServiceClient::new(d.channel().await);
+    let mut ids = std::collections::BTreeMap::new();
+    for robot in ["sim", "sim2", "arm1", "arm2"] {
+        let s = sc
+            .start_session(start(robot))
+            .await
+            .unwrap()
+            .into_inner()
+            .session
+            .unwrap();
+        ids.insert(robot, s.id);
+    }
+    let mut gc = v1::group_service_client::GroupServiceClient::new(d.channel().await);
+    let group = gc
+        .start_group(v1::StartGroupRequest {
+            name: "pair".into(),
+            pattern: Some(v1::PatternRef {
+                library: "knee".into(),
+                version: 0,
+            }),
+            members: vec![
+                v1::GroupMemberSpec {
+                    robot: "sim".into(),
+                    offset_cycles: 0.0,
+                    mapping: vec![],
+                },
+                v1::GroupMemberSpec {
+                    robot: "sim2".into(),
+                    offset_cycles: 0.5,
+                    mapping: vec![],
+                },
+            ],
+            soft_start_s: Some(0.2),
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .group
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+
+    let mut fc = v1::fleet_service_client::FleetServiceClient::new(d.channel().await);
+    let mut watch = fc
+        .watch_fleet(v1::WatchFleetRequest { rate_hz: 5.0 })
+        .await
+        .unwrap()
+        .into_inner();
+    let mut snapshots = Vec::new();
+    while snapshots.len() < 3 {
+        snapshots.push(watch.next().await.unwrap().unwrap());
+    }
+    for w in snapshots.windows(2) {
+        assert!(w[1].unix_ms > w[0].unix_ms, "each update is a new snapshot");
+    }
+    let fleet = snapshots.last().unwrap();
+    let by_name = |n: &str| fleet.robots.iter().find(|r| r.name == n).unwrap();
+    assert_eq!(fleet.robots.len(), 4, "{:?}", fleet.robots);
+    for sim in ["sim", "sim2"] {
+        let r = by_name(sim);
+        assert_eq!(r.kind, v1::BackendKind::Simulated as i32);
+        let mut on: Vec<&str> = r.sessions.iter().map(|s| s.id.as_str()).collect();
+        on.sort_unstable();
+        let mut want = vec![ids[sim].as_str(), group.session_id.as_str()];
+        want.sort_unstable();
+        assert_eq!(on, want, "{sim}: its own session and the group's");
+        let g = r.sessions.iter().find(|s| s.group == "pair").unwrap();
+        assert_eq!(g.state, v1::SessionState::Running as i32);
+        assert!((g.frequency_hz - 1.0).abs() < 1e-9, "{}", g.frequency_hz);
+    }
+    for arm in ["arm1", "arm2"] {
+        let r = by_name(arm);
+        assert_eq!(r.kind, v1::BackendKind::Remote as i32);
+        assert!(r.connected);
+        let link = r.link.unwrap();
+        assert!(
+            link.states_per_s > 500.0,
+            "{arm} reports at ~1 kHz: {}",
+            link.states_per_s
+        );
+        assert!(link.last_state_age_s.unwrap() < 0.5);
+        assert_eq!(r.sessions.len(), 1);
+        assert_eq!(r.sessions[0].id, ids[arm]);
+        assert_eq!(r.sessions[0].owner, "anonymous");
+        assert!(r.sessions[0].lateness_p99_us >= 0.0);
+        assert!(r.daemon.starts_with("http://127.0.0.1:"), "{}", r.daemon);
+    }
+
+    // A robot whose link drops shows it at the next snapshot.
+    robots.pop();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let fleet = fc
+        .get_fleet(v1::GetFleetRequest {})
+        .await
+        .unwrap()
+        .into_inner();
+    let arm2 = fleet.robots.iter().find(|r| r.name == "arm2").unwrap();
+    assert!(!arm2.connected);
+    assert_eq!(arm2.sessions[0].state, v1::SessionState::Holding as i32);
+    drop(robots);
+    d.stop().await;
+}
