@@ -395,3 +395,17 @@ fn a_fit_report_saved_before_the_analysis_existed_still_loads() {
     assert!((a.hz - b.hz).abs() < 1e-12 && a.dofs.len() == b.dofs.len());
     assert_eq!(a.summary(), b.summary());
 }
+
+#[test]
+fn a_linear_ramp_is_refused_with_what_is_wrong() {
+    let times: Vec<f64> = (0..=2000).map(|i| f64::from(i) * 1e-3).collect();
+    let rows = times.iter().map(|&t| vec![0.5 * t, 0.2]).collect();
+    let d = demo(&["ramp", "still"], times, rows);
+    let e = fit(&d, &FitOptions::default()).unwrap_err();
+    assert!(matches!(e, PolicyError::Aperiodic { .. }), "{e:?}");
+    let msg = e.to_string();
+    assert!(
+        msg.contains("no periodic component found") && msg.contains("at least one period"),
+        "{msg}"
+    );
+}

@@ -369,11 +369,14 @@ pub fn analyze_frequency(demo: &Preprocessed, from: Option<&[String]>) -> Result
         .any(|(s, &u)| u && s.is_some())
     {
         return Err(PolicyError::Aperiodic {
-            reason: if from.is_some() {
-                "every DOF in frequency_from is constant".into()
-            } else {
-                "every DOF is constant".into()
-            },
+            reason: format!(
+                "no periodic component found: every DOF{} is constant or a straight line once its linear trend is removed (a demonstration must contain at least one period of the movement)",
+                if from.is_some() {
+                    " in frequency_from"
+                } else {
+                    ""
+                }
+            ),
         });
     }
     let n = signals.iter().flatten().map(Vec::len).next().unwrap_or(0);
