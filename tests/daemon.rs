@@ -571,3 +571,73 @@ async fn out_of_range_configuration_is_refused_before_anything_is_written() {
         assert!(!db.exists(), "no database was created");
     }
 }
+
+/// Server reflection answers in both protocol versions: v1, and v1alpha
+/// (Python's grpcio-reflection client and older tools speak only that).
+#[tokio::test]
+async fn reflection_lists_the_services_in_v1_and_v1alpha() {
+    use tonic_reflection::pb::{v1, v1alpha};
+    let (_dir, db) = temp_db();
+    let d = Daemon::start(&db).await;
+    let channel = d.channel().await;
+    let mut c1 = v1::server_reflection_client::ServerReflectionClient::new(channel.clone());
+    let req = v1::ServerReflectionRequest {
+        host: String::new(),
+        message_request: Some(v1::server_reflection_request::MessageRequest::ListServices(
+            String::new(),
+        )),
+    };
+    let mut s = c1
+        .server_reflection_info(tokio_stream::iter(vec![req]))
+        .await
+        .expect("v1 is served")
+        .into_inner();
+    let Some(v1::server_reflection_response::MessageResponse::ListServicesResponse(l)) = s
+        .next()
+        .await
+        .expect("an answer")
+        .expect("no error")
+        .message_response
+    else {
+        panic!("not a service list");
+    };
+    let names: Vec<String> = l.service.into_iter().map(|s| s.name).collect();
+    assert!(
+        names.contains(&"motion.v1.SessionService".to_owned()),
+        "{names:?}"
+    );
+    let mut ca = v1alpha::server_reflection_client::ServerReflectionClient::new(channel);
+    let req = v1alpha::ServerReflectionRequest {
+        host: String::new(),
+        message_request: Some(
+            v1alpha::server_reflection_request::MessageRequest::ListServices(String::new()),
+        ),
+    };
+    let mut s = ca
+        .server_reflection_info(tokio_stream::iter(vec![req]))
+        .await
+        .expect("v1alpha is served")
+        .into_inner();
+    let Some(v1alpha::server_reflection_response::MessageResponse::ListServicesResponse(l)) = s
+        .next()
+        .await
+        .expect("an answer")
+        .expect("no error")
+        .message_response
+    else {
+        panic!("not a service list");
+    };
+    let alpha: Vec<String> = l.service.into_iter().map(|s| s.name).collect();
+    let ours = |v: &[String]| -> Vec<String> {
+        v.iter()
+            .filter(|n| !n.starts_with("grpc.reflection."))
+            .cloned()
+            .collect()
+    };
+    assert_eq!(
+        ours(&alpha),
+        ours(&names),
+        "both versions list the same services"
+    );
+    d.stop().await;
+}

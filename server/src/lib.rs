@@ -221,10 +221,16 @@ pub async fn serve(
     health_reporter
         .set_serving::<AuditServiceServer<access_api::AccessApi>>()
         .await;
+    // Reflection in both protocol versions: v1, and v1alpha for Python's
+    // grpcio-reflection client and older tools that speak only that.
     let reflection = tonic_reflection::server::Builder::configure()
         .register_encoded_file_descriptor_set(motion_proto::FILE_DESCRIPTOR_SET)
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
         .build_v1()?;
+    let reflection_v1alpha = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(motion_proto::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1alpha()?;
     if let Ok(addr) = listener.local_addr() {
         tracing::info!(%addr, database = %config.database.display(), "motiond listening");
     }
@@ -250,6 +256,7 @@ pub async fn serve(
         .layer(auth::AuthLayer::new(auth.clone()))
         .add_service(health)
         .add_service(reflection)
+        .add_service(reflection_v1alpha)
         .add_service(demos)
         .add_service(patterns)
         .add_service(sessions)
