@@ -150,12 +150,58 @@ pub(crate) fn print_report(r: &motion_policy::FitReport) {
             .map(|p| format!("  periodicity {p:.3}"))
             .unwrap_or_default()
     );
+    if let Some(f) = &r.frequency_analysis {
+        for line in frequency_lines(
+            &f.summary(),
+            f.dofs.iter().map(|d| DofPart {
+                name: &d.name,
+                role: d.role.as_str(),
+                exclusion: d.exclusion.map_or("", |e| e.as_str()),
+                reason: &d.reason,
+            }),
+        ) {
+            out!("{line}");
+        }
+    }
     print_quality(
         r.dofs
             .iter()
             .map(|d| (d.name.as_str(), d.forcing_nrmse, d.trajectory_nrmse)),
         &r.warnings,
     );
+}
+
+/// One DOF's part in the base-frequency estimate, as `fit` and `pattern
+/// fit` print it.
+pub(crate) struct DofPart<'a> {
+    /// DOF name.
+    pub(crate) name: &'a str,
+    /// `used`, `detrended` or `excluded`.
+    pub(crate) role: &'a str,
+    /// Why it was excluded (`constant`, `not_selected`, ...; empty when
+    /// used or detrended).
+    pub(crate) exclusion: &'a str,
+    /// What was seen and done, in words.
+    pub(crate) reason: &'a str,
+}
+
+/// The frequency analysis for people: the summary line, then one line
+/// per DOF that was excluded or detrended, with its reason (DOFs used as
+/// recorded need no line).
+pub(crate) fn frequency_lines<'a>(
+    summary: &str,
+    dofs: impl Iterator<Item = DofPart<'a>>,
+) -> Vec<String> {
+    let mut lines = vec![format!("base frequency: {summary}")];
+    for d in dofs.filter(|d| d.role != "used") {
+        let role = if d.exclusion.is_empty() {
+            d.role.to_owned()
+        } else {
+            format!("{} ({})", d.role, d.exclusion)
+        };
+        lines.push(format!("  {} {role}: {}", d.name, d.reason));
+    }
+    lines
 }
 
 /// The per-DOF fit-quality table and the warnings, as printed by `fit`,
@@ -450,4 +496,36 @@ pub(crate) fn write_new(path: &Path, text: &str) -> Result<()> {
     std::fs::write(&tmp, text).with_context(|| format!("{}: cannot write", path.display()))?;
     std::fs::rename(&tmp, path).with_context(|| format!("{}: cannot write", path.display()))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_frequency_analysis_names_each_dof_left_out_or_detrended() {
+        let part = |name, role, exclusion, reason| DofPart {
+            name,
+            role,
+            exclusion,
+            reason,
+        };
+        let lines = frequency_lines(
+            "0.970 Hz (confidence 0.81)",
+            [
+                part("hip", "used", "", "repeats"),
+                part("pelvis", "detrended", "", "mostly drift"),
+                part("wrist", "excluded", "constant", "no variation"),
+            ]
+            .into_iter(),
+        );
+        assert_eq!(
+            lines,
+            [
+                "base frequency: 0.970 Hz (confidence 0.81)",
+                "  pelvis detrended: mostly drift",
+                "  wrist excluded (constant): no variation",
+            ]
+        );
+    }
 }

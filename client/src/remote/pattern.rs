@@ -12,7 +12,7 @@ use motion_proto::v1::pattern_service_client::PatternServiceClient;
 use tokio_stream::StreamExt;
 
 use super::{Ctx, MAX_MESSAGE, all_pages};
-use crate::offline::{MethodArg, print_quality, write_new};
+use crate::offline::{DofPart, MethodArg, frequency_lines, print_quality, write_new};
 use crate::output::{View, clean, print_list, print_one};
 
 /// `motionctl pattern ...`.
@@ -167,6 +167,7 @@ impl View for v1::PatternInfo {
             serde_json::json!({
                 "frequency_hz": r.frequency_hz, "frequency_extracted": r.frequency_extracted,
                 "periods": r.periods, "samples": r.samples, "warnings": r.warnings,
+                "frequency_analysis": r.frequency_analysis.as_ref().map(analysis_json),
                 "dofs": r.dofs.iter().map(|d| serde_json::json!({
                     "name": d.name, "forcing_nrmse": d.forcing_nrmse,
                     "trajectory_nrmse": d.trajectory_nrmse,
@@ -182,10 +183,41 @@ impl View for v1::PatternInfo {
     }
 }
 
-/// A pattern's row, then its per-DOF quality table and warnings.
+/// The frequency analysis as JSON, the names of the proto's fields.
+fn analysis_json(f: &v1::FrequencyAnalysis) -> serde_json::Value {
+    serde_json::json!({
+        "confidence": f.confidence,
+        "summary": f.summary,
+        "refinement": f.refinement,
+        "dofs": f.dofs.iter().map(|d| serde_json::json!({
+            "name": d.name, "role": d.role, "exclusion": d.exclusion, "score": d.score,
+            "own_hz": d.own_hz, "drift": d.drift, "reason": d.reason,
+        })).collect::<Vec<_>>(),
+        "alternatives": f.alternatives.iter().map(|a| serde_json::json!({
+            "hz": a.hz, "score": a.score, "ratio": a.ratio, "kind": a.kind,
+            "label": a.label, "reason": a.reason,
+        })).collect::<Vec<_>>(),
+    })
+}
+
+/// A pattern's row, then its frequency analysis (summary, excluded and
+/// detrended DOFs), per-DOF quality table and warnings.
 fn print_pattern(json: bool, prefix: &str, p: &v1::PatternInfo) {
     print_one(json, prefix, p);
     if let (false, Some(r)) = (json, &p.report) {
+        if let Some(f) = &r.frequency_analysis {
+            for line in frequency_lines(
+                &f.summary,
+                f.dofs.iter().map(|d| DofPart {
+                    name: &d.name,
+                    role: &d.role,
+                    exclusion: &d.exclusion,
+                    reason: &d.reason,
+                }),
+            ) {
+                out!("{line}");
+            }
+        }
         print_quality(
             r.dofs
                 .iter()
