@@ -4,7 +4,9 @@
 //! servo interface.
 //!
 //! It registers nothing: add the robot first (`motionctl robot add NAME
-//! --remote --joint ...`), then run `motion-robot --robot NAME`. It reports
+//! --remote --joint ...`), then run `motion-robot --robot NAME` (with a
+//! `robot` token, which may only open the link, also `--joints` with the
+//! registered joint names: the program cannot read the definition then). It reports
 //! joint states at `--rate-hz`, follows the setpoints it receives, and on
 //! exit prints the round trip from a joint state to the first setpoint
 //! computed from it (the daemon's end-to-end latency), in one line that
@@ -98,6 +100,13 @@ struct Args {
         value_name = "RAD,.."
     )]
     initial: Vec<f64>,
+    /// The robot's joint names, in the order it reports them (as
+    /// registered): the hello names them. Given, the program does not ask
+    /// the daemon for the robot's definition, which a `robot` token may
+    /// not read (it may only open its link) [default: read from the
+    /// daemon: a viewer, operator or admin token, or auth off]
+    #[arg(long, value_delimiter = ',', value_name = "NAME,..")]
+    joints: Vec<String>,
 }
 
 impl Args {
@@ -118,6 +127,9 @@ impl Args {
         if self.initial.iter().any(|v| !v.is_finite()) {
             bail!("--initial: positions must be finite");
         }
+        if self.joints.iter().any(|j| j.trim().is_empty()) {
+            bail!("--joints: a joint name is empty");
+        }
         Ok(())
     }
 }
@@ -136,6 +148,26 @@ struct Body {
 }
 
 impl Body {
+    /// Joints known by name only (`--joints`): at `initial`, or at 0 rad.
+    fn named(names: &[String], initial: &[f64]) -> Result<Self> {
+        let joints: Vec<v1::Joint> = names
+            .iter()
+            .map(|n| v1::Joint {
+                name: n.clone(),
+                lower: f64::NEG_INFINITY,
+                upper: f64::INFINITY,
+                ..Default::default()
+            })
+            .collect();
+        Self::new(
+            &v1::Robot {
+                joints,
+                ..Default::default()
+            },
+            initial,
+        )
+    }
+
     /// At `initial`, or at 0 rad clamped into each joint's range.
     fn new(robot: &v1::Robot, initial: &[f64]) -> Result<Self> {
         let home: Vec<f64> = if initial.is_empty() {
@@ -309,12 +341,24 @@ impl Robot {
             Err(e) => return End::Fatal(e.to_string()),
         };
         let mut client = RobotServiceClient::new(conn.service());
+        if self.body.is_none() && !self.args.joints.is_empty() {
+            match Body::named(&self.args.joints, &self.args.initial) {
+                Ok(b) => self.body = Some(b),
+                Err(e) => return End::Fatal(e.to_string()),
+            }
+        }
         if self.body.is_none() {
             let req = v1::GetRobotRequest {
                 name: self.args.robot.clone(),
             };
             let robot = match client.get_robot(req).await {
                 Ok(r) => r.into_inner().robot.unwrap_or_default(),
+                Err(s) if s.code() == tonic::Code::PermissionDenied => {
+                    return End::Fatal(format!(
+                        "{} (a robot token may only open its link: give the joint names with --joints NAME,..)",
+                        self.target.explain(&s)
+                    ));
+                }
                 Err(s) => return ended_by(&self.target, &s),
             };
             match Body::new(&robot, &self.args.initial) {
