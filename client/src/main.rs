@@ -2,8 +2,9 @@
 //!
 //! Offline verbs (`fit`, `rollout`, `plot`, `figures`; `offline.rs`,
 //! `figures.rs`) use the policy library directly and need no server. The
-//! server verbs (`demo`, `pattern`, `robot`, `session`, `health`;
-//! `remote/`, one file per noun) talk to `motiond`; they alone take the
+//! server verbs (`demo`, `pattern`, `robot`, `session`, `group`, `fleet`,
+//! `token`, `audit`, `health`; `remote/`, one file per noun) talk to
+//! `motiond`; they alone take the
 //! connection options (`motion_cli::connect`), before or after the verb.
 //! The robot side of a remote link is the separate example program
 //! `motion-robot`.
@@ -36,10 +37,13 @@ use remote::{Ctx, Noun, ServerArgs};
 /// Server verbs talk to the motiond daemon over gRPC: stored
 /// demonstrations (`demo`), the pattern library (`pattern`), robots
 /// (`robot`), real-time sessions that play a pattern on a robot and can be
-/// watched, modulated, perturbed and stopped (`session`), and `health`.
-/// They take the connection options below (also after the verb) and
-/// `--json` for scripts. Errors print one line (`error: Code: message`)
-/// and exit with status 1.
+/// watched, modulated, perturbed and stopped (`session`), phase-locked
+/// groups of robots (`group`), the fleet at a glance (`fleet`), API
+/// tokens (`token`), the audit trail (`audit`), and `health`. They take
+/// the connection options below (also after the verb) and `--json` for
+/// scripts. Errors print one line (`error: Code: message`) and exit with
+/// status 1; so does a call the daemon refuses (Unauthenticated,
+/// PermissionDenied), with its reason.
 ///
 /// The robot side of a remote link is the separate program `motion-robot`.
 #[derive(Debug, Parser)]
@@ -73,6 +77,17 @@ enum Command {
     /// Real-time sessions: play a pattern on a robot; watch, modulate,
     /// perturb, stop.
     Session(Noun<remote::session::SessionCmd>),
+    /// Phase-locked groups: one pattern on several robots, each at its own
+    /// phase offset; start, list, show, modulate, stop.
+    Group(Noun<remote::group::GroupCmd>),
+    /// Every robot at a glance: link, link quality, the session driving
+    /// it, its last fault; --watch redraws it live.
+    Fleet(remote::fleet::FleetArgs),
+    /// API tokens (admin): create, list, revoke.
+    Token(Noun<remote::token::TokenCmd>),
+    /// The audit trail (admin): every change, take-over and refused token,
+    /// newest first.
+    Audit(remote::audit::AuditArgs),
     /// Check that the daemon is up and serving (exit status 0 if so).
     Health(ServerArgs),
 }
@@ -100,6 +115,10 @@ impl Command {
             | Command::Pattern(_)
             | Command::Robot(_)
             | Command::Session(_)
+            | Command::Group(_)
+            | Command::Fleet(_)
+            | Command::Token(_)
+            | Command::Audit(_)
             | Command::Health(_) => None,
         }
     }
@@ -109,7 +128,7 @@ impl Command {
             let given = top.given();
             if !given.is_empty() {
                 bail!(
-                    "{} {} for the server verbs (demo, pattern, robot, session, health); `{verb}` works offline",
+                    "{} {} for the server verbs (demo, pattern, robot, session, group, fleet, token, audit, health); `{verb}` works offline",
                     given.join(", "),
                     if given.len() == 1 { "is" } else { "are" }
                 );
@@ -135,6 +154,22 @@ impl Command {
             Command::Session(n) => {
                 let ctx = Ctx::new(top, &n.opts)?;
                 block_on(remote::session::run(&ctx, &n.verb))
+            }
+            Command::Group(n) => {
+                let ctx = Ctx::new(top, &n.opts)?;
+                block_on(remote::group::run(&ctx, &n.verb))
+            }
+            Command::Fleet(a) => {
+                let ctx = Ctx::new(top, &a.opts)?;
+                block_on(remote::fleet::run(&ctx, a))
+            }
+            Command::Token(n) => {
+                let ctx = Ctx::new(top, &n.opts)?;
+                block_on(remote::token::run(&ctx, &n.verb))
+            }
+            Command::Audit(a) => {
+                let ctx = Ctx::new(top, &a.opts)?;
+                block_on(remote::audit::run(&ctx, a))
             }
             Command::Health(opts) => {
                 let ctx = Ctx::new(top, opts)?;

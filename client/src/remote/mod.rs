@@ -1,21 +1,29 @@
 //! The server verbs of `motionctl`: one file per noun (`demo`, `pattern`,
-//! `robot`, `session`, `health`), each with its clap types, one small
+//! `robot`, `session`, `group`, `fleet`, `token`, `audit`, `health`), each
+//! with its clap types, one small
 //! function per verb and the [`View`](crate::output::View) of its
 //! messages. What they share lives here: [`ServerArgs`] (the connection
 //! options and `--json`, taken by every server noun), [`Noun`] (a noun
 //! and its verbs), [`Ctx`] (what a verb runs with: a lazily opened
-//! connection and the error wording) and [`all_pages`] (every page of a
-//! List RPC).
+//! connection and the error wording), [`all_pages`] (every page of a
+//! List RPC) and [`interrupted`] (Ctrl-C for the verbs that run until
+//! then); `when.rs` reads durations and times as people type them.
 //!
-//! Adding a noun (e.g. `fleet`): a file here with its `XCmd` enum and a
-//! `run(ctx, cmd)`, a variant `X(Noun<XCmd>)` in `main.rs`'s `Command`,
-//! and its line in `Command::run`.
+//! Adding a noun: a file here with its `XCmd` enum and a `run(ctx, cmd)`,
+//! a variant `X(Noun<XCmd>)` in `main.rs`'s `Command`, and its line in
+//! `Command::run`. A verb without sub-verbs (`fleet`, `audit`, `health`)
+//! flattens [`ServerArgs`] into its own arguments instead.
 
+pub(crate) mod audit;
 pub(crate) mod demo;
+pub(crate) mod fleet;
+pub(crate) mod group;
 pub(crate) mod health;
 pub(crate) mod pattern;
 pub(crate) mod robot;
 pub(crate) mod session;
+pub(crate) mod token;
+pub(crate) mod when;
 
 use std::future::Future;
 
@@ -123,6 +131,30 @@ where
             bail!("the server sent the same page token twice (`{next}`)");
         }
         token = next;
+    }
+}
+
+/// Completes on Ctrl-C (SIGINT) or SIGTERM: the end of a verb that runs
+/// until interrupted (`fleet --watch`, `session start --attached`). Never
+/// completes where signals cannot be watched.
+pub(crate) async fn interrupted() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        if let Ok(mut term) = signal(SignalKind::terminate()) {
+            tokio::select! {
+                r = tokio::signal::ctrl_c() => {
+                    if r.is_err() {
+                        std::future::pending::<()>().await;
+                    }
+                }
+                _ = term.recv() => {}
+            }
+            return;
+        }
+    }
+    if tokio::signal::ctrl_c().await.is_err() {
+        std::future::pending::<()>().await;
     }
 }
 

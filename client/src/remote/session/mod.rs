@@ -1,7 +1,8 @@
 //! `motionctl session ...`: real-time sessions on the daemon (start,
-//! list, show, events, modulate, perturb, stop; `watch` is in
-//! [`watch`]).
+//! list, show, events, modulate, perturb, stop; `watch` is in [`watch`],
+//! the foreground of `start --attached` in [`attached`]).
 
+mod attached;
 mod watch;
 
 use anyhow::{Context, Result, bail};
@@ -10,7 +11,7 @@ use motion_cli::connect::Service;
 use motion_proto::v1;
 use motion_proto::v1::session_service_client::SessionServiceClient;
 
-use super::Ctx;
+use super::{Ctx, all_pages};
 use crate::output::{View, clean, clean_all, num, nums, print_list, print_one};
 use crate::remote::pattern::parse_ref;
 
@@ -63,11 +64,23 @@ pub(crate) struct Knobs {
 }
 
 impl Knobs {
-    fn wire(&self, dofs: usize) -> v1::Modulation {
+    /// The modulation with one `--midpoint` value repeated for `dofs`
+    /// DOFs.
+    pub(crate) fn wire(&self, dofs: usize) -> v1::Modulation {
         let midpoint_offset = match self.midpoint.len() {
             1 => vec![self.midpoint[0]; dofs],
             _ => self.midpoint.clone(),
         };
+        v1::Modulation {
+            midpoint_offset,
+            ..self.wire_as_given()
+        }
+    }
+
+    /// The modulation with `--midpoint` as given (one value: the daemon
+    /// applies it to every DOF).
+    pub(crate) fn wire_as_given(&self) -> v1::Modulation {
+        let midpoint_offset = self.midpoint.clone();
         v1::Modulation {
             amplitude_scale: self.amplitude_scale,
             frequency_hz: self.frequency,
@@ -84,7 +97,8 @@ impl Knobs {
 #[derive(Debug, Subcommand)]
 pub(crate) enum SessionCmd {
     /// Start playing a pattern on a robot; prints the new session (its id
-    /// is s1, s2, ...). It runs until stopped, also without this client.
+    /// is s1, s2, ...). It runs until stopped, also without this client;
+    /// with --attached it lives only while this client does.
     Start(StartArgs),
     /// Stop a session smoothly.
     Stop {
@@ -97,8 +111,17 @@ pub(crate) enum SessionCmd {
         #[arg(long, value_name = "SECONDS", default_value_t = 1.0)]
         decay: f64,
     },
-    /// List the daemon's sessions, by id.
-    List,
+    /// List sessions, newest first: live ones and those that ended
+    /// (stopped, faulted, aborted by a daemon that died), also from
+    /// earlier daemon runs; with owner and start time (local).
+    List {
+        /// Only sessions that have not ended.
+        #[arg(long)]
+        live: bool,
+        /// Only sessions on this robot.
+        #[arg(long, value_name = "ROBOT")]
+        robot: Option<String>,
+    },
     /// Show a session's state, parameters, mapping and tick statistics.
     Show {
         /// The session's id (e.g. s1).
@@ -150,6 +173,26 @@ pub(crate) struct StartArgs {
     /// pattern, seconds.
     #[arg(long, value_name = "SECONDS", default_value_t = 1.0)]
     soft_start: f64,
+    /// Take over a remote robot driven by another identity's session: it
+    /// stops with a hold, its watchers see a `taken_over` event, and the
+    /// take-over is audited (operators: robots in their scope; admins: any).
+    #[arg(long)]
+    take_over: bool,
+    /// A dead-man switch: stay in the foreground and keep the session
+    /// alive; on Ctrl-C (or SIGTERM) stop it with a hold and exit 0. If
+    /// this client dies or its network goes, the daemon stops the session
+    /// within --keepalive by itself.
+    #[arg(long)]
+    attached: bool,
+    /// Keep-alive window of --attached, seconds (the daemon accepts 0.05
+    /// to 10): beats are sent four times per window.
+    #[arg(
+        long,
+        value_name = "SECONDS",
+        default_value_t = 0.5,
+        requires = "attached"
+    )]
+    keepalive: f64,
     #[command(flatten)]
     knobs: Knobs,
 }
@@ -194,15 +237,18 @@ pub(crate) fn state_name(s: i32) -> &'static str {
         Ok(v1::SessionState::Stopping) => "stopping",
         Ok(v1::SessionState::Stopped) => "stopped",
         Ok(v1::SessionState::Faulted) => "faulted",
+        Ok(v1::SessionState::Aborted) => "aborted",
         _ => "unknown",
     }
 }
 
 impl View for v1::SessionInfo {
+    /// Id, state, pattern, robot, rate, phase, tick statistics, owner and
+    /// start time (local).
     fn row(&self) -> String {
         let st = self.stats.unwrap_or_default();
         format!(
-            "{:<6} {:<9} {}@{:<3} on {:<5} {:>6.0} Hz  phase {:>5.2}  ticks {:>8}  late p99 {:>6.1} µs  missed {}  clamped {}",
+            "{:<6} {:<9} {}@{:<3} on {:<5} {:>6.0} Hz  phase {:>5.2}  ticks {:>8}  late p99 {:>6.1} µs  missed {}  clamped {}  owner {}  started {}",
             self.id,
             state_name(self.state),
             self.library,
@@ -213,7 +259,13 @@ impl View for v1::SessionInfo {
             st.ticks,
             st.lateness_p99_us,
             st.missed,
-            st.clamped
+            st.clamped,
+            if self.owner.is_empty() {
+                "-"
+            } else {
+                &self.owner
+            },
+            local_time(self.started_unix_ms)
         )
     }
     fn json(&self) -> serde_json::Value {
@@ -221,6 +273,8 @@ impl View for v1::SessionInfo {
         serde_json::json!({
             "id": self.id, "state": state_name(self.state), "robot": self.robot,
             "library": self.library, "version": self.version, "tick_hz": self.tick_hz,
+            "owner": self.owner, "group": self.group, "keepalive_s": self.keepalive_s,
+            "started_unix_ms": self.started_unix_ms, "ended_unix_ms": self.ended_unix_ms,
             "phase": self.phase, "dof_names": self.dof_names, "joints": self.joints,
             "parameters": self.parameters.clone().unwrap_or_default().json(),
             "stats": {"ticks": st.ticks, "missed": st.missed, "clamped": st.clamped,
@@ -333,17 +387,7 @@ pub(crate) async fn run(ctx: &Ctx, cmd: &SessionCmd) -> Result<()> {
     match cmd {
         SessionCmd::Start(a) => start(ctx, a).await,
         SessionCmd::Stop { id, mode, decay } => stop(ctx, id, *mode, *decay).await,
-        SessionCmd::List => {
-            let list = ctx
-                .call(
-                    client(ctx)
-                        .await?
-                        .list_sessions(v1::ListSessionsRequest::default()),
-                )
-                .await?;
-            print_list(ctx.json, &list.sessions);
-            Ok(())
-        }
+        SessionCmd::List { live, robot } => list(ctx, *live, robot.as_deref()).await,
         SessionCmd::Show { id } => show(ctx, id).await,
         SessionCmd::Events { id } => events(ctx, id).await,
         SessionCmd::Watch(a) => watch::run(ctx, a).await,
@@ -356,7 +400,29 @@ pub(crate) async fn run(ctx: &Ctx, cmd: &SessionCmd) -> Result<()> {
     }
 }
 
-fn parse_mapping(mapping: &[String]) -> Result<Vec<v1::DofMapping>> {
+/// Every page of the sessions, newest first.
+async fn list(ctx: &Ctx, live_only: bool, robot: Option<&str>) -> Result<()> {
+    let c = client(ctx).await?;
+    let all = all_pages(|page_token, page_size| {
+        let mut c = c.clone();
+        let req = v1::ListSessionsRequest {
+            live_only,
+            robot: robot.unwrap_or_default().to_owned(),
+            page_size,
+            page_token,
+        };
+        async move {
+            let page = ctx.call(c.list_sessions(req)).await?;
+            Ok((page.sessions, page.next_page_token))
+        }
+    })
+    .await?;
+    print_list(ctx.json, &all);
+    Ok(())
+}
+
+/// `--map DOF=JOINT` values as the wire's mapping.
+pub(crate) fn parse_mapping(mapping: &[String]) -> Result<Vec<v1::DofMapping>> {
     mapping
         .iter()
         .map(|m| {
@@ -371,7 +437,7 @@ fn parse_mapping(mapping: &[String]) -> Result<Vec<v1::DofMapping>> {
         .collect()
 }
 
-async fn start(ctx: &Ctx, a: &StartArgs) -> Result<()> {
+fn start_request(a: &StartArgs) -> Result<v1::StartSessionRequest> {
     let mapping = parse_mapping(&a.mapping)?;
     // One --midpoint value is repeated for the mapped DOFs (the server's
     // rule for a single value is the lead's to settle; see issue 8).
@@ -380,40 +446,71 @@ async fn start(ctx: &Ctx, a: &StartArgs) -> Result<()> {
     } else {
         a.knobs.midpoint.len()
     };
-    let req = v1::StartSessionRequest {
+    let keepalive_s = if a.attached {
+        if !(a.keepalive.is_finite() && a.keepalive > 0.0) {
+            bail!(
+                "--keepalive must be a positive number of seconds (the daemon accepts 0.05 to 10)"
+            );
+        }
+        a.keepalive
+    } else {
+        0.0
+    };
+    Ok(v1::StartSessionRequest {
         robot: a.robot.clone(),
         pattern: Some(parse_ref(&a.pattern)?),
         mapping,
         tick_hz: a.tick_hz,
         soft_start_s: Some(a.soft_start),
         modulation: Some(a.knobs.wire(dofs)),
-        ..Default::default()
-    };
+        take_over: a.take_over,
+        keepalive_s,
+    })
+}
+
+async fn start(ctx: &Ctx, a: &StartArgs) -> Result<()> {
+    let req = start_request(a)?;
     let s = ctx
         .call(client(ctx).await?.start_session(req))
         .await?
         .session
         .context("no session")?;
     print_one(ctx.json, "", &s);
+    if a.attached {
+        return attached::keep_alive(ctx, &s, a.keepalive).await;
+    }
     Ok(())
 }
 
-async fn stop(ctx: &Ctx, id: &str, mode: StopArg, decay: f64) -> Result<()> {
-    let mode = match mode {
+/// `--mode` on the wire.
+pub(crate) fn stop_mode(mode: StopArg) -> v1::StopMode {
+    match mode {
         StopArg::Hold => v1::StopMode::Hold,
         StopArg::EndOfCycle => v1::StopMode::EndOfCycle,
         StopArg::Decay => v1::StopMode::Decay,
-    };
+    }
+}
+
+/// Stops a session; returns it as the daemon answered.
+pub(crate) async fn stop_session(
+    ctx: &Ctx,
+    id: &str,
+    mode: StopArg,
+    decay: f64,
+) -> Result<v1::SessionInfo> {
     let req = v1::StopSessionRequest {
         id: id.into(),
-        mode: mode as i32,
+        mode: stop_mode(mode) as i32,
         decay_s: decay,
     };
-    let s = ctx
-        .call(client(ctx).await?.stop_session(req))
+    ctx.call(client(ctx).await?.stop_session(req))
         .await?
         .session
-        .context("no session")?;
+        .context("no session")
+}
+
+async fn stop(ctx: &Ctx, id: &str, mode: StopArg, decay: f64) -> Result<()> {
+    let s = stop_session(ctx, id, mode, decay).await?;
     print_one(ctx.json, "", &s);
     Ok(())
 }
@@ -435,6 +532,27 @@ async fn show(ctx: &Ctx, id: &str) -> Result<()> {
     for ((d, j), m) in s.dof_names.iter().zip(&s.joints).zip(&p.midpoint) {
         out!("  {d} → {j}  midpoint {} rad", num(*m));
     }
+    if !s.owner.is_empty() {
+        out!("owner: {}", s.owner);
+    }
+    if !s.group.is_empty() {
+        out!("group: {}", s.group);
+    }
+    if s.keepalive_s > 0.0 {
+        out!(
+            "attached: keep-alive window {} s (stops with a hold when its client goes)",
+            num(s.keepalive_s)
+        );
+    }
+    out!(
+        "started: {}{}",
+        local_time(s.started_unix_ms),
+        if s.ended_unix_ms != 0 {
+            format!("  ended: {}", local_time(s.ended_unix_ms))
+        } else {
+            String::new()
+        }
+    );
     let st = s.stats.unwrap_or_default();
     out!(
         "tracking error: max {:.4} rad, rms {:.4} rad; stale ticks {}; SCHED_FIFO {}; cpu {}",
