@@ -8,9 +8,11 @@ removes what an earlier run stored under the same --name.
     pip install -r client/python/requirements.txt
     python3 client/python/roundtrip.py --server 127.0.0.1:50051
 
-With a token (`authorization: Bearer <token>` on every call) and TLS:
+With a token (`authorization: Bearer <token>` on every call) and TLS, and
+with a client certificate for a daemon that requires one (mutual TLS):
 
     python3 client/python/roundtrip.py --server HOST:PORT --token T --ca-cert ca.pem
+    python3 client/python/roundtrip.py --server HOST:PORT --ca-cert ca.pem --client-cert c.pem --client-key c.key
 
 Exit status 0 on success; prints one JSON line with what it saw.
 """
@@ -58,7 +60,13 @@ def main():
     ap.add_argument("--name", default="python-demo", help="demonstration and library entry to use (replaced)")
     ap.add_argument("--token", default=os.environ.get("MOTION_TOKEN"), help="API token (env MOTION_TOKEN)")
     ap.add_argument("--ca-cert", default=os.environ.get("MOTION_CA_CERT"), help="PEM CA of the server: use TLS (env MOTION_CA_CERT)")
+    ap.add_argument("--client-cert", default=os.environ.get("MOTION_CLIENT_CERT"), help="PEM client certificate for mutual TLS (env MOTION_CLIENT_CERT)")
+    ap.add_argument("--client-key", default=os.environ.get("MOTION_CLIENT_KEY"), help="PEM key of --client-cert (env MOTION_CLIENT_KEY)")
     args = ap.parse_args()
+    if bool(args.client_cert) != bool(args.client_key):
+        ap.error("--client-cert and --client-key go together")
+    if args.client_cert and not args.ca_cert:
+        ap.error("--client-cert needs TLS: give the server's CA with --ca-cert")
     # Every call carries the token, when there is one.
     md = [("authorization", f"Bearer {args.token}")] if args.token else None
 
@@ -68,8 +76,13 @@ def main():
         from motion.v1 import pattern_pb2 as ppb, pattern_pb2_grpc as pgrpc
 
         if args.ca_cert:
-            with open(args.ca_cert, "rb") as f:
-                channel = grpc.secure_channel(args.server, grpc.ssl_channel_credentials(root_certificates=f.read()))
+            read = lambda p: Path(p).read_bytes() if p else None
+            creds = grpc.ssl_channel_credentials(
+                root_certificates=read(args.ca_cert),
+                private_key=read(args.client_key),
+                certificate_chain=read(args.client_cert),
+            )
+            channel = grpc.secure_channel(args.server, creds)
         else:
             channel = grpc.insecure_channel(args.server)
         with channel:

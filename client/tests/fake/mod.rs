@@ -2,13 +2,12 @@
 //! do yet (tokens, TLS) or does not let a test control (when setpoints
 //! stop, when a link drops): a real tonic server on 127.0.0.1:0 serving
 //! `grpc.health.v1` and a scripted `RobotService`, optionally with TLS
-//! (certificates made at test time with rcgen, in [`Pki`]), mTLS and an
+//! (certificates made at test time with rcgen, in `tests/pki`), mTLS and an
 //! interceptor that checks the bearer token. It records what it saw.
 
 #![allow(dead_code)]
 
 use std::net::SocketAddr;
-use std::path::{Path, PathBuf};
 use std::pin::Pin;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -295,66 +294,5 @@ impl RobotService for FakeRobots {
         });
         let stream: LinkStream = Box::pin(tokio_stream::wrappers::ReceiverStream::new(rx));
         Ok(Response::new(stream))
-    }
-}
-
-/// Test certificates: a CA, a server certificate for 127.0.0.1 and
-/// localhost signed by it, a client certificate signed by it, and an
-/// unrelated CA; all written as PEM files into `dir`.
-pub(crate) struct Pki {
-    pub(crate) ca: PathBuf,
-    pub(crate) other_ca: PathBuf,
-    pub(crate) server_cert: String,
-    pub(crate) server_key: String,
-    pub(crate) ca_pem: String,
-    pub(crate) client_cert: PathBuf,
-    pub(crate) client_key: PathBuf,
-}
-
-impl Pki {
-    pub(crate) fn new(dir: &Path) -> Self {
-        use rcgen::{BasicConstraints, CertificateParams, DnType, IsCa, Issuer, KeyPair};
-        let ca_params = |name: &str| {
-            let mut p = CertificateParams::new(Vec::<String>::new()).expect("params");
-            p.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
-            p.distinguished_name.push(DnType::CommonName, name);
-            p
-        };
-        let ca_key = KeyPair::generate().expect("key");
-        let ca_cert = ca_params("motion test CA")
-            .self_signed(&ca_key)
-            .expect("ca");
-        let issuer = Issuer::new(ca_params("motion test CA"), ca_key);
-        let other_key = KeyPair::generate().expect("key");
-        let other = ca_params("another CA").self_signed(&other_key).expect("ca");
-
-        let server_key = KeyPair::generate().expect("key");
-        let server = CertificateParams::new(vec!["127.0.0.1".to_owned(), "localhost".to_owned()])
-            .expect("params")
-            .signed_by(&server_key, &issuer)
-            .expect("server cert");
-        let client_key = KeyPair::generate().expect("key");
-        let mut client_params = CertificateParams::new(Vec::<String>::new()).expect("params");
-        client_params
-            .distinguished_name
-            .push(DnType::CommonName, "robot arm");
-        let client = client_params
-            .signed_by(&client_key, &issuer)
-            .expect("client cert");
-
-        let write = |name: &str, text: &str| {
-            let p = dir.join(name);
-            std::fs::write(&p, text).expect("write pem");
-            p
-        };
-        Self {
-            ca: write("ca.pem", &ca_cert.pem()),
-            other_ca: write("other-ca.pem", &other.pem()),
-            server_cert: server.pem(),
-            server_key: server_key.serialize_pem(),
-            ca_pem: ca_cert.pem(),
-            client_cert: write("client.pem", &client.pem()),
-            client_key: write("client.key", &client_key.serialize_pem()),
-        }
     }
 }
