@@ -1,222 +1,64 @@
 //! The running multi-DOF policy: one oscillator driving one first-order
 //! transformation system per DOF (paper eqs 1–5, 7, 8; Fig 4), with smooth
-//! online modulation (Fig 8).
+//! online modulation (Fig 8), and its phase-locked groups: one pattern
+//! played by several members at phase offsets, on one time base.
+//!
+//! # Groups
+//! [`Policy::group`] plays a pattern of `n` DOFs on `M` members; DOF
+//! `m·n + j` is member `m`'s DOF `j`. Each member has its own oscillator,
+//! started on the limit cycle at the start phase plus `2π·offset_m`, and a
+//! reference oscillator at offset 0 gives the group phase ([`Policy::phase`])
+//! and drives no DOF. Every oscillator takes the same parameters every
+//! tick (one `k`, one `E0`, one slow-down), so on the limit cycle their
+//! phase differences stay the offsets; each member's phase is still
+//! measured on its own oscillator ([`Policy::member_phase`],
+//! [`Policy::phase_error_cycles`]). The perturbation coupling is the
+//! group's: `‖ỹ−y‖²` sums over every DOF of every member, so one blocked
+//! member slows every oscillator by the same factor (the group waits with
+//! it and resumes together), and each DOF's share `e_j²/Σe²` of the
+//! slow-down is taken against the group's sum. [`Policy::new`] is the
+//! one-member group at offset 0 (whose reference oscillator is member 0's).
 //!
 //! # Integration
 //! Each tick of length `h`:
 //! 1. the oscillator is advanced by two classical RK4 half-steps (its
 //!    perturbation slow-down `1/(1+α_u‖ỹ−y‖²)` is taken at the tick start);
-//! 2. the forcing term is evaluated at the start, middle and end of the tick
-//!    (the start value is reused from the previous tick's end when nothing
-//!    changed, so a tick costs two kernel evaluations);
+//! 2. the forcing term ([`crate::forcing`]) is evaluated at the start,
+//!    middle and end of the tick (the start value is reused from the
+//!    previous tick's end when nothing changed, so a tick costs two kernel
+//!    evaluations);
 //! 3. each DOF's linear equation `ẏ = −λ y + g(t)` is integrated exactly for
 //!    its stiff part `λ = sβ + α_y` with `g` interpolated quadratically
-//!    through the three points (an exponential integrator that reduces to
-//!    Simpson's rule when `λh → 0`, and stays accurate when `λh` is large).
+//!    through the three points ([`crate::etd`]).
 //!
 //! The step is allocation-free, branch-light and deterministic: the same
 //! pattern, configuration and inputs give bit-identical trajectories.
-//!
-//! # Tempo modes
-//! In the paper's form ([`TempoMode::Paper`]) frequency modulation changes
-//! only `k`; since `β` does not scale with `k`, the low-pass filter of eq 3
-//! shapes the output differently at another tempo (Fig 8C doubles `k` and
-//! multiplies `E0` by 4 to keep the amplitude). In the default
-//! [`TempoMode::ShapePreserving`], the transformation system is time-scaled
-//! by `s = k/k0` (`ẏ = s(β(y_m−y) + f) + α_y(ỹ−y)`), which on the limit
-//! cycle equals scaling `β` by `k/k0` and `E0` by `(k/k0)²`: the output is
-//! exactly the learned waveform played faster, at the same amplitude.
+//! Configuration, tempo modes and modulation are in [`crate::config`].
 
-use serde::{Deserialize, Serialize};
+use std::f64::consts::TAU;
+use std::ops::Range;
 
-use crate::error::{PolicyError, Result, check_non_negative, check_positive, check_range};
-use crate::kernels::KernelEval;
+use crate::config::{
+    DT_RANGE, EffectiveParams, Frequency, MAX_MU_DT, Modulation, PhaseCoupling, PolicyConfig,
+    TempoMode, check_frequency,
+};
+use crate::error::{
+    PolicyError, Result, check_finite_slice, check_len, check_non_negative, check_positive,
+    check_range, check_scale,
+};
+use crate::etd::EtdWeights;
+use crate::forcing::Forcing;
 use crate::oscillator::{OscillatorParams, OscillatorState, cycle_phase_from_kernel_phase};
 use crate::pattern::Pattern;
 use crate::ramp::Ramp;
 
-/// Smallest and largest tick, seconds (0.1 ms to 20 ms).
-pub const DT_RANGE: (f64, f64) = (1e-4, 0.02);
-
-/// At least this many ticks per oscillation period (keeps RK4 accurate).
-const MIN_TICKS_PER_PERIOD: f64 = 10.0;
-
-/// Largest `μ · dt` accepted (RK4 on the energy term stays stable and
-/// accurate well inside its limit of ≈2.8 for half-steps).
-const MAX_MU_DT: f64 = 2.5;
-
-/// How frequency modulation treats the transformation system.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum TempoMode {
-    /// Time-scale eq 3 by `k/k0`: same waveform, played faster (default).
-    #[default]
-    ShapePreserving,
-    /// The paper's literal form: only `k` changes.
-    Paper,
-}
-
-/// How the measured position slows the oscillator (eq 7).
-///
-/// The paper slows only `u̇`; `ż = −k²u − …` keeps running, so the state
-/// keeps turning and the energy sags while blocked. Scaling `ż` by the same
-/// factor makes the perturbation a pure slow-down of the oscillator's own
-/// time: the limit cycle and energy are untouched and the rhythm waits
-/// more firmly, which is what a robot user expects from "pause while
-/// blocked". On the Fig 3 task (ỹ frozen 1.5–3.0 s, α_u = 200, α_y = 50),
-/// between 1.7 and 2.7 s the phase advances at ~7 % of its nominal rate
-/// with time scaling and E stays at E0; with the paper's form it advances
-/// at ~16 % and E sags to ~0.35. In both, the phase moves on quickly where
-/// the planned `y` passes the held value again (the error, hence the
-/// slow-down, vanishes there). Time scaling is the default.
-///
-/// With several DOFs, time scaling also slows each DOF's own dynamics
-/// (eq 3) by the part of the slow-down that its error does not explain:
-/// a DOF carrying a share `e_j²/Σe²` of the error is slowed by
-/// `slowdown^(1 − share)`. The blocked DOF keeps eq 8 as printed (its
-/// forcing keeps the error, hence the pause, alive), while the DOFs that
-/// follow their setpoints wait on their path; with eq 8 as printed they
-/// relax to `y_m + f(φ)/β`, off the pattern by `ẏ/β` (0.5–1.5 rad on a
-/// 1 Hz gait, into the joint limits). One DOF: exactly the printed form.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum PhaseCoupling {
-    /// Scale the whole oscillator's time by `1/(1+α_u‖ỹ−y‖²)` (default).
-    #[default]
-    TimeScaling,
-    /// The paper's eq 7 literally: scale `u̇` only.
-    Paper,
-}
-
-/// Static configuration of a running policy.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PolicyConfig {
-    /// Tick length, seconds, in [`DT_RANGE`]. Default 1 ms.
-    pub dt: f64,
-    /// Tempo mode for frequency modulation. Default shape-preserving.
-    pub tempo: TempoMode,
-    /// How `α_u` slows the oscillator (default time scaling).
-    pub phase_coupling: PhaseCoupling,
-    /// Phase coupling gain `α_u` of eq 7 (default 0: no coupling).
-    pub alpha_u: f64,
-    /// Position coupling gain `α_y` of eq 8, 1/s (default 0).
-    pub alpha_y: f64,
-    /// Cycle phase to start at, rad; default the demonstration's.
-    pub initial_phase: Option<f64>,
-    /// Position to start from per DOF; default the demonstration's first sample.
-    pub initial_position: Option<Vec<f64>>,
-}
-
-impl Default for PolicyConfig {
-    fn default() -> Self {
-        Self {
-            dt: 1e-3,
-            tempo: TempoMode::default(),
-            phase_coupling: PhaseCoupling::default(),
-            alpha_u: 0.0,
-            alpha_y: 0.0,
-            initial_phase: None,
-            initial_position: None,
-        }
-    }
-}
-
-/// Effective parameter values at this instant (after ramps).
-#[derive(Debug, Clone, PartialEq)]
-pub struct EffectiveParams {
-    /// Energy `E0`.
-    pub e0: f64,
-    /// Angular frequency `k`, rad/s.
-    pub k: f64,
-    /// Baseline per DOF.
-    pub midpoint: Vec<f64>,
-    /// Phase coupling gain `α_u`.
-    pub alpha_u: f64,
-    /// Position coupling gain `α_y`, 1/s.
-    pub alpha_y: f64,
-}
-
-/// A modulation request in user-level terms (each `None` leaves that knob).
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Modulation {
-    /// Amplitude factor on `y − y_m` (maps to `E0 = A² E0_fit`); in (0, 100].
-    pub amplitude_scale: Option<f64>,
-    /// Frequency, absolute or relative to the fitted one.
-    pub frequency: Option<Frequency>,
-    /// Offset added to the fitted midpoint, per DOF (length = DOFs).
-    pub midpoint_offset: Option<Vec<f64>>,
-    /// New `α_u`.
-    pub alpha_u: Option<f64>,
-    /// New `α_y`, 1/s.
-    pub alpha_y: Option<f64>,
-    /// Transition time, seconds (0 = immediate, still continuous in `y`).
-    pub ramp: f64,
-}
-
-/// A frequency setting.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Frequency {
-    /// Absolute frequency, Hz.
-    Hz(f64),
-    /// Factor on the fitted frequency.
-    Scale(f64),
-}
-
-/// Precomputed exponential-integrator weights for one `(λ, h)`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct EtdWeights {
-    lambda: f64,
-    decay: f64,
-    w0: f64,
-    wm: f64,
-    w1: f64,
-}
-
-impl EtdWeights {
-    fn new(lambda: f64, h: f64) -> Self {
-        let x = lambda * h;
-        let (p1, p2, p3) = phi_functions(x);
-        Self {
-            lambda,
-            decay: (-x).exp(),
-            w0: h * (p1 - 3.0 * p2 + 4.0 * p3),
-            wm: h * (4.0 * p2 - 8.0 * p3),
-            w1: h * (-p2 + 4.0 * p3),
-        }
-    }
-}
-
-/// `φ1, φ2, φ3` of the exponential integrators, evaluated at `−x`.
-fn phi_functions(x: f64) -> (f64, f64, f64) {
-    if x < 0.5 {
-        // Series Σ (−x)^m / (m+k)!, converged to < 1e-17 in 18 terms.
-        let mut p = [0.0f64; 3];
-        for (k, pk) in p.iter_mut().enumerate() {
-            let mut term = 1.0;
-            for j in 1..=(k + 1) {
-                term /= j as f64;
-            }
-            let mut sum = 0.0;
-            for m in 0..18 {
-                sum += term;
-                term *= -x / (m + k + 2) as f64;
-            }
-            *pk = sum;
-        }
-        (p[0], p[1], p[2])
-    } else {
-        let e = (-x).exp();
-        let p1 = (1.0 - e) / x;
-        let p2 = (x - 1.0 + e) / (x * x);
-        let p3 = (1.0 - x + 0.5 * x * x - e) / (x * x * x);
-        (p1, p2, p3)
-    }
-}
-
 /// A pattern being played: state, parameters and scratch buffers.
 #[derive(Debug, Clone)]
 pub struct Policy {
+    /// DOFs of all members (`members × pattern DOFs`).
     n: usize,
+    /// DOFs of the pattern, i.e. of one member.
+    pattern_dofs: usize,
     dt: f64,
     k0: f64,
     e0_fit: f64,
@@ -224,20 +66,21 @@ pub struct Policy {
     beta: f64,
     tempo: TempoMode,
     phase_coupling: PhaseCoupling,
-    bank: KernelEval,
-    /// DOF count rounded up to a multiple of 16: the weight rows and forcing
-    /// buffers are padded with zeros so the forcing loop runs only full
-    /// 16-wide blocks (four independent vector accumulators).
-    stride: usize,
-    /// `w_z` weights, kernel-major: `wz[i * stride + j]`.
-    wz: Vec<f64>,
-    /// Bias weights, kernel-major.
-    wb: Vec<f64>,
+    /// The weights and the kernel evaluation (eq 4).
+    forcing: Forcing,
     midpoint_fit: Vec<f64>,
 
     t: f64,
     ticks: u64,
-    osc: OscillatorState,
+    /// One oscillator per member.
+    osc: Vec<OscillatorState>,
+    /// Phase offset of each member, cycles in `[0, 1)`.
+    offsets: Vec<f64>,
+    /// The group's reference oscillator (offset 0, drives no DOF).
+    reference: OscillatorState,
+    /// The reference is member 0's oscillator (one member at offset 0):
+    /// the two would be the same numbers, so it is copied, not integrated.
+    reference_is_member: bool,
     y: Vec<f64>,
     ydot: Vec<f64>,
 
@@ -247,33 +90,46 @@ pub struct Policy {
     alpha_u: Ramp,
     alpha_y: Ramp,
 
-    // Scratch, sized once.
-    psi: Vec<f64>,
-    active: Vec<usize>,
+    // Scratch, sized once: one block of `forcing.stride()` per member.
     f_start: Vec<f64>,
     f_mid: Vec<f64>,
     f_end: Vec<f64>,
     /// `(k, e0)` the cached `f_end` was computed at; `None` = stale.
     f_end_at: Option<(f64, f64)>,
     etd: EtdWeights,
-    /// The CPU has AVX2 (detected once; selects the wide forcing loop).
-    avx2: bool,
-    visited: Visited,
     /// Current midpoint per DOF (mirrors `midpoint` ramps, contiguous for the tick).
     ym: Vec<f64>,
 }
 
 impl Policy {
-    /// Builds a policy from a validated pattern.
+    /// Builds a policy from a validated pattern: the one-member group at
+    /// offset 0 (see [`Policy::group`]).
     pub fn new(pattern: &Pattern, config: &PolicyConfig) -> Result<Self> {
+        Self::group(pattern, &[0.0], config)
+    }
+
+    /// Builds a phase-locked group: `pattern` played by
+    /// `offsets_cycles.len()` members (1 to [`MAX_GROUP_MEMBERS`]) with
+    /// phase offsets in cycles (any finite value, wrapped into `[0, 1)`).
+    ///
+    /// DOF order is member-major: DOF `m · pattern.dofs() + j` is member
+    /// `m`'s DOF `j`, so [`dofs`](Self::dofs) is `members × pattern.dofs()`
+    /// and every per-DOF slice (positions, measurements, midpoints) has
+    /// that length. Member `m`'s oscillator starts on the limit cycle at
+    /// cycle phase `θ0 + 2π·offset_m` (`θ0` = `config.initial_phase` or the
+    /// pattern's); its positions start where the one-member policy with
+    /// the same configuration is after `offset_m` periods of the base
+    /// frequency (ideal tracking), so every member starts on the pattern
+    /// at its own phase. `config.initial_position`, when given, has
+    /// `pattern.dofs()` entries and is that one-member policy's start; use
+    /// [`reset`](Self::reset) to place each member explicitly.
+    pub fn group(pattern: &Pattern, offsets_cycles: &[f64], config: &PolicyConfig) -> Result<Self> {
         pattern.validate()?;
-        let n = pattern.dofs();
-        let nk = pattern.kernels.len();
+        let pn = pattern.dofs();
         check_range("dt", config.dt, DT_RANGE.0, DT_RANGE.1)?;
         check_non_negative("alpha_u", config.alpha_u)?;
         check_non_negative("alpha_y", config.alpha_y)?;
-        let k0 = pattern.k0();
-        check_frequency(k0, config.dt)?;
+        check_frequency(pattern.k0(), config.dt)?;
         if pattern.mu * config.dt > MAX_MU_DT {
             return Err(PolicyError::InvalidParameter {
                 name: "mu",
@@ -281,15 +137,7 @@ impl Policy {
                 reason: "mu * dt must be <= 2.5 for a stable oscillator step",
             });
         }
-        let stride = n.div_ceil(16) * 16;
-        let mut wz = vec![0.0; nk * stride];
-        let mut wb = vec![0.0; nk * stride];
-        for (j, w) in pattern.weights.iter().enumerate() {
-            for (i, pair) in w.iter().enumerate() {
-                wz[i * stride + j] = pair[0];
-                wb[i * stride + j] = pair[1];
-            }
-        }
+        let offsets = check_offsets(offsets_cycles)?;
         let theta = config.initial_phase.unwrap_or(pattern.initial_phase);
         if !theta.is_finite() {
             return Err(PolicyError::InvalidParameter {
@@ -300,64 +148,153 @@ impl Policy {
         }
         let y0 = match &config.initial_position {
             Some(y) => {
-                check_len("initial position", n, y.len())?;
+                check_len("initial position", pn, y.len())?;
                 check_finite_slice("initial_position", y)?;
                 y.clone()
             }
             None => pattern.initial_position.clone(),
         };
-        let mut p = Self {
+        let mut p = Self::build(pattern, config, config.dt, theta, &offsets);
+        for (m, &offset) in offsets.iter().enumerate() {
+            let start = if offset == 0.0 {
+                y0.clone()
+            } else {
+                Self::warm_up(pattern, config, theta, &y0, offset)
+            };
+            p.y[m * pn..(m + 1) * pn].copy_from_slice(&start);
+        }
+        p.ydot = p.velocity_at_rest();
+        Ok(p)
+    }
+
+    /// The policy's state at time 0 with every member's positions at
+    /// zero; inputs are checked by the callers.
+    fn build(
+        pattern: &Pattern,
+        config: &PolicyConfig,
+        dt: f64,
+        theta: f64,
+        offsets: &[f64],
+    ) -> Self {
+        let pn = pattern.dofs();
+        let members = offsets.len();
+        let n = members * pn;
+        let k0 = pattern.k0();
+        let forcing = Forcing::new(pattern);
+        let blocks = members * forcing.stride();
+        let midpoint_fit: Vec<f64> = (0..n).map(|d| pattern.midpoint[d % pn]).collect();
+        Self {
             n,
-            dt: config.dt,
+            pattern_dofs: pn,
+            dt,
             k0,
             e0_fit: pattern.e0,
             mu: pattern.mu,
             beta: pattern.beta,
             tempo: config.tempo,
             phase_coupling: config.phase_coupling,
-            bank: KernelEval::new(&pattern.kernels),
-            stride,
-            wz,
-            wb,
-            midpoint_fit: pattern.midpoint.clone(),
+            forcing,
             t: 0.0,
             ticks: 0,
-            osc: OscillatorState::on_limit_cycle(theta, pattern.e0, k0),
-            y: y0,
+            osc: offsets
+                .iter()
+                .map(|&o| OscillatorState::on_limit_cycle(member_theta(theta, o), pattern.e0, k0))
+                .collect(),
+            offsets: offsets.to_vec(),
+            reference: OscillatorState::on_limit_cycle(theta, pattern.e0, k0),
+            reference_is_member: offsets == [0.0],
+            y: vec![0.0; n],
             ydot: vec![0.0; n],
             e0: Ramp::new(pattern.e0),
             k: Ramp::new(k0),
-            midpoint: pattern.midpoint.iter().map(|&m| Ramp::new(m)).collect(),
+            midpoint: midpoint_fit.iter().map(|&m| Ramp::new(m)).collect(),
             alpha_u: Ramp::new(config.alpha_u),
             alpha_y: Ramp::new(config.alpha_y),
-            psi: vec![0.0; nk],
-            active: vec![0; nk],
-            f_start: vec![0.0; stride],
-            f_mid: vec![0.0; stride],
-            f_end: vec![0.0; stride],
+            f_start: vec![0.0; blocks],
+            f_mid: vec![0.0; blocks],
+            f_end: vec![0.0; blocks],
             f_end_at: None,
-            etd: EtdWeights::new(pattern.beta, config.dt),
-            avx2: has_avx2(),
-            visited: Visited::new(nk),
-            ym: pattern.midpoint.clone(),
-        };
-        p.ydot = p.velocity_at_rest();
-        Ok(p)
+            etd: EtdWeights::new(pattern.beta, dt),
+            ym: midpoint_fit.clone(),
+            midpoint_fit,
+        }
     }
 
+    /// Positions of the one-member policy (start `theta`, `y0`) after
+    /// `offset` periods of the base frequency, ideal tracking: ticks no
+    /// longer than `config.dt` that end exactly at that time.
+    fn warm_up(
+        pattern: &Pattern,
+        config: &PolicyConfig,
+        theta: f64,
+        y0: &[f64],
+        offset: f64,
+    ) -> Vec<f64> {
+        let duration = offset / pattern.frequency_hz;
+        // (The factor keeps a rounding excess from adding a tick.)
+        let ticks = (duration / config.dt * (1.0 - 1e-12)).ceil().max(1.0);
+        let mut single = Self::build(pattern, config, duration / ticks, theta, &[0.0]);
+        single.y.copy_from_slice(y0);
+        for _ in 0..ticks as u64 {
+            single.step();
+        }
+        single.y
+    }
+
+    /// `ẏ` of every DOF for the current state, as if the last tick ended here.
     fn velocity_at_rest(&mut self) -> Vec<f64> {
         let (k, e0) = (self.k.value(), self.e0.value());
-        let mut f = vec![0.0; self.stride];
-        self.forcing(self.osc, k, e0, &mut f);
+        let stride = self.forcing.stride();
+        let mut f = vec![0.0; stride];
         let s = self.tempo_factor(k);
-        (0..self.n)
-            .map(|j| s * (self.beta * (self.midpoint[j].value() - self.y[j]) + f[j]))
-            .collect()
+        let mut ydot = vec![0.0; self.n];
+        for (m, block) in ydot.chunks_mut(self.pattern_dofs).enumerate() {
+            self.forcing.eval(self.osc[m], k, e0, &mut f);
+            for (j, v) in block.iter_mut().enumerate() {
+                let d = m * self.pattern_dofs + j;
+                *v = s * (self.beta * (self.midpoint[d].value() - self.y[d]) + f[j]);
+            }
+        }
+        ydot
     }
 
-    /// Number of DOFs.
+    /// Number of DOFs: members × the pattern's DOFs.
     pub fn dofs(&self) -> usize {
         self.n
+    }
+    /// Number of members (1 for [`Policy::new`]).
+    pub fn members(&self) -> usize {
+        self.osc.len()
+    }
+    /// DOFs of one member (the pattern's DOF count).
+    pub fn pattern_dofs(&self) -> usize {
+        self.pattern_dofs
+    }
+    /// The DOF indices of member `m` (empty when `m ≥ members()`).
+    pub fn member_dofs(&self, m: usize) -> Range<usize> {
+        let m = m.min(self.members());
+        m * self.pattern_dofs..(m + 1).min(self.members()) * self.pattern_dofs
+    }
+    /// Member `m`'s phase offset, cycles in `[0, 1)` (NaN when
+    /// `m ≥ members()`).
+    pub fn member_offset(&self, m: usize) -> f64 {
+        self.offsets.get(m).copied().unwrap_or(f64::NAN)
+    }
+    /// Member `m`'s increasing cycle phase `θ_m ∈ [0, 2π)`, rad, measured
+    /// on its own oscillator (NaN when `m ≥ members()`).
+    pub fn member_phase(&self, m: usize) -> f64 {
+        match self.osc.get(m) {
+            Some(o) => o.cycle_phase(self.k.value()),
+            None => f64::NAN,
+        }
+    }
+    /// How far member `m` is from its place in the group, cycles:
+    /// `(θ_m − θ)/2π − offset_m` wrapped to `(−0.5, 0.5]`, with `θ` the
+    /// group phase (NaN when `m ≥ members()`).
+    pub fn phase_error_cycles(&self, m: usize) -> f64 {
+        let d = (self.member_phase(m) - self.phase()) / TAU - self.member_offset(m);
+        let e = d.rem_euclid(1.0);
+        if e > 0.5 { e - 1.0 } else { e }
     }
     /// Tick length, seconds.
     pub fn dt(&self) -> f64 {
@@ -379,17 +316,18 @@ impl Policy {
     pub fn velocity(&self) -> &[f64] {
         &self.ydot
     }
-    /// Oscillator state.
+    /// Oscillator state (of a group: its reference oscillator).
     pub fn oscillator(&self) -> OscillatorState {
-        self.osc
+        self.reference
     }
-    /// Oscillator energy `E`.
+    /// Oscillator energy `E` (of a group: of its reference oscillator).
     pub fn energy(&self) -> f64 {
-        self.osc.energy(self.k.value())
+        self.reference.energy(self.k.value())
     }
-    /// Increasing cycle phase `θ ∈ [0, 2π)`, rad.
+    /// Increasing cycle phase `θ ∈ [0, 2π)`, rad (of a group: the group
+    /// phase, on its reference oscillator).
     pub fn phase(&self) -> f64 {
-        cycle_phase_from_kernel_phase(self.osc.kernel_phase(self.k.value()))
+        cycle_phase_from_kernel_phase(self.reference.kernel_phase(self.k.value()))
     }
     /// Fitted base frequency `k0`, rad/s.
     pub fn base_k(&self) -> f64 {
@@ -399,7 +337,7 @@ impl Policy {
     pub fn base_e0(&self) -> f64 {
         self.e0_fit
     }
-    /// Fitted midpoint per DOF.
+    /// Fitted midpoint per DOF (every member's block is the pattern's).
     pub fn base_midpoint(&self) -> &[f64] {
         &self.midpoint_fit
     }
@@ -450,12 +388,16 @@ impl Policy {
     }
 
     /// Resolves a user-level modulation into parameter targets without
-    /// applying it (so callers can check limits first).
+    /// applying it (so callers can check limits first). In a group it acts
+    /// on every member: `midpoint_offset` has one value per DOF
+    /// ([`dofs`](Self::dofs)) or one per pattern DOF
+    /// ([`pattern_dofs`](Self::pattern_dofs)), applied to every member's
+    /// block.
     pub fn resolve(&self, m: &Modulation) -> Result<EffectiveParams> {
         check_non_negative("ramp", m.ramp)?;
         let mut out = self.targets();
         if let Some(a) = m.amplitude_scale {
-            check_range_open("amplitude_scale", a, 0.0, 100.0)?;
+            check_scale("amplitude_scale", a)?;
             out.e0 = a * a * self.e0_fit;
         }
         if let Some(f) = m.frequency {
@@ -465,7 +407,7 @@ impl Policy {
                     std::f64::consts::TAU * hz
                 }
                 Frequency::Scale(s) => {
-                    check_range_open("frequency_scale", s, 0.0, 100.0)?;
+                    check_scale("frequency_scale", s)?;
                     s * self.k0
                 }
             };
@@ -473,10 +415,14 @@ impl Policy {
             out.k = k;
         }
         if let Some(off) = &m.midpoint_offset {
-            check_len("midpoint offset", self.n, off.len())?;
+            // One value per DOF, or (in a group) one per pattern DOF for
+            // every member's block.
+            if off.len() != self.pattern_dofs {
+                check_len("midpoint offset", self.n, off.len())?;
+            }
             check_finite_slice("midpoint_offset", off)?;
-            for (j, o) in off.iter().enumerate() {
-                out.midpoint[j] = self.midpoint_fit[j] + o;
+            for (d, mid) in out.midpoint.iter_mut().enumerate() {
+                *mid = self.midpoint_fit[d] + off[d % off.len()];
             }
         }
         if let Some(a) = m.alpha_u {
@@ -488,7 +434,8 @@ impl Policy {
         Ok(out)
     }
 
-    /// Applies a user-level modulation; returns the targets now in force.
+    /// Applies a user-level modulation (to every member from this tick on);
+    /// returns the targets now in force.
     pub fn modulate(&mut self, m: &Modulation) -> Result<EffectiveParams> {
         let targets = self.resolve(m)?;
         self.set_targets(&targets, m.ramp)?;
@@ -527,8 +474,10 @@ impl Policy {
         &self.ym
     }
 
-    /// Restarts at cycle phase `theta` (on the current limit cycle) and
-    /// position `y0`; time and tick count go back to zero.
+    /// Restarts at cycle phase `theta` (rad, on the current limit cycle) and
+    /// positions `y0` (one per DOF); time and tick count go back to zero. In
+    /// a group `theta` is the group phase and member `m` restarts at
+    /// `theta + 2π·offset_m`.
     pub fn reset(&mut self, theta: f64, y0: &[f64]) -> Result<()> {
         check_len("initial position", self.n, y0.len())?;
         check_finite_slice("initial_position", y0)?;
@@ -539,7 +488,11 @@ impl Policy {
                 reason: "must be finite",
             });
         }
-        self.osc = OscillatorState::on_limit_cycle(theta, self.e0.value(), self.k.value());
+        let (e0, k) = (self.e0.value(), self.k.value());
+        for (o, &offset) in self.osc.iter_mut().zip(&self.offsets) {
+            *o = OscillatorState::on_limit_cycle(member_theta(theta, offset), e0, k);
+        }
+        self.reference = OscillatorState::on_limit_cycle(theta, e0, k);
         self.y.copy_from_slice(y0);
         self.t = 0.0;
         self.ticks = 0;
@@ -553,52 +506,6 @@ impl Policy {
         match self.tempo {
             TempoMode::ShapePreserving => k / self.k0,
             TempoMode::Paper => 1.0,
-        }
-    }
-
-    /// Forcing term `f_j` (eq 4) of every DOF at oscillator state `s`.
-    #[inline]
-    fn forcing(&mut self, s: OscillatorState, k: f64, e0: f64, out: &mut [f64]) {
-        let phi = s.kernel_phase(k);
-        let (z, sqrt_e0) = (s.z, e0.sqrt());
-        if self.bank.is_uniform() {
-            #[cfg(target_arch = "x86_64")]
-            if self.avx2 {
-                // SAFETY: `avx2` is true only when the CPU reported AVX2 at
-                // construction (`is_x86_feature_detected!`).
-                #[allow(unsafe_code)]
-                unsafe {
-                    forcing_avx2(
-                        &self.bank,
-                        &self.wz,
-                        &self.wb,
-                        phi,
-                        z,
-                        sqrt_e0,
-                        &mut self.visited,
-                        out,
-                    )
-                };
-                return;
-            }
-            forcing_uniform(
-                &self.bank,
-                &self.wz,
-                &self.wb,
-                phi,
-                z,
-                sqrt_e0,
-                &mut self.visited,
-                out,
-            );
-        } else {
-            out.fill(0.0);
-            let n = out.len();
-            let count = self.bank.normalized(phi, &mut self.psi, &mut self.active);
-            for &i in &self.active[..count] {
-                let (a, b) = (&self.wz[i * n..(i + 1) * n], &self.wb[i * n..(i + 1) * n]);
-                axpy2(out, a, b, self.psi[i] * z, self.psi[i] * sqrt_e0);
-            }
         }
     }
 
@@ -639,24 +546,32 @@ impl Policy {
             slowdown,
             scale_z: self.phase_coupling == PhaseCoupling::TimeScaling,
         };
-        let start = self.osc;
-        let mid = osc_params.rk4(start, 0.5 * h);
-        let end = osc_params.rk4(mid, 0.5 * h);
-
-        // Forcing at the tick start: reuse the previous end when valid.
-        let mut buf = std::mem::take(&mut self.f_start);
-        if self.f_end_at == Some((k, e0)) {
-            std::mem::swap(&mut buf, &mut self.f_end);
-        } else {
-            self.forcing(start, k, e0, &mut buf);
+        // Every member's oscillator, with the forcing at the tick start
+        // (reused from the previous end when valid), middle and end.
+        let stride = self.forcing.stride();
+        let fresh_start = self.f_end_at != Some((k, e0));
+        if !fresh_start {
+            std::mem::swap(&mut self.f_start, &mut self.f_end);
         }
-        self.f_start = buf;
-        let mut buf = std::mem::take(&mut self.f_mid);
-        self.forcing(mid, k, e0, &mut buf);
-        self.f_mid = buf;
-        let mut buf = std::mem::take(&mut self.f_end);
-        self.forcing(end, k, e0, &mut buf);
-        self.f_end = buf;
+        for (m, osc) in self.osc.iter_mut().enumerate() {
+            let block = m * stride..(m + 1) * stride;
+            let start = *osc;
+            let mid = osc_params.rk4(start, 0.5 * h);
+            let end = osc_params.rk4(mid, 0.5 * h);
+            if fresh_start {
+                self.forcing
+                    .eval(start, k, e0, &mut self.f_start[block.clone()]);
+            }
+            self.forcing
+                .eval(mid, k, e0, &mut self.f_mid[block.clone()]);
+            self.forcing.eval(end, k, e0, &mut self.f_end[block]);
+            *osc = end;
+        }
+        self.reference = if self.reference_is_member {
+            self.osc[0]
+        } else {
+            osc_params.rk4(osc_params.rk4(self.reference, 0.5 * h), 0.5 * h)
+        };
         self.f_end_at = Some((k, e0));
 
         let coupled_y = if measured.is_some() { alpha_y } else { 0.0 };
@@ -666,56 +581,72 @@ impl Policy {
         }
         let w = self.etd;
         let sb = s * self.beta;
-        let (f0, fm, f1) = (&self.f_start, &self.f_mid, &self.f_end);
-        let rows = self.y.iter_mut().zip(self.ydot.iter_mut()).zip(&self.ym);
         // DOFs that share the slow-down: see `PhaseCoupling::TimeScaling`.
         let shared = self.phase_coupling == PhaseCoupling::TimeScaling && slowdown < 1.0;
         let beta = self.beta;
-        match measured {
-            Some(m) => {
-                for (j, ((y, yd), &ym)) in rows.enumerate() {
-                    // A DOF's share of the error decides how much of the
-                    // oscillator's slow-down its own dynamics take: none for
-                    // the DOF(s) carrying the perturbation (eq 8 as printed),
-                    // all of it for DOFs that track, so they wait on their
-                    // path. With one DOF its share is 1: eq 8 exactly.
-                    let (sj, wj, lj) = if shared {
-                        let ej = m[j] - *y;
-                        let share = (ej * ej / e2).min(1.0);
-                        let sj = s * slowdown.powf(1.0 - share);
-                        if sj == s {
-                            (s, w, lambda)
+        let pn = self.pattern_dofs;
+        for (m, (y, ydot)) in self
+            .y
+            .chunks_mut(pn)
+            .zip(self.ydot.chunks_mut(pn))
+            .enumerate()
+        {
+            let f = m * stride..m * stride + pn;
+            let (f0, fm, f1) = (
+                &self.f_start[f.clone()],
+                &self.f_mid[f.clone()],
+                &self.f_end[f],
+            );
+            let rows = y
+                .iter_mut()
+                .zip(ydot.iter_mut())
+                .zip(&self.ym[m * pn..(m + 1) * pn]);
+            match measured {
+                Some(measured) => {
+                    let m = &measured[m * pn..(m + 1) * pn];
+                    for (j, ((y, yd), &ym)) in rows.enumerate() {
+                        // A DOF's share of the error decides how much of the
+                        // oscillator's slow-down its own dynamics take: none for
+                        // the DOF(s) carrying the perturbation (eq 8 as printed),
+                        // all of it for DOFs that track, so they wait on their
+                        // path. With one DOF its share is 1: eq 8 exactly.
+                        let (sj, wj, lj) = if shared {
+                            let ej = m[j] - *y;
+                            let share = (ej * ej / e2).min(1.0);
+                            let sj = s * slowdown.powf(1.0 - share);
+                            if sj == s {
+                                (s, w, lambda)
+                            } else {
+                                let lj = sj * beta + coupled_y;
+                                (sj, EtdWeights::new(lj, h), lj)
+                            }
                         } else {
-                            let lj = sj * beta + coupled_y;
-                            (sj, EtdWeights::new(lj, h), lj)
-                        }
-                    } else {
-                        (s, w, lambda)
-                    };
-                    let drive = sj * beta * ym + coupled_y * m[j];
-                    let g1 = drive + sj * f1[j];
-                    let next = wj.decay * *y
-                        + wj.w0 * (drive + sj * f0[j])
-                        + wj.wm * (drive + sj * fm[j])
-                        + wj.w1 * g1;
-                    *y = next;
-                    *yd = g1 - lj * next;
+                            (s, w, lambda)
+                        };
+                        let drive = sj * beta * ym + coupled_y * m[j];
+                        let g1 = drive + sj * f1[j];
+                        let next = wj.decay * *y
+                            + wj.w0 * (drive + sj * f0[j])
+                            + wj.wm * (drive + sj * fm[j])
+                            + wj.w1 * g1;
+                        *y = next;
+                        *yd = g1 - lj * next;
+                    }
                 }
-            }
-            None => {
-                for (j, ((y, yd), &ym)) in rows.enumerate() {
-                    let drive = sb * ym;
-                    let g1 = drive + s * f1[j];
-                    let next = w.decay * *y
-                        + w.w0 * (drive + s * f0[j])
-                        + w.wm * (drive + s * fm[j])
-                        + w.w1 * g1;
-                    *y = next;
-                    *yd = g1 - lambda * next;
+                None => {
+                    for (j, ((y, yd), &ym)) in rows.enumerate() {
+                        let drive = sb * ym;
+                        let g1 = drive + s * f1[j];
+                        let next = w.decay * *y
+                            + w.w0 * (drive + s * f0[j])
+                            + w.wm * (drive + s * fm[j])
+                            + w.w1 * g1;
+                        *y = next;
+                        *yd = g1 - lambda * next;
+                    }
                 }
             }
         }
-        self.osc = end;
         self.ticks += 1;
         self.t = self.ticks as f64 * h;
 
@@ -732,269 +663,41 @@ impl Policy {
     }
 }
 
-fn has_avx2() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx2")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
+/// Most members a group may have.
+pub const MAX_GROUP_MEMBERS: usize = 64;
 
-/// `out += a·x + b·y`, elementwise (the general, non-uniform bank path).
-#[inline(always)]
-fn axpy2(out: &mut [f64], x: &[f64], y: &[f64], a: f64, b: f64) {
-    for ((o, &xv), &yv) in out.iter_mut().zip(x).zip(y) {
-        *o += a * xv + b * yv;
-    }
-}
-
-/// Scratch for one forcing evaluation: the kernels visited (an index may
-/// appear twice, once per image) with their `Ψ·z` and `Ψ·√E0`.
-#[derive(Debug, Clone)]
-struct Visited {
-    index: Vec<usize>,
-    pz: Vec<f64>,
-    pb: Vec<f64>,
-}
-
-impl Visited {
-    fn new(kernels: usize) -> Self {
-        let cap = 2 * kernels + 1;
-        Self {
-            index: vec![0; cap],
-            pz: vec![0.0; cap],
-            pb: vec![0.0; cap],
-        }
-    }
-}
-
-/// Forcing of every DOF for a uniform kernel grid. The kernels are listed
-/// first (recurrence of [`KernelEval::visit`]), then each block of four
-/// DOFs accumulates over them in registers. Each DOF sums its kernels in
-/// visit order with plain IEEE operations (no fused multiply-add), so the
-/// result is the same bit for bit on SSE2 or AVX2 lanes.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn forcing_uniform(
-    bank: &KernelEval,
-    wz: &[f64],
-    wb: &[f64],
-    phi: f64,
-    z: f64,
-    sqrt_e0: f64,
-    visited: &mut Visited,
-    out: &mut [f64],
-) {
-    let n = out.len();
-    let mut count = 0usize;
-    let sum = bank.visit(phi, visited, |v, i, psi| {
-        v.index[count] = i * n;
-        v.pz[count] = psi * z;
-        v.pb[count] = psi * sqrt_e0;
-        count += 1;
-    });
-    let inv = 1.0 / sum;
-    let (index, pz, pb) = (
-        &visited.index[..count],
-        &visited.pz[..count],
-        &visited.pb[..count],
-    );
-    // Blocks of 16 DOFs keep four independent vector accumulators in
-    // flight (the sum over kernels is a dependency chain), then blocks of
-    // 4, then single DOFs.
-    let mut j = 0;
-    while j + 16 <= n {
-        accumulate_block::<16>(index, pz, pb, wz, wb, j, inv, out);
-        j += 16;
-    }
-    while j + 4 <= n {
-        accumulate_block::<4>(index, pz, pb, wz, wb, j, inv, out);
-        j += 4;
-    }
-    while j < n {
-        accumulate_block::<1>(index, pz, pb, wz, wb, j, inv, out);
-        j += 1;
-    }
-}
-
-/// `out[j..j+B] = inv · Σ_e (pz_e · wz[e][j..] + pb_e · wb[e][j..])`.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn accumulate_block<const B: usize>(
-    index: &[usize],
-    pz: &[f64],
-    pb: &[f64],
-    wz: &[f64],
-    wb: &[f64],
-    j: usize,
-    inv: f64,
-    out: &mut [f64],
-) {
-    let mut acc = [0.0f64; B];
-    for ((&base, &a), &b) in index.iter().zip(pz).zip(pb) {
-        let start = base + j;
-        let (Some(x), Some(y)) = (wz.get(start..start + B), wb.get(start..start + B)) else {
-            continue;
-        };
-        for l in 0..B {
-            acc[l] += a * x[l] + b * y[l];
-        }
-    }
-    for (o, v) in out[j..j + B].iter_mut().zip(acc) {
-        *o = v * inv;
-    }
-}
-
-/// [`forcing_uniform`] compiled for AVX2 (4-wide lanes; same results).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-fn forcing_avx2(
-    bank: &KernelEval,
-    wz: &[f64],
-    wb: &[f64],
-    phi: f64,
-    z: f64,
-    sqrt_e0: f64,
-    visited: &mut Visited,
-    out: &mut [f64],
-) {
-    forcing_uniform(bank, wz, wb, phi, z, sqrt_e0, visited, out);
-}
-
-fn check_len(what: &'static str, expected: usize, found: usize) -> Result<()> {
-    if expected != found {
-        return Err(PolicyError::DimensionMismatch {
-            what,
-            expected,
-            found,
-        });
-    }
-    Ok(())
-}
-
-fn check_finite_slice(name: &'static str, v: &[f64]) -> Result<()> {
-    match v.iter().find(|x| !x.is_finite()) {
-        Some(&value) => Err(PolicyError::InvalidParameter {
-            name,
-            value,
-            reason: "must be finite",
-        }),
-        None => Ok(()),
-    }
-}
-
-fn check_range_open(name: &'static str, v: f64, lo: f64, hi: f64) -> Result<f64> {
-    if !v.is_finite() || v <= lo || v > hi {
+/// Checks a group's offsets (1 to [`MAX_GROUP_MEMBERS`], finite) and wraps
+/// them into `[0, 1)` cycles.
+fn check_offsets(offsets: &[f64]) -> Result<Vec<f64>> {
+    if offsets.is_empty() || offsets.len() > MAX_GROUP_MEMBERS {
         return Err(PolicyError::InvalidParameter {
-            name,
-            value: v,
-            reason: "must lie in (0, 100]",
+            name: "members",
+            value: offsets.len() as f64,
+            reason: "a group has 1 to 64 members",
         });
     }
-    Ok(v)
+    offsets
+        .iter()
+        .map(|&o| {
+            if !o.is_finite() {
+                return Err(PolicyError::InvalidParameter {
+                    name: "offset",
+                    value: o,
+                    reason: "must be finite (cycles)",
+                });
+            }
+            let w = o.rem_euclid(1.0);
+            // rem_euclid gives 1.0 itself for tiny negative inputs.
+            Ok(if w >= 1.0 { 0.0 } else { w })
+        })
+        .collect()
 }
 
-/// Checks that `k` (rad/s) is positive and leaves ≥ 10 ticks per period.
-fn check_frequency(k: f64, dt: f64) -> Result<()> {
-    check_positive("frequency", k)?;
-    if k * dt > std::f64::consts::TAU / MIN_TICKS_PER_PERIOD {
-        return Err(PolicyError::InvalidParameter {
-            name: "frequency",
-            value: k / std::f64::consts::TAU,
-            reason: "frequency too high for the tick: at least 10 ticks per period are needed",
-        });
-    }
-    Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn avx2_and_portable_paths_agree_bit_for_bit() {
-        let bank =
-            KernelEval::new(&crate::KernelBank::uniform(25, crate::DEFAULT_WIDTH).expect("bank"));
-        let n = 30;
-        let wz: Vec<f64> = (0..25 * n)
-            .map(|i| ((i * 37) % 101) as f64 / 7.0 - 5.0)
-            .collect();
-        let wb: Vec<f64> = (0..25 * n)
-            .map(|i| ((i * 53) % 97) as f64 / 11.0 - 4.0)
-            .collect();
-        let (mut a, mut b, mut c) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-        let mut v = Visited::new(25);
-        let (mut psi, mut act) = (vec![0.0; 25], vec![0; 25]);
-        for step in 0..500 {
-            let phi = -3.2 + step as f64 * 0.013;
-            forcing_uniform(&bank, &wz, &wb, phi, 0.7, 0.9, &mut v, &mut a);
-            if has_avx2() {
-                #[allow(unsafe_code)]
-                // SAFETY: AVX2 was detected just above.
-                unsafe {
-                    forcing_avx2(&bank, &wz, &wb, phi, 0.7, 0.9, &mut v, &mut b)
-                };
-            } else {
-                forcing_uniform(&bank, &wz, &wb, phi, 0.7, 0.9, &mut v, &mut b);
-            }
-            for (x, y) in a.iter().zip(&b) {
-                assert_eq!(x.to_bits(), y.to_bits());
-            }
-            // And the general path agrees to rounding.
-            c.fill(0.0);
-            let count = bank.bank().normalized(phi, &mut psi, &mut act);
-            for &i in &act[..count] {
-                axpy2(
-                    &mut c,
-                    &wz[i * n..(i + 1) * n],
-                    &wb[i * n..(i + 1) * n],
-                    psi[i] * 0.7,
-                    psi[i] * 0.9,
-                );
-            }
-            for (x, y) in a.iter().zip(&c) {
-                assert!((x - y).abs() < 1e-12 * (1.0 + y.abs()), "{x} vs {y}");
-            }
-        }
-    }
-
-    #[test]
-    fn phi_functions_are_continuous_across_the_series_switch() {
-        let below = phi_functions(0.5 - 1e-12);
-        let above = phi_functions(0.5 + 1e-12);
-        assert!((below.0 - above.0).abs() < 1e-11);
-        assert!((below.1 - above.1).abs() < 1e-11);
-        assert!((below.2 - above.2).abs() < 1e-11);
-        let zero = phi_functions(0.0);
-        assert_eq!(zero, (1.0, 0.5, 1.0 / 6.0));
-    }
-
-    #[test]
-    fn etd_integrates_a_quadratic_input_exactly() {
-        // y' = -λ y + (1 + 2t + 3t²) from y(0)=0.2 over h: compare with a
-        // fine RK4 reference.
-        for &lambda in &[0.0, 3.0, 50.0, 2000.0] {
-            let h = 0.02;
-            let w = EtdWeights::new(lambda, h);
-            let g = |t: f64| 1.0 + 2.0 * t + 3.0 * t * t;
-            let y = w.decay * 0.2 + w.w0 * g(0.0) + w.wm * g(h / 2.0) + w.w1 * g(h);
-            let mut r = 0.2;
-            let steps = 20000;
-            let dh = h / steps as f64;
-            for s in 0..steps {
-                let t = s as f64 * dh;
-                let f = |t: f64, y: f64| -lambda * y + g(t);
-                let k1 = f(t, r);
-                let k2 = f(t + dh / 2.0, r + dh / 2.0 * k1);
-                let k3 = f(t + dh / 2.0, r + dh / 2.0 * k2);
-                let k4 = f(t + dh, r + dh * k3);
-                r += dh / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
-            }
-            assert!((y - r).abs() < 1e-12, "λ {lambda}: {y} vs {r}");
-        }
+/// Start phase (rad) of a member at `offset` cycles from phase `theta`.
+fn member_theta(theta: f64, offset: f64) -> f64 {
+    if offset == 0.0 {
+        theta
+    } else {
+        theta + TAU * offset
     }
 }

@@ -32,8 +32,11 @@ use motion_engine::{SessionState, StopMode};
 
 pub use envelope::{Envelope, check_limits};
 pub use events::{EventLog, StatsView};
-pub use session::{FIRST_BEAT_S, FRAME_HZ, Feed, Perturbation, Session, SessionView, ViewState};
-pub use start::{StartSpec, map_dofs};
+pub use session::{
+    FIRST_BEAT_S, FRAME_HZ, Feed, MemberView, Perturbation, Session, SessionView, ViewState,
+    wrap_half,
+};
+pub use start::{MAX_MEMBERS, MAX_TICK_SHARE, MemberSpec, StartSpec, map_dofs};
 pub use watch::{WATCH_BUFFER, WatchSample};
 
 use crate::error::{ServiceError, ServiceResult};
@@ -48,6 +51,10 @@ pub struct SessionSettings {
     pub watchdog_s: f64,
     /// CPUs to pin RT threads to, round robin (empty: not pinned).
     pub rt_cpus: Vec<usize>,
+    /// Share of each RT CPU the sessions may use together, (0, 1].
+    pub rt_load_limit: f64,
+    /// CPUs the RT threads run on (`rt_cpus`, or every usable CPU).
+    pub rt_cpu_count: usize,
 }
 
 /// Which sessions a listing shows.
@@ -69,6 +76,8 @@ pub struct Sessions {
     settings: SessionSettings,
     /// Round-robin position in `rt_cpus`.
     next_cpu: AtomicUsize,
+    /// CPU share reserved by the live sessions (sum of tick cost / period).
+    load: Arc<Mutex<f64>>,
 }
 
 /// The row id of a session id `s<id>`.
@@ -85,6 +94,7 @@ impl Sessions {
             storage,
             settings,
             next_cpu: AtomicUsize::new(0),
+            load: Arc::default(),
         }
     }
 
@@ -191,7 +201,29 @@ impl Sessions {
         self.live
             .locked()
             .values()
-            .any(|s| s.robot() == robot && s.is_live())
+            .any(|s| s.drives(robot) && s.is_live())
+    }
+
+    /// The live session of group `name`.
+    pub fn group(&self, name: &str) -> Option<Arc<Session>> {
+        self.live
+            .locked()
+            .values()
+            .find(|s| s.group() == name)
+            .cloned()
+    }
+
+    /// Every live group's session, by name.
+    pub fn groups(&self) -> Vec<Arc<Session>> {
+        let mut g: Vec<Arc<Session>> = self
+            .live
+            .locked()
+            .values()
+            .filter(|s| !s.group().is_empty())
+            .cloned()
+            .collect();
+        g.sort_by(|a, b| a.group().cmp(b.group()));
+        g
     }
 
     /// Stops every live session with a hold and waits up to `timeout` for
@@ -239,6 +271,8 @@ fn view_of_row(r: &SessionRow) -> SessionView {
         owner: r.owner.clone(),
         group: r.group.clone(),
         keepalive_s: None,
+        members: Vec::new(),
+        tick: 0,
     }
 }
 
