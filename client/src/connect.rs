@@ -540,7 +540,11 @@ fn dropped(detail: &str) -> bool {
 /// A suggestion when the error is a TLS failure; `None` when it is not.
 fn tls_hint(detail: &str, client_cert: bool) -> Option<&'static str> {
     let d = detail.to_ascii_lowercase();
-    if d.contains("unknownissuer") || d.contains("unknown issuer") {
+    if d.contains("causedasendentity") {
+        Some(
+            " (the server's certificate is a CA certificate: make it with basicConstraints CA:FALSE, e.g. `openssl req -x509 ... -addext basicConstraints=critical,CA:FALSE`)",
+        )
+    } else if d.contains("unknownissuer") || d.contains("unknown issuer") {
         Some(
             " (the server's certificate is not signed by a trusted CA: give its CA with --ca-cert)",
         )
@@ -664,6 +668,18 @@ mod tests {
         assert!(req.metadata().get("authorization").is_none());
         assert!(Bearer::new("two words").is_err());
         assert!(Bearer::new("").is_err());
+    }
+
+    #[test]
+    fn tls_failures_say_what_to_change() {
+        let hint = |d: &str| tls_hint(d, false).unwrap_or("none");
+        assert!(
+            hint("invalid peer certificate: Other(OtherError(CaUsedAsEndEntity))")
+                .contains("CA:FALSE")
+        );
+        assert!(hint("invalid peer certificate: UnknownIssuer").contains("--ca-cert"));
+        assert!(hint("received fatal alert: CertificateRequired").contains("--client-cert"));
+        assert_eq!(hint("connection refused"), "none");
     }
 
     #[test]

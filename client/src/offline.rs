@@ -125,7 +125,19 @@ pub(crate) fn cmd_fit(a: &FitArgs) -> Result<()> {
         fit(&demo, &a.options()).with_context(|| format!("{}: fit failed", a.demo.display()))?;
     write_new(&a.output, &fitted.pattern.to_json())?;
     if a.json {
-        out!("{}", serde_json::to_string_pretty(&fitted.report)?);
+        // The report as the policy library serialises it, with the
+        // analysis's one-line summary (a method there, a field here, as
+        // in the daemon's FitReport).
+        let mut report = serde_json::to_value(&fitted.report)?;
+        if let (Some(f), Some(obj)) = (
+            &fitted.report.frequency_analysis,
+            report
+                .get_mut("frequency_analysis")
+                .and_then(|v| v.as_object_mut()),
+        ) {
+            obj.insert("summary".into(), serde_json::json!(f.summary()));
+        }
+        out!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         print_report(&fitted.report);
         out!("pattern written to {}", a.output.display());

@@ -15,8 +15,8 @@ use motion_server::config::AuthMode;
 
 mod support;
 use support::{
-    Daemon, bootstrap_token, create_token, fit_two_dofs, json, motionctl_as, motionctl_cmd, ok,
-    python_available, python_roundtrip, refused, spawn_robot, wait_connected,
+    Daemon, Running, bootstrap_token, create_token, fit_two_dofs, json, motionctl_as,
+    motionctl_cmd, ok, python_available, python_roundtrip, refused, spawn_robot, wait_connected,
 };
 
 fn now_ms() -> i64 {
@@ -180,7 +180,7 @@ fn roles_tokens_fleet_take_over_and_audit_with_auth_required() {
     );
 
     fit_two_dofs(dir.path(), s, alice, "swing", ["j0", "j1"]);
-    let mut robot = spawn_robot(&[
+    let robot = spawn_robot(&[
         "--server",
         s,
         "--robot",
@@ -452,8 +452,7 @@ fn roles_tokens_fleet_take_over_and_audit_with_auth_required() {
     }
 
     ok(&motionctl_as(s, bob, &["session", "stop", &s2]));
-    let _ = robot.kill();
-    let _ = robot.wait();
+    drop(robot);
 }
 
 /// Starts `motionctl session start PATTERN --attached --json ...` and
@@ -464,7 +463,7 @@ fn attached(
     pattern: &str,
     more: &[&str],
 ) -> (
-    Child,
+    Running,
     std::io::Lines<BufReader<ChildStdout>>,
     serde_json::Value,
 ) {
@@ -480,7 +479,7 @@ fn attached(
     let started = json(&lines.next().expect("the session line").expect("read"));
     let beat = json(&lines.next().expect("a state line").expect("read"));
     assert_eq!(beat["id"], started["id"], "{beat}");
-    (child, lines, started)
+    (Running(child), lines, started)
 }
 
 #[test]
@@ -509,8 +508,8 @@ fn an_attached_session_stops_within_its_window_when_its_client_is_killed() {
     assert_eq!(session(s, None, &id)["state"], "running");
 
     let killed_ms = now_ms();
-    child.kill().expect("SIGKILL");
-    let _ = child.wait();
+    child.0.kill().expect("SIGKILL");
+    let _ = child.0.wait();
     // The window is 0.5 s; the detached session shows what would happen
     // without it (it keeps running).
     let took = wait_state(s, None, &id, "stopped", Duration::from_secs(3));
@@ -540,11 +539,11 @@ fn ctrl_c_stops_an_attached_session_with_a_hold_and_exits_0() {
     let id = started["id"].as_str().expect("id").to_owned();
     assert_eq!(started["keepalive_s"], 2.0);
     let kill = std::process::Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
+        .args(["-INT", &child.0.id().to_string()])
         .status()
         .expect("kill runs");
     assert!(kill.success());
-    let status = child.wait().expect("exits");
+    let status = child.0.wait().expect("exits");
     assert_eq!(status.code(), Some(0), "exit status after Ctrl-C");
     let rest: Vec<String> = lines.map_while(Result::ok).collect();
     // The daemon's answer to the stop, then the end.
@@ -567,4 +566,90 @@ fn ctrl_c_stops_an_attached_session_with_a_hold_and_exits_0() {
     // --keepalive without --attached is a usage error.
     let o = motionctl_as(s, None, &["session", "start", "knees", "--keepalive", "1"]);
     assert_eq!(o.status.code(), Some(2));
+}
+
+/// Reads lines of `child`'s stdout for `for_s` seconds (on a thread, so a
+/// quiet child cannot block the test), then sends it SIGINT and returns
+/// the lines and its exit status.
+fn lines_until_interrupted(child: Child, for_s: f64) -> (Vec<String>, Option<i32>) {
+    let mut child = Running(child);
+    let stdout = child.0.stdout.take().expect("stdout");
+    let reader = std::thread::spawn(move || {
+        BufReader::new(stdout)
+            .lines()
+            .map_while(Result::ok)
+            .collect::<Vec<_>>()
+    });
+    std::thread::sleep(Duration::from_secs_f64(for_s));
+    let kill = std::process::Command::new("kill")
+        .args(["-INT", &child.0.id().to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(kill.success());
+    let status = child.0.wait().expect("exits");
+    (reader.join().expect("reader"), status.code())
+}
+
+#[test]
+fn fleet_watch_prints_each_snapshot_and_redraws_only_on_a_terminal() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = Daemon::start(&dir.path().join("m.db"));
+    let s = d.url.as_str();
+    let watch = |more: &[&str]| {
+        motionctl_cmd()
+            .args(["--server", s, "fleet", "--watch", "--rate", "10"])
+            .args(more)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("motionctl runs")
+    };
+    // --json: one object per robot per snapshot, until Ctrl-C (exit 0).
+    let (lines, code) = lines_until_interrupted(watch(&["--json"]), 1.5);
+    assert_eq!(code, Some(0));
+    let snaps: Vec<serde_json::Value> = lines.iter().map(|l| json(l)).collect();
+    assert!(snaps.iter().all(|v| v["name"] == "sim"), "{lines:?}");
+    let mut times: Vec<i64> = snaps.iter().filter_map(|v| v["unix_ms"].as_i64()).collect();
+    times.dedup();
+    assert!(
+        (5..=20).contains(&times.len()),
+        "{} snapshots in 1.5 s at 10 Hz",
+        times.len()
+    );
+    // Not a terminal: each snapshot after the previous, no escape codes.
+    let (lines, code) = lines_until_interrupted(watch(&[]), 1.0);
+    assert_eq!(code, Some(0));
+    let titles = lines.iter().filter(|l| l.starts_with("fleet at ")).count();
+    let headers = lines.iter().filter(|l| l.starts_with("ROBOT")).count();
+    assert!(titles >= 3 && titles == headers, "{lines:?}");
+    assert!(lines.iter().all(|l| !l.contains('\x1b')), "{lines:?}");
+    // On a terminal (util-linux `script` gives it one): redrawn in place.
+    let o = std::process::Command::new("timeout")
+        .args(["-s", "INT", "1.5", "script", "-qec"])
+        .arg(format!(
+            "{} --server {s} fleet --watch --rate 10",
+            env!("CARGO_BIN_EXE_motionctl")
+        ))
+        .arg("/dev/null")
+        .output();
+    match o {
+        Ok(o) if !o.stdout.is_empty() => {
+            let text = String::from_utf8_lossy(&o.stdout);
+            assert!(
+                text.matches("\x1b[H").count() >= 3,
+                "no redraws on a terminal: {text:?}"
+            );
+            assert!(text.contains("Ctrl-C to quit"), "{text:?}");
+        }
+        _ => eprintln!("NOTE: `script` is not usable here; the terminal redraw was not checked"),
+    }
+    // The rate is bounded, and only for --watch.
+    let e = refused(&motionctl_as(
+        s,
+        None,
+        &["fleet", "--watch", "--rate", "11"],
+    ));
+    assert!(e.contains("(0, 10]"), "{e}");
+    let o = motionctl_as(s, None, &["fleet", "--rate", "2"]);
+    assert_eq!(o.status.code(), Some(2), "--rate without --watch");
 }

@@ -361,3 +361,129 @@ fn session_verbs_start_watch_modulate_and_stop() {
     }
     assert!(stopped);
 }
+
+/// Both fits, offline and on the daemon, print the frequency analysis: the
+/// summary line, then one line per DOF left out of the estimate (or
+/// detrended) with its reason; `--json` carries it; `--frequency-from`
+/// chooses the DOFs end to end.
+#[test]
+fn fit_reports_name_the_dofs_left_out_of_the_frequency_estimate() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let csv = dir.path().join("three.csv");
+    let mut text = String::from("t,a,b,c\n");
+    for i in 0..=600 {
+        let t = i as f64 / 100.0;
+        let w = std::f64::consts::TAU * t;
+        text.push_str(&format!(
+            "{t},{},{},0.3\n",
+            w.sin(),
+            0.5 * w.cos() + 0.2 * (2.0 * w).sin()
+        ));
+    }
+    std::fs::write(&csv, text).expect("write");
+    let csv = csv.to_str().expect("utf8");
+    let offline = |args: &[&str]| {
+        let o = Command::new(env!("CARGO_BIN_EXE_motionctl"))
+            .arg("fit")
+            .arg(csv)
+            .args(args)
+            .output()
+            .expect("runs");
+        ok(&o)
+    };
+    let out = dir.path().join("p.json");
+    let out = out.to_str().expect("utf8");
+
+    let text = offline(&["-o", out]);
+    assert!(
+        text.contains("base frequency: 1.000 Hz (confidence"),
+        "{text}"
+    );
+    assert!(text.contains("\n  c excluded (constant): "), "{text}");
+    assert!(!text.contains("  a "), "a used DOF gets no line: {text}");
+    let text = offline(&["-o", out, "--frequency-from", "a"]);
+    assert!(text.contains("\n  b excluded (not_selected): "), "{text}");
+    let report: serde_json::Value =
+        serde_json::from_str(&offline(&["-o", out, "--frequency-from", "a", "--json"]))
+            .expect("json");
+    let fa = &report["frequency_analysis"];
+    assert!(
+        fa["summary"].as_str().is_some_and(|s| s.contains("Hz")),
+        "{fa}"
+    );
+    let b = fa["dofs"]
+        .as_array()
+        .expect("dofs")
+        .iter()
+        .find(|d| d["name"] == "b")
+        .expect("b");
+    assert_eq!(b["exclusion"], "not_selected", "{b}");
+
+    let d = Daemon::start(&dir.path().join("m.db"));
+    let s = d.url.as_str();
+    ok(&motionctl(s, &["demo", "upload", csv, "--name", "three"]));
+    let text = ok(&motionctl(
+        s,
+        &["pattern", "fit", "three", "--name", "three"],
+    ));
+    assert!(text.contains("base frequency: 1.000 Hz"), "{text}");
+    assert!(text.contains("\n  c excluded (constant): "), "{text}");
+    assert!(!text.contains("  b excluded"), "{text}");
+    let text = ok(&motionctl(
+        s,
+        &[
+            "pattern",
+            "fit",
+            "three",
+            "--name",
+            "three",
+            "--frequency-from",
+            "a",
+        ],
+    ));
+    assert!(text.contains("base frequency: 1.000 Hz"), "{text}");
+    assert!(text.contains("\n  b excluded (not_selected): "), "{text}");
+    let shown = ok(&motionctl(s, &["pattern", "show", "three"]));
+    assert!(shown.contains("b excluded (not_selected)"), "{shown}");
+    let p: serde_json::Value =
+        serde_json::from_str(&ok(&motionctl(s, &["pattern", "show", "three", "--json"])))
+            .expect("json");
+    let fa = &p["report"]["frequency_analysis"];
+    let roles: Vec<(&str, &str)> = fa["dofs"]
+        .as_array()
+        .expect("dofs")
+        .iter()
+        .map(|d| {
+            (
+                d["name"].as_str().unwrap_or_default(),
+                d["exclusion"].as_str().unwrap_or_default(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        roles,
+        [("a", ""), ("b", "not_selected"), ("c", "not_selected")],
+        "{fa}"
+    );
+    assert!(
+        fa["summary"]
+            .as_str()
+            .is_some_and(|s| s.starts_with("1.000 Hz"))
+    );
+    // A DOF the demonstration does not have is refused, by name.
+    let o = motionctl(
+        s,
+        &[
+            "pattern",
+            "fit",
+            "three",
+            "--name",
+            "three",
+            "--frequency-from",
+            "z",
+        ],
+    );
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("InvalidArgument") && e.contains("`z`"), "{e}");
+}

@@ -13,8 +13,8 @@ mod pki;
 mod support;
 use pki::Pki;
 use support::{
-    Daemon, arg, bootstrap_token, create_token, motionctl_as, motionctl_cmd, ok, python_available,
-    python_roundtrip, refused, robot_cmd, spawn_robot, wait_connected,
+    Daemon, Running, arg, bootstrap_token, create_token, motionctl_as, motionctl_cmd, ok,
+    python_available, python_roundtrip, refused, robot_cmd, spawn_robot, wait_connected,
 };
 
 fn tls_config(db: &std::path::Path, pki: &Pki) -> motion_server::Config {
@@ -97,7 +97,7 @@ fn tokens_travel_over_tls_from_motionctl_motion_robot_and_python() {
     let ops = create_token(s, &admin, "operator", "ops", &["--ca-cert", ca]);
 
     // motion-robot links over TLS with its robot token.
-    let mut robot = spawn_robot(&[
+    let robot = spawn_robot(&[
         "--server",
         s,
         "--ca-cert",
@@ -114,8 +114,7 @@ fn tokens_travel_over_tls_from_motionctl_motion_robot_and_python() {
         "arm",
         true,
     );
-    let _ = robot.kill();
-    let _ = robot.wait();
+    drop(robot);
     wait_connected(
         &["--server", s, "--ca-cert", ca, "--token", &admin],
         "arm",
@@ -205,15 +204,17 @@ fn mutual_tls_needs_the_client_certificate() {
     assert!(e.contains("--client-key is missing"), "{e}");
 
     // motion-robot with the certificate from the environment links.
-    let mut robot = robot_cmd()
-        .args(["--server", s, "--robot", "arm"])
-        .env("MOTION_CA_CERT", ca)
-        .env("MOTION_CLIENT_CERT", cert)
-        .env("MOTION_CLIENT_KEY", key)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .expect("motion-robot runs");
+    let robot = Running(
+        robot_cmd()
+            .args(["--server", s, "--robot", "arm"])
+            .env("MOTION_CA_CERT", ca)
+            .env("MOTION_CLIENT_CERT", cert)
+            .env("MOTION_CLIENT_KEY", key)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("motion-robot runs"),
+    );
     wait_connected(
         &[
             "--server",
@@ -228,8 +229,7 @@ fn mutual_tls_needs_the_client_certificate() {
         "arm",
         true,
     );
-    let _ = robot.kill();
-    let _ = robot.wait();
+    drop(robot);
 
     if python_available("mutual_tls_needs_the_client_certificate") {
         let addr = s.trim_start_matches("https://");

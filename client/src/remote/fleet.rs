@@ -216,6 +216,15 @@ fn snapshot_lines(json: bool, robots: &[v1::RobotStatus], unix_ms: i64) -> Vec<S
     lines
 }
 
+/// Distinct sessions over the robots (a group's session drives several).
+fn sessions_in(robots: &[v1::RobotStatus]) -> usize {
+    robots
+        .iter()
+        .flat_map(|r| r.sessions.iter().map(|s| s.id.as_str()))
+        .collect::<std::collections::HashSet<_>>()
+        .len()
+}
+
 /// Checks `--rate`: finite, in (0, 10] snapshots per second.
 fn check_rate(rate: f64) -> Result<()> {
     if !(rate.is_finite() && rate > 0.0 && rate <= MAX_RATE_HZ) {
@@ -283,7 +292,7 @@ async fn watch(ctx: &Ctx, rate: f64) -> Result<()> {
             "fleet at {}: {} robot(s), {} session(s){}",
             local_time(snap.unix_ms),
             snap.robots.len(),
-            snap.robots.iter().map(|r| r.sessions.len()).sum::<usize>(),
+            sessions_in(&snap.robots),
             if terminal { "  (Ctrl-C to quit)" } else { "" }
         );
         if terminal {
@@ -387,6 +396,8 @@ mod tests {
             assert_eq!(v["unix_ms"], 5);
         }
         assert_eq!(snapshot_lines(false, &[arm()], 5).len(), 2, "header + row");
+        // A group's session on two robots counts once.
+        assert_eq!(sessions_in(&[arm(), arm()]), 1);
     }
 
     #[test]

@@ -60,15 +60,28 @@ pub(crate) fn robot_cmd() -> Command {
     c
 }
 
-/// Starts `motion-robot ARGS...` in the background (stdout piped,
-/// stderr discarded).
-pub(crate) fn spawn_robot(args: &[&str]) -> Child {
-    robot_cmd()
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("motion-robot runs")
+/// A child process that is killed and reaped when dropped, so a failing
+/// test leaves nothing running.
+pub(crate) struct Running(pub(crate) Child);
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Starts `motion-robot ARGS...` in the background (stdout and stderr
+/// discarded); killed when the guard drops.
+pub(crate) fn spawn_robot(args: &[&str]) -> Running {
+    Running(
+        robot_cmd()
+            .args(args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("motion-robot runs"),
+    )
 }
 
 /// Asserts success and returns stdout.
