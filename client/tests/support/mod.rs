@@ -136,8 +136,16 @@ pub(crate) fn motiond() -> &'static Path {
         let mut build = Command::new(cargo);
         build
             .args(["build", "-q", "-p", "motion-server", "--bin", "motiond"])
+            // The workspace's manifest by its plain path: a path with `..`
+            // in it makes cargo fingerprint the path crates anew, and
+            // rebuild them on each alternation with other builds.
             .arg("--manifest-path")
-            .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/../Cargo.toml"))
+            .arg(
+                Path::new(env!("CARGO_MANIFEST_DIR"))
+                    .parent()
+                    .expect("workspace root")
+                    .join("Cargo.toml"),
+            )
             .arg("--target-dir")
             .arg(target_dir);
         if release {
