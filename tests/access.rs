@@ -380,12 +380,12 @@ async fn revoked_and_expired_tokens_fail_on_their_next_call_and_survive_a_restar
             created.code.as_str(),
             created.target.as_str()
         ),
-        ("root", "Ok", "token short")
+        ("root", "OK", "token short")
     );
     assert!(
         entries
             .iter()
-            .any(|e| e.code == "Unauthenticated" && e.detail.contains("expired")),
+            .any(|e| e.code == "UNAUTHENTICATED" && e.detail.contains("expired")),
         "the failed use is audited: {entries:?}"
     );
     d.stop().await;
@@ -507,10 +507,10 @@ async fn only_a_sessions_owner_or_an_admin_controls_it() {
         })
         .collect();
     for want in [
-        ("bob", "StopSession", "FailedPrecondition"),
-        ("root", "StopSession", "Ok"),
-        ("alice", "StartSession", "Ok"),
-        ("bob", "ModulateSession", "FailedPrecondition"),
+        ("bob", "StopSession", "FAILED_PRECONDITION"),
+        ("root", "StopSession", "OK"),
+        ("alice", "StartSession", "OK"),
+        ("bob", "ModulateSession", "FAILED_PRECONDITION"),
     ] {
         assert!(
             summary

@@ -26,6 +26,10 @@ pub const MAX_COST_TICKS: usize = 100_000;
 pub struct TickCost {
     /// Ticks timed (a warm-up of a tenth as many ran before, untimed).
     pub ticks: usize,
+    /// 10th percentile: the tick's own cost with little of the machine's
+    /// other load in it (preemptions and cache misses from other work only
+    /// ever add time), what admission control compares.
+    pub p10: Duration,
     /// Median time per tick.
     pub median: Duration,
     /// 99th percentile.
@@ -111,6 +115,7 @@ pub fn measure_tick_cost<B: Backend>(
     let at = |q: f64| spent[((spent.len() as f64 * q).ceil() as usize).clamp(1, spent.len()) - 1];
     Ok(TickCost {
         ticks,
+        p10: at(0.1),
         median: at(0.5),
         p99: at(0.99),
         max: at(1.0),

@@ -648,7 +648,12 @@ impl From<&RobotStatus> for v1::RobotStatus {
                     library: s.library.clone(),
                     version: s.version,
                     state: state_to_wire(s.state) as i32,
-                    phase: s.stats.phase,
+                    // This robot's own phase (a group's members differ).
+                    phase: s
+                        .members
+                        .iter()
+                        .find(|m| m.robot == r.name && m.phase.is_finite())
+                        .map_or(s.stats.phase, |m| m.phase),
                     frequency_hz: s
                         .params
                         .as_ref()

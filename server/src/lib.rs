@@ -130,6 +130,12 @@ pub async fn serve(
     listener: TcpListener,
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), ServeError> {
+    let mut config = config;
+    if let Ok(addr) = listener.local_addr() {
+        // The address actually bound (a test binds port 0): for the auth
+        // default, the fleet view and the log.
+        config.listen = addr;
+    }
     config.check()?;
     let tls = tls_config(&config)?;
     let builtin = builtin_robot(&config)?;

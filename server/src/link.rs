@@ -80,7 +80,9 @@ pub async fn accept(
         )));
     };
     let expected: Vec<String> = def.joints.iter().map(|j| j.name.clone()).collect();
-    if hello.joints != expected {
+    // An empty list means "the registered ones" (a robot token may not
+    // read its robot's definition; LinkAccepted names them).
+    if !hello.joints.is_empty() && hello.joints != expected {
         return Err(ServiceError::invalid(
             "hello.joints",
             format!(

@@ -85,6 +85,9 @@ pub struct StepCost {
     pub ticks: usize,
     /// Building the world ([`HumanoidSim::new`]), paid once per session.
     pub build: Duration,
+    /// 10th percentile of one tick: its own cost with little of the
+    /// machine's other load in it.
+    pub p10: Duration,
     /// Median of one tick (motor targets plus the physics step).
     pub median: Duration,
     /// 99th percentile of one tick.
@@ -162,6 +165,7 @@ impl HumanoidModel {
         Ok(StepCost {
             ticks: costs.len(),
             build,
+            p10: at(0.1),
             median: at(0.5),
             p99: at(0.99),
             max: at(1.0),

@@ -106,7 +106,32 @@ fn code_of<RB>(resp: &http::Response<RB>) -> String {
         .and_then(|v| v.to_str().ok())
         .and_then(|v| v.parse::<i32>().ok())
         .unwrap_or(0);
-    format!("{:?}", tonic::Code::from(code))
+    code_name(tonic::Code::from(code)).to_owned()
+}
+
+/// The canonical gRPC name of a code, as the audit trail stores it
+/// (`OK`, `PERMISSION_DENIED`, ...).
+pub fn code_name(code: tonic::Code) -> &'static str {
+    use tonic::Code::*;
+    match code {
+        Ok => "OK",
+        Cancelled => "CANCELLED",
+        Unknown => "UNKNOWN",
+        InvalidArgument => "INVALID_ARGUMENT",
+        DeadlineExceeded => "DEADLINE_EXCEEDED",
+        NotFound => "NOT_FOUND",
+        AlreadyExists => "ALREADY_EXISTS",
+        PermissionDenied => "PERMISSION_DENIED",
+        ResourceExhausted => "RESOURCE_EXHAUSTED",
+        FailedPrecondition => "FAILED_PRECONDITION",
+        Aborted => "ABORTED",
+        OutOfRange => "OUT_OF_RANGE",
+        Unimplemented => "UNIMPLEMENTED",
+        Internal => "INTERNAL",
+        Unavailable => "UNAVAILABLE",
+        DataLoss => "DATA_LOSS",
+        Unauthenticated => "UNAUTHENTICATED",
+    }
 }
 
 fn refusal<RB: Default>(status: tonic::Status) -> http::Response<RB> {
@@ -174,7 +199,7 @@ where
                         Err(reason) => {
                             auth.audit.record_failure(audit(
                                 None,
-                                "Unauthenticated",
+                                "UNAUTHENTICATED",
                                 reason.clone(),
                             ));
                             return Ok(refusal(tonic::Status::unauthenticated(reason)));
@@ -197,7 +222,7 @@ where
                 );
                 if rule.audited {
                     auth.audit
-                        .record(audit(Some(&caller), "PermissionDenied", reason.clone()));
+                        .record(audit(Some(&caller), "PERMISSION_DENIED", reason.clone()));
                 }
                 return Ok(refusal(tonic::Status::permission_denied(reason)));
             }

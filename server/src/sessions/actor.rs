@@ -125,7 +125,16 @@ impl Actor {
             }
             {
                 let mut s = self.session.snapshot.locked();
-                s.state = state;
+                // After a stop request the RT thread may not have taken
+                // the command yet: the session is stopping all the same.
+                s.state = match state {
+                    SessionState::Starting | SessionState::Running | SessionState::Holding
+                        if s.stopping =>
+                    {
+                        SessionState::Stopping
+                    }
+                    other => other,
+                };
                 s.stats = StatsView::from(&self.handle.stats());
             }
             if finished {

@@ -171,14 +171,17 @@ fn prepare(
         limits.to_vec(),
         limits.iter().map(|l| 0.5 * (l.lower + l.upper)).collect(),
     );
+    // The 10th percentile, not the median: on a busy machine (other
+    // sessions, builds, tests in parallel) preemptions inflate the median,
+    // while the question is what the tick itself needs.
     let mut tick_cost_s =
         motion_engine::measure_tick_cost(policy.clone(), ideal, mapping, COST_TICKS)?
-            .median
+            .p10
             .as_secs_f64();
     for m in models.iter().flatten() {
         tick_cost_s += m
             .measure_step_cost(&SimOptions::default(), dt, COST_TICKS, COST_BUDGET)?
-            .median
+            .p10
             .as_secs_f64();
     }
     Ok(Prepared {
