@@ -400,29 +400,10 @@ async fn only_a_sessions_owner_or_an_admin_controls_it() {
     let d = Daemon::start_with(required(&db)).await;
     let channel = d.channel().await;
     let mut pc = v1::pattern_service_client::PatternServiceClient::new(channel.clone());
-    let times: Vec<f64> = (0..2000).map(|i| f64::from(i) * 1e-3).collect();
-    let demo = motion_policy::Demonstration::new(
-        vec!["l_knee".into()],
-        times.clone(),
-        times
-            .iter()
-            .map(|t| vec![0.6 + 0.3 * (std::f64::consts::TAU * t).sin()])
-            .collect(),
-    )
-    .unwrap();
-    let pattern = motion_policy::fit(
-        &demo,
-        &motion_policy::FitOptions {
-            frequency_hz: Some(1.0),
-            ..Default::default()
-        },
-    )
-    .unwrap()
-    .pattern;
     pc.import_pattern(with_token(
         v1::ImportPatternRequest {
             library: "knee".into(),
-            pattern_json: pattern.to_json(),
+            pattern_json: knee_pattern_json(),
         },
         &alice,
     ))

@@ -34,29 +34,6 @@ fn chains_urdf(branches: usize, depth: usize) -> String {
     s
 }
 
-fn pattern_json(dof: &str, mid: f64) -> String {
-    let times: Vec<f64> = (0..2000).map(|i| f64::from(i) * 1e-3).collect();
-    let demo = motion_policy::Demonstration::new(
-        vec![dof.into()],
-        times.clone(),
-        times
-            .iter()
-            .map(|t| vec![mid + 0.2 * (std::f64::consts::TAU * t).sin()])
-            .collect(),
-    )
-    .unwrap();
-    motion_policy::fit(
-        &demo,
-        &motion_policy::FitOptions {
-            frequency_hz: Some(1.0),
-            ..Default::default()
-        },
-    )
-    .unwrap()
-    .pattern
-    .to_json()
-}
-
 fn start(robot: &str, library: &str) -> v1::StartSessionRequest {
     v1::StartSessionRequest {
         robot: robot.into(),
@@ -86,7 +63,7 @@ async fn a_model_whose_tick_does_not_fit_its_period_is_refused() {
         .await
         .import_pattern(v1::ImportPatternRequest {
             library: "j1".into(),
-            pattern_json: pattern_json("b0j1", 0.0),
+            pattern_json: sine_pattern_json("b0j1", 0.0, 0.2, 2.0),
         })
         .await
         .unwrap();
@@ -126,7 +103,7 @@ async fn sessions_beyond_the_rt_share_are_refused_until_one_stops() {
         .await
         .import_pattern(v1::ImportPatternRequest {
             library: "knee".into(),
-            pattern_json: pattern_json("l_knee", 0.6),
+            pattern_json: sine_pattern_json("l_knee", 0.6, 0.2, 2.0),
         })
         .await
         .unwrap();

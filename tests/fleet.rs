@@ -10,29 +10,6 @@ use motion_proto::v1;
 use motion_tests::*;
 use tokio_stream::StreamExt;
 
-fn knee_json() -> String {
-    let times: Vec<f64> = (0..3000).map(|i| f64::from(i) * 1e-3).collect();
-    let demo = motion_policy::Demonstration::new(
-        vec!["l_knee".into()],
-        times.clone(),
-        times
-            .iter()
-            .map(|t| vec![0.6 + 0.3 * (std::f64::consts::TAU * t).sin()])
-            .collect(),
-    )
-    .unwrap();
-    motion_policy::fit(
-        &demo,
-        &motion_policy::FitOptions {
-            frequency_hz: Some(1.0),
-            ..Default::default()
-        },
-    )
-    .unwrap()
-    .pattern
-    .to_json()
-}
-
 fn start(robot: &str) -> v1::StartSessionRequest {
     v1::StartSessionRequest {
         robot: robot.into(),
@@ -49,38 +26,10 @@ fn start(robot: &str) -> v1::StartSessionRequest {
 async fn the_fleet_shows_every_robot_its_link_and_its_sessions() {
     let (_dir, db) = temp_db();
     let d = Daemon::start(&db).await;
-    d.patterns()
-        .await
-        .import_pattern(v1::ImportPatternRequest {
-            library: "knee".into(),
-            pattern_json: knee_json(),
-        })
-        .await
-        .unwrap();
-    let mut rc = v1::robot_service_client::RobotServiceClient::new(d.channel().await);
-    rc.add_robot(v1::AddRobotRequest {
-        name: "sim2".into(),
-        backend: v1::BackendKind::Simulated as i32,
-        urdf: motion_sim::DEFAULT_HUMANOID_URDF.into(),
-        ..Default::default()
-    })
-    .await
-    .unwrap();
+    d.import("knee", knee_pattern_json()).await;
+    d.add_robot(sim_robot("sim2")).await;
     for arm in ["arm1", "arm2"] {
-        rc.add_robot(v1::AddRobotRequest {
-            name: arm.into(),
-            backend: v1::BackendKind::Remote as i32,
-            joints: vec![v1::Joint {
-                name: "l_knee".into(),
-                lower: -0.5,
-                upper: 2.5,
-                max_velocity: 10.0,
-                max_effort: 0.0,
-            }],
-            ..Default::default()
-        })
-        .await
-        .unwrap();
+        d.add_robot(remote_knee_robot(arm)).await;
     }
     let mut robots = Vec::new();
     for arm in ["arm1", "arm2"] {

@@ -6,7 +6,7 @@
 //! the block (the paper's Fig 3) makes the whole group wait.
 #![allow(clippy::unwrap_used)]
 
-use std::f64::consts::TAU;
+use std::f64::consts::{PI, TAU};
 use std::time::{Duration, Instant};
 
 use motion_proto::v1;
@@ -15,63 +15,6 @@ use tonic::Code;
 use tonic::transport::Channel;
 
 type Groups = v1::group_service_client::GroupServiceClient<Channel>;
-
-/// A 1 Hz knee pattern.
-async fn knee_pattern(d: &Daemon) {
-    let times: Vec<f64> = (0..4000).map(|i| f64::from(i) * 1e-3).collect();
-    let demo = motion_policy::Demonstration::new(
-        vec!["l_knee".into()],
-        times.clone(),
-        times
-            .iter()
-            .map(|t| vec![0.6 + 0.3 * (TAU * t).sin()])
-            .collect(),
-    )
-    .unwrap();
-    let pattern = motion_policy::fit(
-        &demo,
-        &motion_policy::FitOptions {
-            frequency_hz: Some(1.0),
-            ..Default::default()
-        },
-    )
-    .unwrap()
-    .pattern;
-    d.patterns()
-        .await
-        .import_pattern(v1::ImportPatternRequest {
-            library: "knee".into(),
-            pattern_json: pattern.to_json(),
-        })
-        .await
-        .unwrap();
-}
-
-async fn add_robots(d: &Daemon) {
-    let mut rc = v1::robot_service_client::RobotServiceClient::new(d.channel().await);
-    rc.add_robot(v1::AddRobotRequest {
-        name: "sim2".into(),
-        backend: v1::BackendKind::Simulated as i32,
-        urdf: motion_sim::DEFAULT_HUMANOID_URDF.into(),
-        ..Default::default()
-    })
-    .await
-    .unwrap();
-    rc.add_robot(v1::AddRobotRequest {
-        name: "arm".into(),
-        backend: v1::BackendKind::Remote as i32,
-        joints: vec![v1::Joint {
-            name: "l_knee".into(),
-            lower: -0.5,
-            upper: 2.5,
-            max_velocity: 10.0,
-            max_effort: 0.0,
-        }],
-        ..Default::default()
-    })
-    .await
-    .unwrap();
-}
 
 fn member(robot: &str, offset_cycles: f64) -> v1::GroupMemberSpec {
     v1::GroupMemberSpec {
@@ -108,7 +51,11 @@ fn rate(samples: &[(u64, f64, Vec<f64>)], from: f64, to: f64) -> f64 {
         .collect();
     let mut advance = 0.0;
     for p in w.windows(2) {
-        let d = (p[1].1 - p[0].1).rem_euclid(TAU);
+        // Into (−π, π]: 50 ms apart at ≤ 1.25 Hz the phase moves ≤ 0.4 rad,
+        // and during a block it may step back a little (the energy term
+        // of eq 1 acts on z alone); `rem_euclid(TAU)` would count such a
+        // step as a whole cycle.
+        let d = (p[1].1 - p[0].1 + PI).rem_euclid(TAU) - PI;
         advance += d;
     }
     let span = (w.last().unwrap().0 - w[0].0) as f64 * 1e-3;
@@ -119,8 +66,10 @@ fn rate(samples: &[(u64, f64, Vec<f64>)], from: f64, to: f64) -> f64 {
 async fn a_group_stays_phase_locked_for_a_minute_and_waits_together_when_one_member_is_blocked() {
     let (_dir, db) = temp_db();
     let d = Daemon::start(&db).await;
-    knee_pattern(&d).await;
-    add_robots(&d).await;
+    d.import("knee", sine_pattern_json("l_knee", 0.6, 0.3, 4.0))
+        .await;
+    d.add_robot(sim_robot("sim2")).await;
+    d.add_robot(remote_knee_robot("arm")).await;
     let _robot = FakeRobot::link(
         d.channel().await,
         "arm",
@@ -140,8 +89,13 @@ async fn a_group_stays_phase_locked_for_a_minute_and_waits_together_when_one_mem
             members: vec![member("sim", 0.0), member("sim2", 0.5), member("arm", 0.25)],
             soft_start_s: Some(0.5),
             modulation: Some(v1::Modulation {
+                // α_y = 10, not the paper's 50: eq 8 pulls y towards the
+                // held knee at α_y against this slow pattern's β = 3, and
+                // at 50 the error stays too small for α_u = 800 to slow the
+                // phase much (measured: 0.63 of the free rate during the
+                // block; at α_y = 10 under a third, as asserted below).
                 alpha_u: Some(800.0),
-                alpha_y: Some(50.0),
+                alpha_y: Some(10.0),
                 ..Default::default()
             }),
             ..Default::default()
@@ -205,18 +159,24 @@ async fn a_group_stays_phase_locked_for_a_minute_and_waits_together_when_one_mem
             modulated = true;
         }
         if blocked_at.is_none() && t > 30.0 {
-            // The paper's Fig 3 on one member: its knee is held for 3 s.
+            // The paper's Fig 3 on one member: its knee is held for 3 s,
+            // from the moment it is at its peak (member phase π/2, group
+            // phase 3π/2 at offset 0.5), so the pattern then moves away
+            // from the held knee for half a cycle; held near its midpoint
+            // the pattern would come back to it within a quarter cycle
+            // and the phase would pass.
+            let to_peak = (1.5 * PI - s.1).rem_euclid(TAU) / (TAU * 1.25);
             sc.perturb_session(v1::PerturbSessionRequest {
                 id: id.clone(),
                 robot: "sim2".into(),
                 joints: vec!["l_knee".into()],
-                start_in_s: 0.0,
+                start_in_s: to_peak,
                 duration_s: 3.0,
                 ..Default::default()
             })
             .await
             .unwrap();
-            blocked_at = Some(s.0 as f64 * 1e-3);
+            blocked_at = Some(s.0 as f64 * 1e-3 + to_peak);
         }
         samples.push(s);
         tokio::time::sleep(Duration::from_millis(50)).await;

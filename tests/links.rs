@@ -8,54 +8,6 @@ use std::time::{Duration, Instant};
 use motion_proto::v1;
 use motion_tests::*;
 
-async fn add_arm(d: &Daemon) {
-    let mut rc = v1::robot_service_client::RobotServiceClient::new(d.channel().await);
-    rc.add_robot(v1::AddRobotRequest {
-        name: "arm".into(),
-        backend: v1::BackendKind::Remote as i32,
-        joints: vec![v1::Joint {
-            name: "l_knee".into(),
-            lower: -0.5,
-            upper: 2.5,
-            max_velocity: 10.0,
-            max_effort: 0.0,
-        }],
-        ..Default::default()
-    })
-    .await
-    .unwrap();
-}
-
-async fn knee_pattern(d: &Daemon) {
-    let times: Vec<f64> = (0..2000).map(|i| f64::from(i) * 1e-3).collect();
-    let demo = motion_policy::Demonstration::new(
-        vec!["l_knee".into()],
-        times.clone(),
-        times
-            .iter()
-            .map(|t| vec![0.6 + 0.3 * (std::f64::consts::TAU * t).sin()])
-            .collect(),
-    )
-    .unwrap();
-    let pattern = motion_policy::fit(
-        &demo,
-        &motion_policy::FitOptions {
-            frequency_hz: Some(1.0),
-            ..Default::default()
-        },
-    )
-    .unwrap()
-    .pattern;
-    d.patterns()
-        .await
-        .import_pattern(v1::ImportPatternRequest {
-            library: "knee".into(),
-            pattern_json: pattern.to_json(),
-        })
-        .await
-        .unwrap();
-}
-
 /// Waits (up to `within`) until the session's state is `want`.
 async fn wait_state(
     sc: &mut v1::session_service_client::SessionServiceClient<tonic::transport::Channel>,
@@ -113,8 +65,8 @@ async fn a_lost_link_holds_at_once_and_silence_after_the_watchdog() {
     // A long watchdog makes the two causes impossible to confuse.
     config.link_watchdog_s = 1.0;
     let d = Daemon::start_with(config).await;
-    add_arm(&d).await;
-    knee_pattern(&d).await;
+    d.add_robot(remote_knee_robot("arm")).await;
+    d.import("knee", knee_pattern_json()).await;
     let robot = FakeRobot::link(
         d.channel().await,
         "arm",

@@ -72,6 +72,9 @@ struct Input {
     /// The backend reports its link lost (or lost and back since the last
     /// tick).
     link_lost: bool,
+    /// A fresh measurement arrived since the link last came up, this tick
+    /// or earlier: the measured positions hold it (zero-order hold).
+    measured: bool,
 }
 
 /// A mode change that starts from this tick's output, applied after the
@@ -110,6 +113,8 @@ pub(crate) struct RtLoop<B, C> {
     link_up_at: f64,
     /// The link was lost at the previous tick.
     link_was_lost: bool,
+    /// A fresh measurement arrived since the link last came up.
+    have_measurement: bool,
     /// What faulted the session (it then decelerates and ends `Faulted`).
     fault: Option<Fault>,
     /// Tick length, seconds and nanoseconds.
@@ -172,6 +177,7 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
             last_fresh: 0.0,
             link_up_at: 0.0,
             link_was_lost: false,
+            have_measurement: false,
             fault: None,
             dt,
             dt_ns: (dt * 1e9).round() as u64,
@@ -297,6 +303,7 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
         let fresh = self.screen_measurements() && fresh;
         if fresh {
             self.last_fresh = t;
+            self.have_measurement = true;
             self.track();
         } else {
             self.shared.stale.fetch_add(1, Ordering::Relaxed);
@@ -309,12 +316,17 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
             fresh,
             silent: t - self.last_fresh.max(self.link_up_at) > self.config.watchdog,
             link_lost,
+            measured: self.have_measurement && !link_lost,
         }
     }
 
     /// The backend's link state at this tick; notes when it came back up.
     fn check_link(&mut self, t: f64) -> bool {
         let lost = self.backend.link_lost();
+        if lost {
+            // The held measurement is the old link's.
+            self.have_measurement = false;
+        }
         if self.link_was_lost && !lost {
             self.link_up_at = t;
         }
@@ -416,7 +428,14 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
         // eq 7 would read that as a block and stall the rhythm until the
         // blend ends.
         let blending = self.mode.blend_mut().is_some();
-        let couple = self.config.coupling && input.fresh && !blending;
+        // A tick without a fresh measurement couples with the last one
+        // (at most the watchdog old, or the session holds): stepping it
+        // uncoupled would run the phase at full speed on every tick whose
+        // state came late, and a group is fresh only on the ticks where
+        // every member delivered, so a block on one member of a group
+        // with a remote member barely slowed it (measured: 0.5-0.8 of
+        // the free rate instead of ~0.1).
+        let couple = self.config.coupling && input.measured && !blending;
         if !(couple && self.policy.step_measured(&self.buf.measured).is_ok()) {
             self.policy.step();
         }

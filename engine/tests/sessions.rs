@@ -39,8 +39,10 @@ fn same_pattern_and_commands_give_bit_identical_sessions() {
     assert_eq!(sa.missed, 0, "simulated time never misses");
 }
 
-#[test]
-fn fig3_blocked_joints_pause_the_phase_through_the_engine() {
+/// Phase rate (of the free 1 Hz rate) before, during and after the paper's
+/// Fig 3 block (1.5 s from 1.5 s) of the Fig 2 pattern played on `robot`
+/// wrapped by `wrap`; checks the measured position really was held.
+fn fig3_rates<B: Backend>(wrap: impl FnOnce(KinematicRobot) -> B) -> (f64, f64, f64) {
     // The paper's Fig 2 pattern at its own scale (the coupling α_u (ỹ−y)²
     // is not scale-invariant, so the paper's gains go with its amplitudes).
     let times: Vec<f64> = (0..=8000).map(|i| i as f64 * 1e-3).collect();
@@ -61,7 +63,7 @@ fn fig3_blocked_joints_pause_the_phase_through_the_engine() {
         upper: 5.0,
         max_velocity: 100.0,
     }];
-    let robot = KinematicRobot::new(wide, vec![p.initial_position[0]]);
+    let robot = wrap(KinematicRobot::new(wide, vec![p.initial_position[0]]));
     let mut c = config(8000);
     c.mapping = vec![0];
     c.schedule = vec![(
@@ -85,13 +87,67 @@ fn fig3_blocked_joints_pause_the_phase_through_the_engine() {
         }
         total / (TAU * (b - a) as f64 * 1e-3)
     };
-    assert!(advance(500, 1400) > 0.98, "{}", advance(500, 1400));
-    let during = advance(1700, 2700);
-    assert!(during < 0.15, "phase must stall while blocked: {during}");
-    assert!(advance(3500, 7900) > 0.98);
     // The measured position really was held.
     let held = frames[1600].measured.clone();
     assert!(frames[1600..2990].iter().all(|f| f.measured == held));
+    (advance(500, 1400), advance(1700, 2700), advance(3500, 7900))
+}
+
+#[test]
+fn fig3_blocked_joints_pause_the_phase_through_the_engine() {
+    let (before, during, after) = fig3_rates(|r| r);
+    assert!(before > 0.98, "{before}");
+    assert!(during < 0.15, "phase must stall while blocked: {during}");
+    assert!(after > 0.98, "{after}");
+}
+
+/// Fault injection: a robot whose state is fresh on one tick in `every`
+/// only (a remote robot whose states arrive out of step with the ticks,
+/// or a group waiting for its slowest member); the positions it reports
+/// in between are its last ones, as a remote backend's are.
+struct FakeSparseRobot {
+    inner: KinematicRobot,
+    every: u64,
+    reads: u64,
+}
+
+impl Backend for FakeSparseRobot {
+    fn joints(&self) -> &[JointLimits] {
+        self.inner.joints()
+    }
+    fn read(&mut self, t: f64, measured: &mut [f64]) -> bool {
+        self.reads += 1;
+        if self.reads % self.every == 1 || self.every == 1 {
+            self.inner.read(t, measured)
+        } else {
+            false
+        }
+    }
+    fn write(&mut self, t: f64, p: &[f64], v: &[f64]) {
+        self.inner.write(t, p, v);
+    }
+    fn block(&mut self, start: f64, end: f64, mask: Vec<bool>) -> Result<(), Vec<bool>> {
+        self.inner.block(start, end, mask)
+    }
+}
+
+#[test]
+fn ticks_between_fresh_states_keep_the_coupling_with_the_last_state() {
+    // Fresh on one tick in three: the two ticks between couple with the
+    // last state (zero-order hold), so the block stalls the phase as when
+    // every tick is fresh; stepped uncoupled they would run it at about
+    // 2/3 of its free rate.
+    let (before, during, after) = fig3_rates(|inner| FakeSparseRobot {
+        inner,
+        every: 3,
+        reads: 0,
+    });
+    // Free, the held state lags the setpoint by up to two ticks, which
+    // eq 7 reads as a small tracking error (this pattern reaches ≈ 20
+    // rad/s): measured ≈ 0.95 of the free rate.
+    assert!(before > 0.9, "{before}");
+    assert!(during < 0.15, "phase must stall while blocked: {during}");
+    assert!(after > 0.9, "{after}");
 }
 
 #[test]

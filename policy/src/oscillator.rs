@@ -32,6 +32,19 @@ impl OscillatorState {
         }
     }
 
+    /// The state rotated by `δ` in the `(k·u, z)` plane, given as
+    /// `(cos δ, sin δ)`, at angular frequency `k` (rad/s): cycle phase
+    /// `θ + δ`, the same energy. On the limit cycle it is the state `δ/k`
+    /// seconds later; a phase-locked group's members are rotations of
+    /// one oscillator.
+    #[inline]
+    pub fn rotated(&self, (cos, sin): (f64, f64), k: f64) -> Self {
+        Self {
+            u: self.u * cos + self.z / k * sin,
+            z: self.z * cos - k * self.u * sin,
+        }
+    }
+
     /// Energy `E = z²/2 + k² u²/2`.
     #[inline]
     pub fn energy(&self, k: f64) -> f64 {
@@ -125,6 +138,23 @@ mod tests {
             let s = OscillatorState::on_limit_cycle(theta, 0.5, TAU);
             assert!((s.energy(TAU) - 0.5).abs() < 1e-12);
             assert!((s.cycle_phase(TAU) - theta).abs() < 1e-12, "theta {theta}");
+        }
+    }
+
+    #[test]
+    fn a_rotation_advances_the_cycle_phase_and_keeps_the_energy() {
+        let k = 3.0;
+        // On and off the limit cycle.
+        for s in [
+            OscillatorState::on_limit_cycle(0.7, 0.4, k),
+            OscillatorState { u: 0.05, z: -1.3 },
+        ] {
+            for &d in &[0.25, 1.0, 3.0, -2.0] {
+                let r = s.rotated((f64::cos(d), f64::sin(d)), k);
+                assert!((r.energy(k) - s.energy(k)).abs() < 1e-12, "{d}");
+                let ahead = (r.cycle_phase(k) - s.cycle_phase(k) - d).rem_euclid(TAU);
+                assert!(ahead.min(TAU - ahead) < 1e-12, "{d}: {ahead}");
+            }
         }
     }
 

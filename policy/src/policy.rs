@@ -5,19 +5,25 @@
 //!
 //! # Groups
 //! [`Policy::group`] plays a pattern of `n` DOFs on `M` members; DOF
-//! `m·n + j` is member `m`'s DOF `j`. Each member has its own oscillator,
-//! started on the limit cycle at the start phase plus `2π·offset_m`, and a
-//! reference oscillator at offset 0 gives the group phase ([`Policy::phase`])
-//! and drives no DOF. Every oscillator takes the same parameters every
-//! tick (one `k`, one `E0`, one slow-down), so on the limit cycle their
-//! phase differences stay the offsets; each member's phase is still
-//! measured on its own oscillator ([`Policy::member_phase`],
-//! [`Policy::phase_error_cycles`]). The perturbation coupling is the
+//! `m·n + j` is member `m`'s DOF `j`. One oscillator (the reference, at
+//! offset 0) is integrated, as in the paper's Fig 4, and gives the group
+//! phase ([`Policy::phase`]); member `m`'s oscillator state is the
+//! reference rotated by `δ_m = 2π·offset_m` in the `(k·u, z)` plane
+//! (`θ_m = θ + δ_m`, same energy), so the phase differences are the
+//! offsets by construction, through every modulation transient.
+//! Separate oscillators per member would not stay locked: the paper's
+//! energy term acts on `z` alone, so away from the limit cycle (while an
+//! amplitude or frequency change converges) the phase speed depends on
+//! the phase, and members at different phases drift apart by a few
+//! hundredths of a cycle per modulation, for good (the phase is neutral).
+//! [`Policy::member_phase`] and [`Policy::phase_error_cycles`] are
+//! measured on the rotated states. The perturbation coupling is the
 //! group's: `‖ỹ−y‖²` sums over every DOF of every member, so one blocked
 //! member slows every oscillator by the same factor (the group waits with
 //! it and resumes together), and each DOF's share `e_j²/Σe²` of the
-//! slow-down is taken against the group's sum. [`Policy::new`] is the
-//! one-member group at offset 0 (whose reference oscillator is member 0's).
+//! slow-down is taken against the group's sum. A member at offset 0 is
+//! the reference itself (copied, not rotated), so [`Policy::new`], the
+//! one-member group at offset 0, is the single policy bit for bit.
 //!
 //! # Integration
 //! Each tick of length `h`:
@@ -72,15 +78,13 @@ pub struct Policy {
 
     t: f64,
     ticks: u64,
-    /// One oscillator per member.
-    osc: Vec<OscillatorState>,
     /// Phase offset of each member, cycles in `[0, 1)`.
     offsets: Vec<f64>,
-    /// The group's reference oscillator (offset 0, drives no DOF).
+    /// Each member's rotation of the reference: `(cos δ_m, sin δ_m)` with
+    /// `δ_m = 2π·offset_m`, `None` at offset 0 (the reference itself).
+    rotations: Vec<Option<(f64, f64)>>,
+    /// The group's one integrated oscillator (offset 0).
     reference: OscillatorState,
-    /// The reference is member 0's oscillator (one member at offset 0):
-    /// the two would be the same numbers, so it is copied, not integrated.
-    reference_is_member: bool,
     y: Vec<f64>,
     ydot: Vec<f64>,
 
@@ -196,13 +200,9 @@ impl Policy {
             forcing,
             t: 0.0,
             ticks: 0,
-            osc: offsets
-                .iter()
-                .map(|&o| OscillatorState::on_limit_cycle(member_theta(theta, o), pattern.e0, k0))
-                .collect(),
+            rotations: offsets.iter().map(|&o| rotation(o)).collect(),
             offsets: offsets.to_vec(),
             reference: OscillatorState::on_limit_cycle(theta, pattern.e0, k0),
-            reference_is_member: offsets == [0.0],
             y: vec![0.0; n],
             ydot: vec![0.0; n],
             e0: Ramp::new(pattern.e0),
@@ -249,7 +249,7 @@ impl Policy {
         let s = self.tempo_factor(k);
         let mut ydot = vec![0.0; self.n];
         for (m, block) in ydot.chunks_mut(self.pattern_dofs).enumerate() {
-            self.forcing.eval(self.osc[m], k, e0, &mut f);
+            self.forcing.eval(self.member_state(m, k), k, e0, &mut f);
             for (j, v) in block.iter_mut().enumerate() {
                 let d = m * self.pattern_dofs + j;
                 *v = s * (self.beta * (self.midpoint[d].value() - self.y[d]) + f[j]);
@@ -264,7 +264,7 @@ impl Policy {
     }
     /// Number of members (1 for [`Policy::new`]).
     pub fn members(&self) -> usize {
-        self.osc.len()
+        self.offsets.len()
     }
     /// DOFs of one member (the pattern's DOF count).
     pub fn pattern_dofs(&self) -> usize {
@@ -281,11 +281,23 @@ impl Policy {
         self.offsets.get(m).copied().unwrap_or(f64::NAN)
     }
     /// Member `m`'s increasing cycle phase `θ_m ∈ [0, 2π)`, rad, measured
-    /// on its own oscillator (NaN when `m ≥ members()`).
+    /// on its oscillator state, the reference rotated by its offset (NaN
+    /// when `m ≥ members()`).
     pub fn member_phase(&self, m: usize) -> f64 {
-        match self.osc.get(m) {
-            Some(o) => o.cycle_phase(self.k.value()),
-            None => f64::NAN,
+        if m >= self.members() {
+            return f64::NAN;
+        }
+        let k = self.k.value();
+        self.member_state(m, k).cycle_phase(k)
+    }
+
+    /// Member `m`'s oscillator state (`m < members()`): the reference
+    /// rotated by `2π·offset_m` at angular frequency `k`, rad/s.
+    #[inline]
+    fn member_state(&self, m: usize, k: f64) -> OscillatorState {
+        match self.rotations[m] {
+            None => self.reference,
+            Some(r) => self.reference.rotated(r, k),
         }
     }
     /// How far member `m` is from its place in the group, cycles:
@@ -489,9 +501,6 @@ impl Policy {
             });
         }
         let (e0, k) = (self.e0.value(), self.k.value());
-        for (o, &offset) in self.osc.iter_mut().zip(&self.offsets) {
-            *o = OscillatorState::on_limit_cycle(member_theta(theta, offset), e0, k);
-        }
         self.reference = OscillatorState::on_limit_cycle(theta, e0, k);
         self.y.copy_from_slice(y0);
         self.t = 0.0;
@@ -553,25 +562,24 @@ impl Policy {
         if !fresh_start {
             std::mem::swap(&mut self.f_start, &mut self.f_end);
         }
-        for (m, osc) in self.osc.iter_mut().enumerate() {
+        let start = self.reference;
+        let mid = osc_params.rk4(start, 0.5 * h);
+        let end = osc_params.rk4(mid, 0.5 * h);
+        for (m, rot) in self.rotations.iter().enumerate() {
             let block = m * stride..(m + 1) * stride;
-            let start = *osc;
-            let mid = osc_params.rk4(start, 0.5 * h);
-            let end = osc_params.rk4(mid, 0.5 * h);
+            let at = |s: OscillatorState| match rot {
+                None => s,
+                Some(r) => s.rotated(*r, k),
+            };
             if fresh_start {
                 self.forcing
-                    .eval(start, k, e0, &mut self.f_start[block.clone()]);
+                    .eval(at(start), k, e0, &mut self.f_start[block.clone()]);
             }
             self.forcing
-                .eval(mid, k, e0, &mut self.f_mid[block.clone()]);
-            self.forcing.eval(end, k, e0, &mut self.f_end[block]);
-            *osc = end;
+                .eval(at(mid), k, e0, &mut self.f_mid[block.clone()]);
+            self.forcing.eval(at(end), k, e0, &mut self.f_end[block]);
         }
-        self.reference = if self.reference_is_member {
-            self.osc[0]
-        } else {
-            osc_params.rk4(osc_params.rk4(self.reference, 0.5 * h), 0.5 * h)
-        };
+        self.reference = end;
         self.f_end_at = Some((k, e0));
 
         let coupled_y = if measured.is_some() { alpha_y } else { 0.0 };
@@ -693,11 +701,13 @@ fn check_offsets(offsets: &[f64]) -> Result<Vec<f64>> {
         .collect()
 }
 
-/// Start phase (rad) of a member at `offset` cycles from phase `theta`.
-fn member_theta(theta: f64, offset: f64) -> f64 {
+/// The rotation `(cos δ, sin δ)`, `δ = 2π·offset`, of a member at
+/// `offset` cycles; `None` at offset 0, whose member is the reference.
+fn rotation(offset: f64) -> Option<(f64, f64)> {
     if offset == 0.0 {
-        theta
+        None
     } else {
-        theta + TAU * offset
+        let (s, c) = (TAU * offset).sin_cos();
+        Some((c, s))
     }
 }

@@ -318,3 +318,78 @@ impl Drop for FakeRobot {
         }
     }
 }
+
+/// A 1 Hz pattern of one DOF `dof`: `mid + amp·sin(2πt)` (rad), fitted
+/// from `seconds` of samples at 1 kHz with the frequency given, as JSON.
+pub fn sine_pattern_json(dof: &str, mid: f64, amp: f64, seconds: f64) -> String {
+    let n = (seconds * 1000.0) as usize;
+    let times: Vec<f64> = (0..n).map(|i| i as f64 * 1e-3).collect();
+    let rows = times
+        .iter()
+        .map(|t| vec![mid + amp * (std::f64::consts::TAU * t).sin()])
+        .collect();
+    let demo = motion_policy::Demonstration::new(vec![dof.into()], times, rows).unwrap();
+    motion_policy::fit(
+        &demo,
+        &motion_policy::FitOptions {
+            frequency_hz: Some(1.0),
+            ..Default::default()
+        },
+    )
+    .unwrap()
+    .pattern
+    .to_json()
+}
+
+/// The knee pattern most session tests play: `l_knee` = 0.6 + 0.3 sin(2πt).
+pub fn knee_pattern_json() -> String {
+    sine_pattern_json("l_knee", 0.6, 0.3, 3.0)
+}
+
+/// A remote robot with one joint `l_knee` ([−0.5, 2.5] rad, 10 rad/s).
+pub fn remote_knee_robot(name: &str) -> v1::AddRobotRequest {
+    v1::AddRobotRequest {
+        name: name.into(),
+        backend: v1::BackendKind::Remote as i32,
+        joints: vec![v1::Joint {
+            name: "l_knee".into(),
+            lower: -0.5,
+            upper: 2.5,
+            max_velocity: 10.0,
+            max_effort: 0.0,
+        }],
+        ..Default::default()
+    }
+}
+
+/// A second simulated humanoid (the shipped model) named `name`.
+pub fn sim_robot(name: &str) -> v1::AddRobotRequest {
+    v1::AddRobotRequest {
+        name: name.into(),
+        backend: v1::BackendKind::Simulated as i32,
+        urdf: motion_sim::DEFAULT_HUMANOID_URDF.into(),
+        ..Default::default()
+    }
+}
+
+impl Daemon {
+    /// Imports `pattern_json` as library entry `library` (auth off).
+    pub async fn import(&self, library: &str, pattern_json: String) {
+        self.patterns()
+            .await
+            .import_pattern(v1::ImportPatternRequest {
+                library: library.into(),
+                pattern_json,
+            })
+            .await
+            .unwrap();
+    }
+
+    /// Adds a robot (auth off).
+    pub async fn add_robot(&self, robot: v1::AddRobotRequest) {
+        v1::robot_service_client::RobotServiceClient::new(self.channel().await)
+            .add_robot(robot)
+            .await
+            .unwrap();
+    }
+}
