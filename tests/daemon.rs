@@ -257,6 +257,13 @@ async fn paging_visits_every_item_once() {
         token = page.next_page_token;
     }
     assert_eq!(seen, (0..7).map(|i| format!("d{i}")).collect::<Vec<_>>());
+    // A demonstration the prefix matches but the tag does not: an ignored
+    // tag filter would list it too.
+    let mut other = upload_messages("d3-other", &["a"], 50, 0.1, 50, fig2);
+    if let Some(v1::upload_demonstration_request::Part::Header(h)) = &mut other[0].part {
+        h.tags = vec!["other".into()];
+    }
+    upload(&d, other).await.expect("upload");
     let filtered = dc
         .list_demonstrations(v1::ListDemonstrationsRequest {
             name_prefix: "d3".into(),
@@ -266,7 +273,12 @@ async fn paging_visits_every_item_once() {
         .await
         .expect("list")
         .into_inner();
-    assert_eq!(filtered.demonstrations.len(), 1);
+    let names: Vec<&str> = filtered
+        .demonstrations
+        .iter()
+        .map(|x| x.name.as_str())
+        .collect();
+    assert_eq!(names, ["d3"]);
     d.stop().await;
 }
 
@@ -274,28 +286,27 @@ async fn paging_visits_every_item_once() {
 async fn an_interrupted_upload_leaves_nothing_behind() {
     let (_dir, db) = temp_db();
     let d = Daemon::start(&db).await;
-    // A client stream that fails half way (the client "dies").
-    let mut msgs: Vec<Result<v1::UploadDemonstrationRequest, tonic::Status>> =
-        upload_messages("partial", &["a"], 5000, 1e-3, 1000, fig2)
-            .into_iter()
-            .map(Ok)
-            .collect();
+    // A client that sends the header and two chunks of five, then dies:
+    // its stream never ends, and dropping the call resets it.
+    let mut msgs = upload_messages("partial", &["a"], 5000, 1e-3, 1000, fig2);
     msgs.truncate(3);
     let mut dc = d.demos().await;
-    let stream = tokio_stream::iter(msgs).chain(tokio_stream::once(Err(tonic::Status::aborted(
-        "client died",
-    ))));
-    let stream = stream.filter_map(|m| m.ok()).chain(tokio_stream::pending());
+    let stream = tokio_stream::iter(msgs).chain(tokio_stream::pending());
     let call = dc.upload_demonstration(stream);
     // Give up on the call after the chunks went out (drops the request stream).
     let _ = tokio::time::timeout(std::time::Duration::from_millis(500), call).await;
+    // The server sees the reset a little later; a server that took it for
+    // the end of the upload would store the partial one within this second.
     let mut dc = d.demos().await;
-    let list = dc
-        .list_demonstrations(v1::ListDemonstrationsRequest::default())
-        .await
-        .expect("list")
-        .into_inner();
-    assert!(list.demonstrations.is_empty(), "{:?}", list.demonstrations);
+    for _ in 0..20 {
+        let list = dc
+            .list_demonstrations(v1::ListDemonstrationsRequest::default())
+            .await
+            .expect("list")
+            .into_inner();
+        assert!(list.demonstrations.is_empty(), "{:?}", list.demonstrations);
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
     // And the name is free for a complete upload.
     upload(
         &d,
@@ -639,5 +650,148 @@ async fn reflection_lists_the_services_in_v1_and_v1alpha() {
         ours(&names),
         "both versions list the same services"
     );
+    d.stop().await;
+}
+
+/// Starts a fit of `demonstration` into `library` and waits for its first
+/// progress event: the fit is then running on the daemon.
+async fn fit_running(
+    d: &Daemon,
+    demonstration: &str,
+    library: &str,
+) -> tonic::Streaming<v1::FitPatternResponse> {
+    let mut s = d
+        .patterns()
+        .await
+        .fit_pattern(v1::FitPatternRequest {
+            demonstration: demonstration.into(),
+            library: library.into(),
+            parameters: Some(v1::FitParameters {
+                frequency_hz: Some(1.0),
+                ..Default::default()
+            }),
+        })
+        .await
+        .expect("fit starts")
+        .into_inner();
+    let first = s.next().await.expect("an event").expect("progress");
+    assert!(
+        matches!(
+            first.event,
+            Some(v1::fit_pattern_response::Event::Progress(_))
+        ),
+        "{first:?}"
+    );
+    s
+}
+
+async fn patterns_of(d: &Daemon, library: &str) -> usize {
+    d.patterns()
+        .await
+        .list_patterns(v1::ListPatternsRequest {
+            library: library.into(),
+            ..Default::default()
+        })
+        .await
+        .expect("list")
+        .into_inner()
+        .patterns
+        .len()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_fit_is_cancelled_when_its_client_leaves_or_the_daemon_stops_and_stores_nothing() {
+    let (_dir, db) = temp_db();
+    let mut config = motion_server::Config::with_database(db.clone());
+    config.max_concurrent_fits = 1;
+    let d = Daemon::start_with(config.clone()).await;
+    // Long enough to fit (tens of seconds in a debug build) that it cannot
+    // finish before the client leaves; and a small one.
+    let dofs: Vec<String> = (0..30).map(|j| format!("j{j}")).collect();
+    let names: Vec<&str> = dofs.iter().map(String::as_str).collect();
+    upload(
+        &d,
+        upload_messages("long", &names, 100_000, 1e-3, 5_000, fig2),
+    )
+    .await
+    .expect("upload");
+    upload(
+        &d,
+        upload_messages("short", &["a"], 2_001, 1e-3, 2_001, fig2),
+    )
+    .await
+    .expect("upload");
+
+    let running = fit_running(&d, "long", "long").await;
+    // The one fit slot is taken.
+    let e = d
+        .patterns()
+        .await
+        .fit_pattern(v1::FitPatternRequest {
+            demonstration: "short".into(),
+            library: "short".into(),
+            parameters: None,
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::ResourceExhausted, "{}", e.message());
+    // The client leaves: the fit stops at its next progress point and
+    // frees its slot, so the small fit runs.
+    drop(running);
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    loop {
+        let r = d
+            .patterns()
+            .await
+            .fit_pattern(v1::FitPatternRequest {
+                demonstration: "short".into(),
+                library: "short".into(),
+                parameters: Some(v1::FitParameters {
+                    frequency_hz: Some(1.0),
+                    ..Default::default()
+                }),
+            })
+            .await;
+        match r {
+            Ok(s) => {
+                let mut s = s.into_inner();
+                while let Some(m) = s.next().await {
+                    m.expect("the small fit");
+                }
+                break;
+            }
+            Err(e) if e.code() == Code::ResourceExhausted => {
+                assert!(
+                    std::time::Instant::now() < deadline,
+                    "the left fit still holds its slot"
+                );
+                tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+            }
+            Err(e) => panic!("{e}"),
+        }
+    }
+    assert_eq!(patterns_of(&d, "short").await, 1);
+    assert_eq!(
+        patterns_of(&d, "long").await,
+        0,
+        "the cancelled fit stored nothing"
+    );
+
+    // A daemon that stops cancels its fits: the stream ends without a
+    // pattern and nothing is stored.
+    let mut running = fit_running(&d, "long", "long2").await;
+    d.stop().await;
+    while let Some(m) = running.next().await {
+        match m {
+            Ok(m) => assert!(
+                !matches!(m.event, Some(v1::fit_pattern_response::Event::Pattern(_))),
+                "a fit finished during the shutdown: {m:?}"
+            ),
+            Err(_) => break,
+        }
+    }
+    let d = Daemon::start_with(config).await;
+    assert_eq!(patterns_of(&d, "long2").await, 0);
+    assert_eq!(patterns_of(&d, "short").await, 1);
     d.stop().await;
 }

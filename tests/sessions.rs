@@ -153,20 +153,16 @@ async fn a_sim_session_tracks_modulates_and_stops() {
     let (mut sc, info) = gait_session(&d).await;
     assert_eq!(info.joints, ["l_knee", "r_knee"]);
     let before = collect(&mut sc, &info.id, 1.5).await;
-    assert!(before.len() > 100, "{} samples", before.len());
-    // Each sample carries its tick's wall-clock time: consecutive samples
-    // are `t` apart on it, and none lies in the future.
+    assert!(before.len() > 250, "{} samples", before.len());
+    // Each sample carries its tick's wall-clock time, read against this
+    // client's own clock (same host): none lies in the future, the last
+    // is recent. (Consecutive samples' times are derived from the session
+    // time by the server, so comparing them with each other proves
+    // nothing.)
     let now_ns = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .expect("clock")
         .as_nanos() as i64;
-    for w in before.windows(2) {
-        let dt_ns = ((w[1].t - w[0].t) * 1e9).round() as i64;
-        assert!(
-            (w[1].tick_unix_ns - w[0].tick_unix_ns - dt_ns).abs() <= 1,
-            "{w:?}"
-        );
-    }
     let last = before.last().expect("sample");
     assert!(
         last.tick_unix_ns <= now_ns,
@@ -178,15 +174,20 @@ async fn a_sim_session_tracks_modulates_and_stops() {
         "stale by {} ns",
         now_ns - last.tick_unix_ns
     );
-    // After the soft start the setpoint is the policy's output and the
-    // kinematic robot tracks it exactly.
-    let late = &before[before.len() - 20..];
+    // After the soft start the setpoint is the policy's output, and the
+    // simulated humanoid's knees track it (the physics is a tick behind
+    // and has its servo's error: measured ≈ 0.01 rad RMS on this gait).
+    let late = &before[before.len() - 200..];
+    let mut sq = 0.0;
     for s in late {
         assert_eq!(s.state, v1::SessionState::Running as i32);
         for j in 0..2 {
             assert!((s.setpoint[j] - s.y[j]).abs() < 1e-6, "{s:?}");
+            sq += (s.measured[j] - s.setpoint[j]).powi(2);
         }
     }
+    let rms = (sq / (2.0 * late.len() as f64)).sqrt();
+    assert!(rms < 0.05, "the knees track their setpoints: RMS {rms} rad");
     let span = |v: &[v1::WatchSessionResponse], j: usize| {
         let (lo, hi) = v
             .iter()
@@ -245,14 +246,15 @@ async fn a_sim_session_tracks_modulates_and_stops() {
         .expect("after the ramp");
     assert!((hz(ramped) - 2.0).abs() < 1e-6, "{}", hz(ramped));
     assert!((e0(ramped) / e0(&after[0]) - 4.0).abs() < 1e-6);
+    assert!(after.len() > 250, "{} samples", after.len());
     let settled = &after[after.len() - 200..];
     let ratio = span(settled, 0) / base;
     assert!((ratio - 2.0).abs() < 0.1, "amplitude ratio {ratio}");
-    let crossings = settled
-        .windows(2)
-        .filter(|w| w[0].phase > w[1].phase + 3.0)
-        .count();
-    assert!(crossings >= 1, "faster phase");
+    // The session plays at the frequency it was asked for: its phase
+    // advances 2 cycles per second of session time (not only the
+    // parameters say so).
+    let played = phase_rate(settled, settled[0].t, settled[settled.len() - 1].t);
+    assert!((played - 2.0).abs() < 0.05, "plays {played} Hz");
 
     // Limits: ×3 more would leave the knee's range.
     let m = v1::Modulation {

@@ -265,8 +265,19 @@ fn a_remote_robot_session_holds_on_silence_and_link_loss_and_resumes() {
             }
         }
     }
-    // No jump anywhere, holds and resumes included: consecutive samples are
-    // 10 ms apart and every joint's limit is 10 rad/s.
+    // No jump anywhere, holds and resumes included. Every setpoint passes
+    // the safety filter's rate limit, so the step bound below holds by
+    // construction; what shows a jump is the filter having had to clamp
+    // one: the robot got what the planner produced.
+    let stats = rt
+        .block_on(sc.get_session(v1::GetSessionRequest { id: id.clone() }))
+        .expect("get")
+        .into_inner()
+        .session
+        .and_then(|s| s.stats)
+        .expect("stats");
+    assert_eq!(stats.clamped, 0, "no setpoint clamped: {stats:?}");
+    // (Consecutive samples are 10 ms apart, every joint's limit 10 rad/s.)
     for w in samples.windows(2) {
         let dt = w[1].t - w[0].t;
         for (a, b) in w[0].setpoint.iter().zip(&w[1].setpoint) {

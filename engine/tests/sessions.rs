@@ -399,19 +399,69 @@ fn runs_on_a_named_thread_with_the_real_clock() {
     assert!(stats.lateness.count > 0 && stats.compute.count > 0);
 }
 
+/// A robot that notes whether anything used it (a started RT thread
+/// would read it at its first tick).
+struct FakeTouchedRobot {
+    inner: KinematicRobot,
+    touched: std::sync::Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl Backend for FakeTouchedRobot {
+    fn joints(&self) -> &[JointLimits] {
+        self.inner.joints()
+    }
+    fn read(&mut self, t: f64, m: &mut [f64]) -> bool {
+        self.touched
+            .store(true, std::sync::atomic::Ordering::SeqCst);
+        self.inner.read(t, m)
+    }
+    fn write(&mut self, t: f64, p: &[f64], v: &[f64]) {
+        self.touched
+            .store(true, std::sync::atomic::Ordering::SeqCst);
+        self.inner.write(t, p, v);
+    }
+}
+
 #[test]
 fn bad_configurations_are_refused_before_the_thread_starts() {
     let p = pattern();
-    let robot = || KinematicRobot::new(joints(3, 5.0), vec![0.0; 3]);
-    let mut c = config(10);
-    c.mapping = vec![0];
-    assert!(spawn(policy(&p, 0.0, 0.0), robot(), SimulatedClock::new(), c).is_err());
-    let mut c = config(10);
-    c.mapping = vec![0, 3];
-    assert!(spawn(policy(&p, 0.0, 0.0), robot(), SimulatedClock::new(), c).is_err());
-    let mut c = config(10);
-    c.mapping = vec![1, 1];
-    assert!(spawn(policy(&p, 0.0, 0.0), robot(), SimulatedClock::new(), c).is_err());
+    // The two pattern DOFs onto the robot's three joints.
+    for (mapping, says) in [
+        (vec![0], "mapping has 1 entries for 2 pattern DOFs"),
+        (vec![0, 3], "mapping names joint 3; the robot has 3"),
+        (vec![1, 1], "two DOFs map onto the same joint"),
+    ] {
+        let touched = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let robot = FakeTouchedRobot {
+            inner: KinematicRobot::new(joints(3, 5.0), vec![0.0; 3]),
+            touched: touched.clone(),
+        };
+        let mut c = config(10);
+        c.mapping = mapping.clone();
+        match spawn(policy(&p, 0.0, 0.0), robot, SimulatedClock::new(), c) {
+            Err(EngineError::InvalidConfig(m)) => assert!(m.contains(says), "{mapping:?}: {m}"),
+            Err(e) => panic!("{mapping:?}: {e}"),
+            Ok(_) => panic!("{mapping:?} was accepted"),
+        }
+        assert!(
+            !touched.load(std::sync::atomic::Ordering::SeqCst),
+            "{mapping:?}: the robot was used"
+        );
+    }
+    // The control: a good mapping runs and uses the robot.
+    let touched = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let robot = FakeTouchedRobot {
+        inner: KinematicRobot::new(joints(3, 5.0), vec![0.0; 3]),
+        touched: touched.clone(),
+    };
+    run(spawn(
+        policy(&p, 0.0, 0.0),
+        robot,
+        SimulatedClock::new(),
+        config(10),
+    )
+    .expect("spawn"));
+    assert!(touched.load(std::sync::atomic::Ordering::SeqCst));
 }
 
 mod limits {

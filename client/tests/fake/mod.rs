@@ -130,7 +130,11 @@ impl Drop for Fake {
             let _ = s.send(());
         }
         if let Some(t) = self.thread.take() {
-            let _ = t.join();
+            // A panic of the fake server's thread fails the test (unless
+            // the test is already failing: a second panic would abort).
+            if t.join().is_err() && !std::thread::panicking() {
+                panic!("the fake server's thread panicked");
+            }
         }
     }
 }
