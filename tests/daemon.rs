@@ -795,3 +795,76 @@ async fn a_fit_is_cancelled_when_its_client_leaves_or_the_daemon_stops_and_store
     assert_eq!(patterns_of(&d, "short").await, 1);
     d.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn concurrent_writers_all_succeed() {
+    // Twenty clients at once, each on its own connection: ten imports
+    // into one library (each must get its own version) and ten uploads.
+    let (_dir, db) = temp_db();
+    let d = Daemon::start(&db).await;
+    let json = sine_pattern_json("l_knee", 0.6, 0.3, 4.0);
+    let mut tasks = Vec::new();
+    for i in 0..10 {
+        let mut pc = d.patterns().await;
+        let json = json.clone();
+        tasks.push(tokio::spawn(async move {
+            pc.import_pattern(v1::ImportPatternRequest {
+                library: "shared".into(),
+                pattern_json: json,
+            })
+            .await
+            .map(|r| r.into_inner().pattern.expect("info").version)
+            .map_err(|e| format!("import {i}: {e}"))
+        }));
+    }
+    let mut uploads = Vec::new();
+    for i in 0..10 {
+        let mut dc = d.demos().await;
+        uploads.push(tokio::spawn(async move {
+            dc.upload_demonstration(tokio_stream::iter(upload_messages(
+                &format!("u{i}"),
+                &["a", "b"],
+                2_000,
+                1e-3,
+                500,
+                fig2,
+            )))
+            .await
+            .map(|_| ())
+            .map_err(|e| format!("upload {i}: {e}"))
+        }));
+    }
+    let mut versions = Vec::new();
+    for t in tasks {
+        versions.push(t.await.expect("task").expect("every import succeeds"));
+    }
+    for t in uploads {
+        t.await.expect("task").expect("every upload succeeds");
+    }
+    versions.sort_unstable();
+    assert_eq!(versions, (1..=10).collect::<Vec<u32>>());
+    let listed = d
+        .patterns()
+        .await
+        .list_patterns(v1::ListPatternsRequest {
+            library: "shared".into(),
+            ..Default::default()
+        })
+        .await
+        .expect("list")
+        .into_inner()
+        .patterns
+        .len();
+    assert_eq!(listed, 10);
+    let demos = d
+        .demos()
+        .await
+        .list_demonstrations(v1::ListDemonstrationsRequest::default())
+        .await
+        .expect("list")
+        .into_inner()
+        .demonstrations
+        .len();
+    assert_eq!(demos, 10);
+    d.stop().await;
+}

@@ -23,7 +23,7 @@ pub struct PatternRecord {
 }
 
 impl Storage {
-    /// Stores `pattern` as the next version of `library`, in one transaction.
+    /// Stores `pattern` as the next version of `library`, in one statement.
     pub async fn insert_pattern(
         &self,
         library: &str,
@@ -32,53 +32,39 @@ impl Storage {
         pattern: &Pattern,
     ) -> Result<PatternRecord> {
         let json = pattern.to_json();
-        // Two writers racing for the same next version: the UNIQUE
-        // constraint rejects one, which retries.
-        for attempt in 0..5 {
-            let mut tx = self.pool().begin().await?;
-            let next: i64 = sqlx::query(
-                "SELECT COALESCE(MAX(version), 0) + 1 AS v FROM patterns WHERE library = ?",
-            )
-            .bind(library)
-            .fetch_one(&mut *tx)
-            .await?
-            .try_get("v")?;
-            let created_ms = now_ms();
-            let r = sqlx::query(
-                "INSERT INTO patterns (library, version, demonstration, method, frequency_hz, dof_names,
-                                       parameters_json, pattern_json, created_ms)
-                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-            )
-            .bind(library)
-            .bind(next)
-            .bind(demonstration)
-            .bind(pattern.method.as_str())
-            .bind(pattern.frequency_hz)
-            .bind(to_json(&pattern.dof_names))
-            .bind(parameters_json)
-            .bind(&json)
-            .bind(created_ms)
-            .execute(&mut *tx)
-            .await;
-            match r {
-                Ok(_) => {
-                    tx.commit().await?;
-                    return Ok(PatternRecord {
-                        library: library.into(),
-                        version: next as u32,
-                        demonstration: demonstration.into(),
-                        parameters_json: parameters_json.into(),
-                        created_ms,
-                        pattern: pattern.clone(),
-                    });
-                }
-                Err(sqlx::Error::Database(e)) if e.is_unique_violation() && attempt < 4 => continue,
-                Err(e) => return Err(e.into()),
-            }
-        }
-        Err(StorageError::Corrupt(
-            "could not allocate a pattern version".into(),
-        ))
+        let created_ms = now_ms();
+        // One statement picks the next version and writes it, so it takes
+        // the write lock first and waits its turn (busy timeout) behind
+        // other writers. A transaction that read the version first and
+        // then wrote it had to upgrade a read lock, which SQLite refuses
+        // at once with "database is locked" when another writer went
+        // first: ten concurrent imports into one library mostly failed.
+        let next: i64 = sqlx::query(
+            "INSERT INTO patterns (library, version, demonstration, method, frequency_hz, dof_names,
+                                   parameters_json, pattern_json, created_ms)
+             SELECT ?1, COALESCE(MAX(version), 0) + 1, ?2, ?3, ?4, ?5, ?6, ?7, ?8
+               FROM patterns WHERE library = ?1
+             RETURNING version",
+        )
+        .bind(library)
+        .bind(demonstration)
+        .bind(pattern.method.as_str())
+        .bind(pattern.frequency_hz)
+        .bind(to_json(&pattern.dof_names))
+        .bind(parameters_json)
+        .bind(&json)
+        .bind(created_ms)
+        .fetch_one(self.pool())
+        .await?
+        .try_get("version")?;
+        Ok(PatternRecord {
+            library: library.into(),
+            version: next as u32,
+            demonstration: demonstration.into(),
+            parameters_json: parameters_json.into(),
+            created_ms,
+            pattern: pattern.clone(),
+        })
     }
 
     /// One version (`None` = latest) of a library entry.
