@@ -868,3 +868,55 @@ async fn concurrent_writers_all_succeed() {
     assert_eq!(demos, 10);
     d.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stalled_upload_is_ended_after_its_idle_timeout_and_uploads_are_capped() {
+    let (_dir, db) = temp_db();
+    let mut config = motion_server::Config::with_database(db.clone());
+    config.max_concurrent_uploads = 1;
+    config.upload_idle_timeout_s = 0.5;
+    let d = Daemon::start_with(config).await;
+    // A client that sends its header and a chunk, then nothing (its
+    // stream stays open).
+    let mut msgs = upload_messages("stalled", &["a"], 5000, 1e-3, 1000, fig2);
+    msgs.truncate(2);
+    let mut dc = d.demos().await;
+    let started = std::time::Instant::now();
+    let stalled = tokio::spawn(async move {
+        dc.upload_demonstration(tokio_stream::iter(msgs).chain(tokio_stream::pending()))
+            .await
+    });
+    // While it holds the one upload slot, another upload is refused.
+    tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+    let e = upload(&d, upload_messages("second", &["a"], 50, 0.1, 50, fig2))
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::ResourceExhausted, "{}", e.message());
+    // The stalled one ends after its idle timeout, with nothing stored.
+    let e = stalled.await.expect("task").unwrap_err();
+    assert_eq!(e.code(), Code::DeadlineExceeded, "{}", e.message());
+    assert!(
+        e.message().contains("nothing was stored"),
+        "{}",
+        e.message()
+    );
+    let waited = started.elapsed().as_secs_f64();
+    assert!(waited >= 0.5, "ended after {waited} s");
+    // Its slot is free again; only the later upload is listed.
+    upload(&d, upload_messages("second", &["a"], 50, 0.1, 50, fig2))
+        .await
+        .expect("upload");
+    let names: Vec<String> = d
+        .demos()
+        .await
+        .list_demonstrations(v1::ListDemonstrationsRequest::default())
+        .await
+        .expect("list")
+        .into_inner()
+        .demonstrations
+        .into_iter()
+        .map(|x| x.name)
+        .collect();
+    assert_eq!(names, ["second"]);
+    d.stop().await;
+}

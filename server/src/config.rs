@@ -67,6 +67,15 @@ pub struct Config {
     /// Fits allowed to run at once; more are refused with RESOURCE_EXHAUSTED.
     #[arg(long, env = "MOTION_MAX_CONCURRENT_FITS", default_value_t = 2)]
     pub max_concurrent_fits: usize,
+    /// Uploads allowed at once (each holds its samples in memory until it
+    /// commits, up to `max_values`); more are refused with
+    /// RESOURCE_EXHAUSTED.
+    #[arg(long, env = "MOTION_MAX_CONCURRENT_UPLOADS", default_value_t = 4)]
+    pub max_concurrent_uploads: usize,
+    /// Seconds an upload may wait for its next message before it is ended
+    /// with DEADLINE_EXCEEDED and its memory freed (nothing is stored).
+    #[arg(long, env = "MOTION_UPLOAD_IDLE_TIMEOUT_S", default_value_t = 30.0)]
+    pub upload_idle_timeout_s: f64,
     /// Name of the built-in simulated humanoid (empty: none).
     #[arg(long, env = "MOTION_SIM_ROBOT", default_value = "sim")]
     pub sim_robot: String,
@@ -280,6 +289,20 @@ impl Config {
         if self.max_concurrent_fits == 0 {
             return invalid("max_concurrent_fits", "= 0; at least 1".into());
         }
+        if self.max_concurrent_uploads == 0 {
+            return invalid("max_concurrent_uploads", "= 0; at least 1".into());
+        }
+        if !(self.upload_idle_timeout_s.is_finite()
+            && (0.01..=3600.0).contains(&self.upload_idle_timeout_s))
+        {
+            return invalid(
+                "upload_idle_timeout_s",
+                format!(
+                    "= {} must lie in [0.01, 3600] s",
+                    self.upload_idle_timeout_s
+                ),
+            );
+        }
         if !(1024..=1 << 30).contains(&self.max_message_bytes) {
             return invalid(
                 "max_message_bytes",
@@ -477,5 +500,15 @@ mod tests {
                 .to_string()
                 .contains("max_concurrent_fits")
         );
+        let mut c = Config::with_database("x.db".into());
+        c.max_concurrent_uploads = 0;
+        let e = c.check().unwrap_err().to_string();
+        assert!(e.contains("max_concurrent_uploads"), "{e}");
+        for bad in [0.0, -1.0, f64::INFINITY, f64::NAN, 1e6] {
+            let mut c = Config::with_database("x.db".into());
+            c.upload_idle_timeout_s = bad;
+            let e = c.check().unwrap_err().to_string();
+            assert!(e.contains("upload_idle_timeout_s"), "{bad}: {e}");
+        }
     }
 }

@@ -29,7 +29,30 @@ impl DemonstrationApi {
     ) -> ServiceResult<v1::DemonstrationInfo> {
         use v1::upload_demonstration_request::Part;
         let cfg = &self.state.config;
-        let header = match stream.next().await {
+        let _permit = self
+            .state
+            .uploads
+            .clone()
+            .try_acquire_owned()
+            .map_err(|_| {
+                ServiceError::ResourceExhausted(format!(
+                    "{} uploads are already running; retry later",
+                    cfg.max_concurrent_uploads
+                ))
+            })?;
+        let idle = std::time::Duration::from_secs_f64(cfg.upload_idle_timeout_s);
+        // The next message, or the end of an upload that stalled for
+        // `idle` (its buffers are freed when this returns).
+        let mut next =
+            async || {
+                tokio::time::timeout(idle, stream.next()).await.map_err(|_| {
+                ServiceError::IdleTimeout(format!(
+                    "no upload message for {} s; the upload was ended and nothing was stored",
+                    cfg.upload_idle_timeout_s
+                ))
+            })
+            };
+        let header = match next().await? {
             Some(Ok(v1::UploadDemonstrationRequest {
                 part: Some(Part::Header(h)),
             })) => h,
@@ -53,7 +76,7 @@ impl DemonstrationApi {
         let mut times = Vec::new();
         let mut columns = vec![Vec::new(); n];
         let mut complete = None;
-        while let Some(msg) = stream.next().await {
+        while let Some(msg) = next().await? {
             // A broken stream (client gone) stores nothing.
             let msg = msg.map_err(|_| ServiceError::Cancelled)?;
             if complete.is_some() {

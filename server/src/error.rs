@@ -64,6 +64,9 @@ pub enum ServiceError {
     /// The work was cancelled (client left, server shutting down).
     #[error("cancelled")]
     Cancelled,
+    /// A client stream stalled past its idle timeout and was ended.
+    #[error("{0}")]
+    IdleTimeout(String),
     /// A bug or an unexpected failure (detail logged, not sent).
     #[error("internal error: {0}")]
     Internal(String),
@@ -139,6 +142,7 @@ impl From<ServiceError> for Status {
             ServiceError::Unauthenticated(_) => Status::unauthenticated(e.to_string()),
             ServiceError::PermissionDenied(_) => Status::permission_denied(e.to_string()),
             ServiceError::Cancelled => Status::cancelled("cancelled"),
+            ServiceError::IdleTimeout(_) => Status::deadline_exceeded(e.to_string()),
             ServiceError::Storage(s) => {
                 tracing::error!(error = %s, "storage failure");
                 Status::internal("storage failure (see the server log)")

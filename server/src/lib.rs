@@ -159,6 +159,9 @@ pub async fn serve(
         fits: Arc::new(tokio::sync::Semaphore::new(
             config.max_concurrent_fits.max(1),
         )),
+        uploads: Arc::new(tokio::sync::Semaphore::new(
+            config.max_concurrent_uploads.max(1),
+        )),
         config: Arc::new(config.clone()),
         shutting_down: shutting_down.clone(),
         sessions: Arc::new(sessions::Sessions::new(

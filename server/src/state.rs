@@ -20,6 +20,8 @@ pub struct AppState {
     pub config: Arc<Config>,
     /// Permits for concurrent fits.
     pub fits: Arc<Semaphore>,
+    /// Permits for concurrent uploads.
+    pub uploads: Arc<Semaphore>,
     /// Set when the daemon is stopping: long work aborts cleanly.
     pub shutting_down: Arc<AtomicBool>,
     /// Live sessions, and the history in SQLite.
