@@ -85,6 +85,9 @@ pub struct Policy {
     rotations: Vec<Option<(f64, f64)>>,
     /// The group's one integrated oscillator (offset 0).
     reference: OscillatorState,
+    /// `(k, E0)` the oscillator state was last stepped at; see
+    /// [`Policy::follow_modulation`].
+    osc_at: (f64, f64),
     y: Vec<f64>,
     ydot: Vec<f64>,
 
@@ -203,6 +206,7 @@ impl Policy {
             rotations: offsets.iter().map(|&o| rotation(o)).collect(),
             offsets: offsets.to_vec(),
             reference: OscillatorState::on_limit_cycle(theta, pattern.e0, k0),
+            osc_at: (k0, pattern.e0),
             y: vec![0.0; n],
             ydot: vec![0.0; n],
             e0: Ramp::new(pattern.e0),
@@ -502,6 +506,7 @@ impl Policy {
         }
         let (e0, k) = (self.e0.value(), self.k.value());
         self.reference = OscillatorState::on_limit_cycle(theta, e0, k);
+        self.osc_at = (k, e0);
         self.y.copy_from_slice(y0);
         self.t = 0.0;
         self.ticks = 0;
@@ -535,9 +540,31 @@ impl Policy {
         Ok(())
     }
 
+    /// Carries the oscillator state along a change of `k` or `E0` since
+    /// its last step: `u` scaled by `k_old/k_new` and `(u, z)` by
+    /// `√(E0_new/E0_old)`, which keeps its phase and its energy relative to
+    /// the limit cycle (`E/E0`). Modulation then moves the limit cycle and
+    /// the state with it, with no transient: left to the energy term
+    /// alone, a state far from the new cycle converges at a phase-dependent
+    /// speed (the term acts on `z` only), which shifted the phase, and an
+    /// amplitude cut of 1000× left `E/E0` ≈ 10⁶, where the term is stiff
+    /// (it diverged) and overdamped (it barely converged).
+    #[inline]
+    fn follow_modulation(&mut self, k: f64, e0: f64) {
+        let (k_old, e0_old) = self.osc_at;
+        if (k_old, e0_old) == (k, e0) {
+            return;
+        }
+        let r = (e0 / e0_old).sqrt();
+        self.reference.u *= r * (k_old / k);
+        self.reference.z *= r;
+        self.osc_at = (k, e0);
+    }
+
     fn step_inner(&mut self, measured: Option<&[f64]>) {
         let h = self.dt;
         let (k, e0) = (self.k.value(), self.e0.value());
+        self.follow_modulation(k, e0);
         let s = self.tempo_factor(k);
         let (alpha_u, alpha_y) = (self.alpha_u.value(), self.alpha_y.value());
 
@@ -554,6 +581,9 @@ impl Policy {
             mu: self.mu,
             slowdown,
             scale_z: self.phase_coupling == PhaseCoupling::TimeScaling,
+            // Two RK4 half-steps per tick: a rate of 2/(h/2) keeps each
+            // inside RK4's stability interval (≈ 2.8).
+            max_damping: 4.0 / h,
         };
         // Every member's oscillator, with the forcing at the tick start
         // (reused from the previous end when valid), middle and end.

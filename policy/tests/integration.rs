@@ -105,3 +105,38 @@ fn invalid_configurations_are_rejected_not_run() {
         "200 Hz at 1 kHz is under 10 ticks a period"
     );
 }
+
+#[test]
+fn an_extreme_amplitude_cut_in_one_tick_stays_finite_and_converges() {
+    // Found by the API fuzz run: amplitude × 0.00117 over a 2.7 ms ramp
+    // made E/E0 ≈ 10⁶, the energy term's damping (μ/E0)(E − E0) ≈ 10⁷ 1/s,
+    // and the explicit step diverged to NaN (the session faulted). The
+    // capped damping lets the energy fall as fast as the step resolves.
+    let pattern = fig2_pattern();
+    for (scale, ramp) in [(1e-3, 0.0), (1.17e-3, 0.0027), (1e-3, 0.001), (10.0, 0.0)] {
+        let mut p = Policy::new(&pattern, &PolicyConfig::default()).expect("policy");
+        for _ in 0..300 {
+            p.step();
+        }
+        p.modulate(&motion_policy::Modulation {
+            amplitude_scale: Some(scale),
+            ramp,
+            ..Default::default()
+        })
+        .expect("modulate");
+        for _ in 0..3000 {
+            p.step();
+            assert!(
+                p.energy().is_finite() && p.position().iter().all(|y| y.is_finite()),
+                "×{scale} over {ramp} s: not finite at t = {}",
+                p.time()
+            );
+        }
+        let e0 = p.effective().e0;
+        assert!(
+            (p.energy() / e0 - 1.0).abs() < 1e-3,
+            "×{scale}: on the new limit cycle 3 s later, E/E0 = {}",
+            p.energy() / e0
+        );
+    }
+}

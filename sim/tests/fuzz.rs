@@ -24,6 +24,7 @@ use std::path::{Path, PathBuf};
 
 use motion_engine::Backend;
 use motion_sim::{HumanoidModel, HumanoidSim, LIMIT_TOLERANCE, SPEED_CAP, SimError, SimOptions};
+use motion_testkit::Rng;
 
 /// Default iterations: about 10 s of this test in the dev profile on the
 /// project's 2-core machine (half generated, half mutated).
@@ -32,36 +33,6 @@ const DEFAULT_SEED: u64 = 0x005E_ED0F_0123;
 const TICKS: usize = 100;
 /// The tick of the push.
 const PUSH_AT: usize = 60;
-
-/// SplitMix64 (small, fast, the same sequence on every platform), with
-/// the probability of an edge case for the document being generated.
-struct Rng {
-    state: u64,
-    edge: f64,
-}
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// Uniform in `0..n` (n > 0).
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
-    }
-    fn chance(&mut self, p: f64) -> bool {
-        self.unit() < p
-    }
-    fn unit(&mut self) -> f64 {
-        (self.next() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn pick<'a, T>(&mut self, items: &'a [T]) -> &'a T {
-        &items[self.below(items.len())]
-    }
-}
 
 /// A number as it may appear in a URDF: usually plausible, sometimes at
 /// or past every edge the loader must handle.
@@ -584,10 +555,7 @@ fn env_u64(name: &str, default: u64) -> u64 {
 fn urdf_loading_survives_generated_and_mutated_input() {
     let iters = env_u64("MOTION_FUZZ_ITERS", DEFAULT_ITERS);
     let seed = env_u64("MOTION_FUZZ_SEED", DEFAULT_SEED);
-    let mut r = Rng {
-        state: seed,
-        edge: 0.0,
-    };
+    let mut r = Rng::new(seed);
     let mut tally = Tally::default();
     let corpus = corpus();
     assert!(corpus.len() >= 6, "the fixtures are the seeds");

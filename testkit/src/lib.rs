@@ -22,11 +22,17 @@
 //!     assert_eq!(ALLOC.windows(), 1);
 //! }
 //! ```
+//!
+//! [`Rng`] is the fuzz harnesses' random source: SplitMix64, small and the
+//! same sequence on every platform, so a seed reproduces a run.
 #![allow(unsafe_code)] // a GlobalAlloc impl is unsafe by definition
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
+
+mod rng;
+pub use rng::Rng;
 
 thread_local! {
     /// Depth of open counting windows on this thread.

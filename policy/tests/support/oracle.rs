@@ -8,7 +8,10 @@
 //! kernel-visit order (kernel order on other banks), the exponential integrator with `φ1..φ3` from a
 //! series below `x = 0.5`, the per-DOF `slowdown^(1 − e_j²/Σe²)` with
 //! `powf`), so it reproduced that commit bit for bit; it is slow on
-//! purpose (no caching, no SIMD).
+//! purpose (no caching, no SIMD). One rule added since (2026-12-20): at
+//! the start of a tick whose `k` or `E0` differs from the previous tick's,
+//! the oscillator state follows the modulation (`u ×= √(E0'/E0)·k/k'`,
+//! `z ×= √(E0'/E0)`), as `Policy` does.
 #![allow(dead_code, unreachable_pub, missing_docs)]
 
 use motion_policy::{
@@ -77,6 +80,8 @@ pub struct Oracle {
     wz: Vec<Vec<f64>>,
     wb: Vec<Vec<f64>>,
     pub osc: OscillatorState,
+    /// `(k, E0)` of the oscillator's last step.
+    osc_at: (f64, f64),
     pub y: Vec<f64>,
     pub ydot: Vec<f64>,
     e0: Ramp,
@@ -116,6 +121,7 @@ impl Oracle {
             wz,
             wb,
             osc: OscillatorState::on_limit_cycle(theta, pattern.e0, k0),
+            osc_at: (k0, pattern.e0),
             y: y0,
             ydot: vec![0.0; n],
             e0: Ramp::new(pattern.e0),
@@ -206,6 +212,7 @@ impl Oracle {
     /// `Policy::reset`.
     pub fn reset(&mut self, theta: f64, y0: &[f64]) {
         self.osc = OscillatorState::on_limit_cycle(theta, self.e0.value(), self.k.value());
+        self.osc_at = (self.k.value(), self.e0.value());
         self.y.copy_from_slice(y0);
         self.ticks = 0;
         self.ydot = self.velocity_at_rest();
@@ -227,6 +234,13 @@ impl Oracle {
     pub fn step(&mut self, measured: Option<&[f64]>) {
         let h = self.dt;
         let (k, e0) = (self.k.value(), self.e0.value());
+        if self.osc_at != (k, e0) {
+            let (k_old, e0_old) = self.osc_at;
+            let r = (e0 / e0_old).sqrt();
+            self.osc.u *= r * (k_old / k);
+            self.osc.z *= r;
+            self.osc_at = (k, e0);
+        }
         let s = self.tempo_factor(k);
         let (alpha_u, alpha_y) = (self.alpha_u.value(), self.alpha_y.value());
         let (slowdown, e2) = match measured {
@@ -242,6 +256,8 @@ impl Oracle {
             mu: self.mu,
             slowdown,
             scale_z: self.coupling == PhaseCoupling::TimeScaling,
+            // The paper's equations as printed: no cap.
+            max_damping: f64::INFINITY,
         };
         let start = self.osc;
         let mid = p.rk4(start, 0.5 * h);
