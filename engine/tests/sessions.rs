@@ -674,10 +674,11 @@ fn a_panic_on_the_rt_thread_ends_the_session_as_faulted() {
 fn a_non_finite_policy_state_decelerates_like_a_hold_stop_then_faults() {
     let p = pattern();
     let base = policy(&p, 0.0, 0.0);
-    // Finite but absurd: a vanishing energy makes the oscillator's energy
-    // term overflow at the next step.
+    // Finite but absurd: an energy near f64::MAX overflows the oscillator
+    // at the next step (its state is scaled to the new limit cycle, whose
+    // energy z²/2 + k²u²/2 is then past the largest double).
     let mut targets = base.targets();
-    targets.e0 = 1e-300;
+    targets.e0 = 1e308;
     let mut shadow = policy(&p, 0.0, 0.0);
     shadow
         .set_targets(&targets, 0.0)
