@@ -114,6 +114,11 @@ pub struct Config {
     /// robots).
     #[arg(long, env = "MOTION_TLS_CLIENT_CA")]
     pub tls_client_ca: Option<PathBuf>,
+    /// Serve Prometheus metrics over HTTP at `/metrics` on this address
+    /// (e.g. `127.0.0.1:9464`; default: off). The listener has no access
+    /// control: keep it on loopback or a trusted network.
+    #[arg(long, env = "MOTION_METRICS_LISTEN")]
+    pub metrics_listen: Option<SocketAddr>,
     /// Offline work on the database instead of serving (e.g. bootstrap
     /// the first admin token).
     #[command(subcommand)]
@@ -311,6 +316,21 @@ impl Config {
                     .into(),
             );
         }
+        if let Some(m) = self.metrics_listen
+            && m.port() != 0
+            && m.port() == self.listen.port()
+            && (m.ip() == self.listen.ip()
+                || m.ip().is_unspecified()
+                || self.listen.ip().is_unspecified())
+        {
+            return invalid(
+                "metrics_listen",
+                format!(
+                    "= {m} is the gRPC address (`listen` = {}); give it its own port",
+                    self.listen
+                ),
+            );
+        }
         if !self.rt_cpus.is_empty() {
             let usable = motion_engine::usable_cpus();
             if let Some(bad) = self.rt_cpus.iter().find(|c| !usable.contains(c)) {
@@ -357,6 +377,10 @@ mod tests {
         assert_eq!(c.log_format, LogFormat::Json);
         assert_eq!(c.rt_cpus, [1]);
         assert_eq!(c.sim_robot, "sim");
+        assert_eq!(
+            c.metrics_listen,
+            Some("127.0.0.1:9464".parse().expect("addr"))
+        );
         // The unit's ExecStart arguments are ones motiond accepts.
         let unit = std::fs::read_to_string(deploy.join("motiond.service")).expect("unit");
         let exec = unit
@@ -477,5 +501,20 @@ mod tests {
                 .to_string()
                 .contains("max_concurrent_fits")
         );
+        let mut c = Config::with_database("x.db".into());
+        assert_eq!(c.metrics_listen, None, "metrics are off by default");
+        c.metrics_listen = Some(c.listen);
+        assert!(
+            c.check()
+                .unwrap_err()
+                .to_string()
+                .contains("metrics_listen")
+        );
+        let c = Config::load(["motiond", "--metrics-listen", "127.0.0.1:9464"]).expect("parses");
+        assert_eq!(
+            c.metrics_listen,
+            Some("127.0.0.1:9464".parse().expect("addr"))
+        );
+        assert!(c.check().is_ok());
     }
 }

@@ -133,7 +133,14 @@ impl DemonstrationService for DemonstrationApi {
         request: Request<Streaming<v1::UploadDemonstrationRequest>>,
     ) -> Result<Response<v1::UploadDemonstrationResponse>, Status> {
         let caller = crate::auth::caller(&request)?;
-        let info = self.upload(request.into_inner()).await?;
+        let uploaded = self.upload(request.into_inner()).await;
+        crate::metrics::upload_answered(
+            uploaded.is_ok(),
+            uploaded
+                .as_ref()
+                .map_or(0, |i| i.samples * (1 + i.dof_names.len() as u64)),
+        );
+        let info = uploaded?;
         caller.note(format!("demonstration {}", info.name), "");
         Ok(Response::new(v1::UploadDemonstrationResponse {
             demonstration: Some(info),

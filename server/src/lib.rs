@@ -19,6 +19,7 @@ pub mod fleet_api;
 pub mod group_api;
 pub mod library;
 pub mod link;
+pub mod metrics;
 pub mod paging;
 pub mod pattern_api;
 pub mod robot_api;
@@ -80,6 +81,14 @@ pub enum ServeError {
     /// Reflection could not be built (a bug).
     #[error("reflection: {0}")]
     Reflection(#[from] tonic_reflection::server::Error),
+    /// The metrics address cannot be bound.
+    #[error("cannot listen for metrics on {addr}: {source}")]
+    MetricsListen {
+        /// The address (`--metrics-listen`).
+        addr: std::net::SocketAddr,
+        /// Cause.
+        source: std::io::Error,
+    },
     /// The TLS files cannot be read.
     #[error("TLS: {path}: {reason}")]
     Tls {
@@ -124,10 +133,31 @@ fn warn_insecure(listen: std::net::SocketAddr) {
 
 /// Runs the daemon on `listener` until `shutdown` completes, then stops
 /// accepting, lets in-flight requests finish (fits abort at their next
-/// progress point, writing nothing) and closes the database.
+/// progress point, writing nothing) and closes the database. With
+/// `--metrics-listen`, binds that address for `/metrics` first.
 pub async fn serve(
     config: Config,
     listener: TcpListener,
+    shutdown: impl Future<Output = ()> + Send,
+) -> Result<(), ServeError> {
+    let metrics = match config.metrics_listen {
+        None => None,
+        Some(addr) => Some(
+            TcpListener::bind(addr)
+                .await
+                .map_err(|source| ServeError::MetricsListen { addr, source })?,
+        ),
+    };
+    serve_with_metrics(config, listener, metrics, shutdown).await
+}
+
+/// [`serve`] with the metrics listener already bound (`None`: no
+/// metrics, whatever `metrics_listen` says), as the gRPC one is: a test
+/// binds port 0 and learns the address from its own socket.
+pub async fn serve_with_metrics(
+    config: Config,
+    listener: TcpListener,
+    metrics_listener: Option<TcpListener>,
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), ServeError> {
     let mut config = config;
@@ -136,6 +166,7 @@ pub async fn serve(
         // default, the fleet view and the log.
         config.listen = addr;
     }
+    config.metrics_listen = metrics_listener.as_ref().and_then(|l| l.local_addr().ok());
     config.check()?;
     let tls = tls_config(&config)?;
     let builtin = builtin_robot(&config)?;
@@ -237,6 +268,17 @@ pub async fn serve(
         .register_encoded_file_descriptor_set(motion_proto::FILE_DESCRIPTOR_SET)
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
         .build_v1alpha()?;
+    // Metrics: the recorder is installed before the first call is counted.
+    let metrics_tasks = metrics_listener.map(|l| {
+        let handle = metrics::install();
+        if let Ok(addr) = l.local_addr() {
+            tracing::info!(%addr, "metrics at http://{addr}/metrics");
+        }
+        (
+            tokio::spawn(metrics::serve_metrics(l, state.clone(), handle.clone())),
+            metrics::spawn_upkeep(handle, std::time::Duration::from_secs(5)),
+        )
+    });
     if let Ok(addr) = listener.local_addr() {
         tracing::info!(%addr, database = %config.database.display(), "motiond listening");
     }
@@ -258,6 +300,7 @@ pub async fn serve(
     }
     let server = builder
         .trace_fn(|req| tracing::info_span!("rpc", method = %req.uri().path()))
+        .layer(metrics::GrpcMetricsLayer)
         .layer(tower::layer::layer_fn(rpc_log::layer))
         .layer(auth::AuthLayer::new(auth.clone()))
         .add_service(health)
@@ -300,6 +343,10 @@ pub async fn serve(
         }
     };
     shutting_down.store(true, Ordering::Relaxed);
+    if let Some((listener, upkeep)) = metrics_tasks {
+        listener.abort();
+        upkeep.abort();
+    }
     storage.close().await;
     tracing::info!("database closed");
     result.map_err(Into::into)

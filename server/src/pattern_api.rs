@@ -3,7 +3,7 @@
 
 use std::sync::atomic::Ordering;
 
-use motion_policy::{Pattern, fit_with_progress};
+use motion_policy::{Pattern, PolicyError, fit_with_progress};
 use motion_proto::v1::{self, pattern_service_server::PatternService};
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status};
@@ -80,7 +80,9 @@ impl PatternService for PatternApi {
         let (tx, rx) = tokio::sync::mpsc::channel(16);
         let state = self.state.clone();
         let params_json = parameters_json(&params);
+        let method = opts.method;
         tokio::spawn(async move {
+            let started = std::time::Instant::now();
             let _permit = permit;
             let progress_tx = tx.clone();
             let stop = state.shutting_down.clone();
@@ -112,6 +114,14 @@ impl PatternService for PatternApi {
                 Ok((&record).into())
             }
             .await;
+            let outcome = match &result {
+                Ok(_) => crate::metrics::FitResult::Ok,
+                Err(ServiceError::Cancelled | ServiceError::Policy(PolicyError::Cancelled)) => {
+                    crate::metrics::FitResult::Cancelled
+                }
+                Err(_) => crate::metrics::FitResult::Error,
+            };
+            crate::metrics::fit_finished(method, outcome, started.elapsed().as_secs_f64());
             let msg = result.map(|info| v1::FitPatternResponse {
                 event: Some(v1::fit_pattern_response::Event::Pattern(info)),
             });

@@ -18,6 +18,8 @@ use tonic::transport::Channel;
 /// A running daemon.
 pub struct Daemon {
     pub url: String,
+    /// The `/metrics` listener's address ([`Daemon::start_with_metrics`]).
+    pub metrics: Option<std::net::SocketAddr>,
     stop: Option<oneshot::Sender<()>>,
     task: Option<JoinHandle<()>>,
 }
@@ -29,7 +31,23 @@ impl Daemon {
     }
 
     pub async fn start_with(config: Config) -> Self {
+        Self::start_listening(config, false).await
+    }
+
+    /// Starts motiond with a metrics listener on another ephemeral
+    /// loopback port (its address in [`Daemon::metrics`]).
+    pub async fn start_with_metrics(config: Config) -> Self {
+        Self::start_listening(config, true).await
+    }
+
+    async fn start_listening(config: Config, metrics: bool) -> Self {
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let metrics_listener = if metrics {
+            Some(tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap())
+        } else {
+            None
+        };
+        let metrics = metrics_listener.as_ref().map(|l| l.local_addr().unwrap());
         let scheme = if config.tls_cert.is_some() {
             "https"
         } else {
@@ -38,7 +56,7 @@ impl Daemon {
         let url = format!("{scheme}://{}", listener.local_addr().unwrap());
         let (tx, rx) = oneshot::channel();
         let task = tokio::spawn(async move {
-            motion_server::serve(config, listener, async {
+            motion_server::serve_with_metrics(config, listener, metrics_listener, async {
                 let _ = rx.await;
             })
             .await
@@ -46,6 +64,7 @@ impl Daemon {
         });
         Self {
             url,
+            metrics,
             stop: Some(tx),
             task: Some(task),
         }

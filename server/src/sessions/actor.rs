@@ -79,6 +79,9 @@ pub(super) struct Actor {
     pub(super) registry: Arc<Mutex<BTreeMap<String, Arc<Session>>>>,
     /// Last faults per robot (for the fleet view).
     pub(super) faults: Arc<Mutex<std::collections::HashMap<String, (i64, String)>>>,
+    /// Per-robot totals of ended sessions, added to once it left the
+    /// registry.
+    pub(super) ended: super::EndedTotals,
     /// The dead-man switch fired (the stop is on its way).
     pub(super) released: bool,
 }
@@ -293,6 +296,15 @@ impl Actor {
         }
         self.events.flush().await;
         self.registry.locked().remove(&self.session.id);
+        // After leaving the registry: a reader of the totals may miss this
+        // session for a moment, but never counts it twice.
+        let mut ended = self.ended.locked();
+        for robot in self.session.robots() {
+            let t = ended.entry(robot.to_owned()).or_default();
+            t.ended_sessions += 1;
+            t.add(&view);
+        }
+        drop(ended);
         tracing::info!(session = %self.session.id, ticks = stats.ticks, end, "session ended");
     }
 

@@ -66,12 +66,47 @@ pub struct SessionFilter {
     pub robot: String,
 }
 
+/// What the sessions on one robot did since the daemon started: the sum
+/// of the final statistics of the sessions that ended and the current
+/// ones of the live sessions (for the metrics; a group's tick counts for
+/// each of its members).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RobotTotals {
+    /// Sessions started on it that have ended (this run).
+    pub ended_sessions: u64,
+    /// Ticks executed.
+    pub ticks: u64,
+    /// Deadlines missed.
+    pub missed: u64,
+    /// Setpoints the safety filter changed.
+    pub clamped: u64,
+    /// Ticks without a fresh measurement.
+    pub stale_ticks: u64,
+    /// State frames dropped because nobody drained them.
+    pub dropped_frames: u64,
+}
+
+impl RobotTotals {
+    fn add(&mut self, s: &StatsView) {
+        self.ticks += s.ticks;
+        self.missed += s.missed;
+        self.clamped += s.clamped;
+        self.stale_ticks += s.stale_ticks;
+        self.dropped_frames += s.dropped_frames;
+    }
+}
+
+/// Per-robot totals of the sessions that ended, shared with the actors.
+pub(crate) type EndedTotals = Arc<Mutex<std::collections::HashMap<String, RobotTotals>>>;
+
 /// All sessions of the daemon.
 #[derive(Debug)]
 pub struct Sessions {
     live: Arc<Mutex<BTreeMap<String, Arc<Session>>>>,
     /// Last fault per robot: (ms since the Unix epoch, what).
     faults: Arc<Mutex<std::collections::HashMap<String, (i64, String)>>>,
+    /// Final statistics of the sessions that ended, summed per robot.
+    ended: EndedTotals,
     storage: Storage,
     settings: SessionSettings,
     /// Round-robin position in `rt_cpus`.
@@ -91,6 +126,7 @@ impl Sessions {
         Self {
             live: Arc::default(),
             faults: Arc::default(),
+            ended: Arc::default(),
             storage,
             settings,
             next_cpu: AtomicUsize::new(0),
@@ -194,6 +230,21 @@ impl Sessions {
     /// what).
     pub fn last_fault(&self, robot: &str) -> Option<(i64, String)> {
         self.faults.locked().get(robot).cloned()
+    }
+
+    /// Per robot, what its sessions did since the daemon started (ended
+    /// ones' final statistics plus the live ones' current statistics).
+    /// An ended session's share moves from live to ended after it left
+    /// the registry, so a reader may briefly see less, never twice.
+    pub fn robot_totals(&self) -> std::collections::HashMap<String, RobotTotals> {
+        let mut totals = self.ended.locked().clone();
+        for s in self.all_live() {
+            let stats = s.view().stats;
+            for robot in s.robots() {
+                totals.entry(robot.to_owned()).or_default().add(&stats);
+            }
+        }
+        totals
     }
 
     /// Whether a live session drives `robot`.

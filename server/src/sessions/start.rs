@@ -547,6 +547,7 @@ impl Sessions {
             pinned_to,
             registry: self.live.clone(),
             faults: self.faults.clone(),
+            ended: self.ended.clone(),
             released: false,
         };
         tokio::spawn(actor.run());
