@@ -57,12 +57,13 @@ use storage::{Storage, StorageError};
 #[derive(Debug, Error)]
 pub enum ServeError {
     /// The database could not be opened or migrated.
-    #[error("database {path}: {source}")]
+    #[error("database {path}: {cause}")]
     Storage {
         /// Database path.
         path: String,
-        /// Cause.
-        source: StorageError,
+        /// Cause (said in the message, so not also a `source`: `motiond`
+        /// prints the chain and would say it twice).
+        cause: StorageError,
     },
     /// The gRPC transport failed.
     #[error("transport: {0}")]
@@ -172,9 +173,9 @@ pub async fn serve_with_metrics(
     let builtin = builtin_robot(&config)?;
     let storage = Storage::open(&config.database)
         .await
-        .map_err(|source| ServeError::Storage {
+        .map_err(|cause| ServeError::Storage {
             path: config.database.display().to_string(),
-            source,
+            cause,
         })?;
     match storage.abort_unfinished_sessions().await {
         Ok(0) => {}

@@ -22,6 +22,19 @@ pub enum StorageError {
     /// A migration failed at start.
     #[error("migration failed: {0}")]
     Migrate(#[from] sqlx::migrate::MigrateError),
+    /// The database has migrations applied that this binary does not know:
+    /// a newer motiond wrote it. Running on it could misread or damage
+    /// what the newer schema added, so the daemon refuses to start.
+    #[error(
+        "the database was written by a newer motiond: it has schema migration(s) {} that this motiond (schema version {known_latest}) does not know; run that newer motiond (or later) on it, or restore a backup made with this version",
+        unknown.iter().map(|(v, d)| format!("{v} ({d})")).collect::<Vec<_>>().join(", ")
+    )]
+    NewerSchema {
+        /// The unknown applied migrations: (version, description).
+        unknown: Vec<(i64, String)>,
+        /// The newest migration this binary has.
+        known_latest: i64,
+    },
     /// A stored row cannot be decoded (corruption or a foreign writer).
     #[error("corrupt row: {0}")]
     Corrupt(String),
@@ -96,7 +109,12 @@ impl Storage {
             .max_connections(4)
             .connect_with(options)
             .await?;
-        sqlx::migrate!("../migrations").run(&pool).await?;
+        let migrator = sqlx::migrate!("../migrations");
+        if let Err(e) = refuse_newer_schema(&pool, &migrator).await {
+            pool.close().await;
+            return Err(e);
+        }
+        migrator.run(&pool).await?;
         Ok(Self { pool })
     }
 
@@ -111,7 +129,91 @@ impl Storage {
     }
 }
 
+/// Fails with [`StorageError::NewerSchema`] when the database records
+/// applied migrations that `migrator` does not have (migrations are
+/// forward-only: a database is only ever opened by its version or a
+/// newer one). A new database, without `_sqlx_migrations`, passes.
+async fn refuse_newer_schema(pool: &SqlitePool, migrator: &sqlx::migrate::Migrator) -> Result<()> {
+    let has_table: Option<String> = sqlx::query_scalar(
+        "SELECT name FROM sqlite_master WHERE type = 'table' AND name = '_sqlx_migrations'",
+    )
+    .fetch_optional(pool)
+    .await?;
+    if has_table.is_none() {
+        return Ok(());
+    }
+    let applied: Vec<(i64, String)> = sqlx::query_as(
+        "SELECT version, description FROM _sqlx_migrations WHERE success = 1 ORDER BY version",
+    )
+    .fetch_all(pool)
+    .await?;
+    let known: Vec<i64> = migrator.iter().map(|m| m.version).collect();
+    let unknown: Vec<(i64, String)> = applied
+        .into_iter()
+        .filter(|(v, _)| !known.contains(v))
+        .collect();
+    if unknown.is_empty() {
+        return Ok(());
+    }
+    Err(StorageError::NewerSchema {
+        unknown,
+        known_latest: known.iter().copied().max().unwrap_or(0),
+    })
+}
+
 /// Milliseconds since the Unix epoch, now.
 pub fn unix_ms() -> i64 {
     now_ms()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[tokio::test]
+    async fn a_database_from_a_newer_motiond_is_refused_with_a_clear_message() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("motiond.db");
+        let storage = Storage::open(&path).await.expect("a new database opens");
+        // What a newer binary would have left: one more applied migration.
+        sqlx::query(
+            "INSERT INTO _sqlx_migrations (version, description, installed_on, success, checksum, execution_time) \
+             VALUES (9999, 'from the future', CURRENT_TIMESTAMP, 1, X'00', 0)",
+        )
+        .execute(storage.pool())
+        .await
+        .expect("insert");
+        storage.close().await;
+        let e = Storage::open(&path).await.expect_err("refused");
+        assert!(
+            matches!(&e, StorageError::NewerSchema { unknown, known_latest }
+                if unknown == &[(9999, "from the future".to_owned())] && *known_latest >= 4),
+            "{e:?}"
+        );
+        let msg = e.to_string();
+        assert!(
+            msg.contains("newer motiond") && msg.contains("9999 (from the future)"),
+            "{msg}"
+        );
+        // The same database without the future row opens again: only
+        // unknown migrations are refused.
+        let options = SqliteConnectOptions::from_str("sqlite://")
+            .expect("options")
+            .filename(&path);
+        let pool = SqlitePoolOptions::new()
+            .max_connections(1)
+            .connect_with(options)
+            .await
+            .expect("raw open");
+        sqlx::query("DELETE FROM _sqlx_migrations WHERE version = 9999")
+            .execute(&pool)
+            .await
+            .expect("delete");
+        pool.close().await;
+        Storage::open(&path)
+            .await
+            .expect("opens again")
+            .close()
+            .await;
+    }
 }
