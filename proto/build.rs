@@ -15,6 +15,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "motion/v1/fleet.proto",
         "motion/v1/access.proto",
         "motion/v1/group.proto",
+        "motion/v1/admin.proto",
     ];
     let fds = protox::compile(files, ["."])?;
     let out = PathBuf::from(std::env::var("OUT_DIR")?);

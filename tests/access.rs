@@ -163,6 +163,15 @@ async fn every_rpc_answers_every_role_and_bad_token_as_the_policy_says() {
         }
     }
     assert!(checked.len() >= 4 * 30, "{} combinations", checked.len());
+    // The online backup copies every secret hash and the audit trail:
+    // admin only (it is in neither list above).
+    for role in ["viewer", "operator", "admin", "robot"] {
+        assert!(
+            checked.contains(&(role.to_string(), "Backup".to_string())),
+            "AdminService/Backup checked for {role}"
+        );
+    }
+    assert!(!allowed("operator", "Backup") && allowed("admin", "Backup"));
     // Probes and discovery stay open.
     let mut health = tonic_health::pb::health_client::HealthClient::new(channel.clone());
     health

@@ -88,6 +88,8 @@ enum Command {
     /// The audit trail (admin): every change, take-over and refused token,
     /// newest first.
     Audit(remote::audit::AuditArgs),
+    /// Operating the daemon (admin): backup.
+    Admin(Noun<remote::admin::AdminCmd>),
     /// Check that the daemon is up and serving (exit status 0 if so).
     Health(ServerArgs),
 }
@@ -119,6 +121,7 @@ impl Command {
             | Command::Fleet(_)
             | Command::Token(_)
             | Command::Audit(_)
+            | Command::Admin(_)
             | Command::Health(_) => None,
         }
     }
@@ -128,7 +131,7 @@ impl Command {
             let given = top.given();
             if !given.is_empty() {
                 bail!(
-                    "{} {} for the server verbs (demo, pattern, robot, session, group, fleet, token, audit, health); `{verb}` works offline",
+                    "{} {} for the server verbs (demo, pattern, robot, session, group, fleet, token, audit, admin, health); `{verb}` works offline",
                     given.join(", "),
                     if given.len() == 1 { "is" } else { "are" }
                 );
@@ -170,6 +173,10 @@ impl Command {
             Command::Audit(a) => {
                 let ctx = Ctx::new(top, &a.opts)?;
                 block_on(remote::audit::run(&ctx, a))
+            }
+            Command::Admin(n) => {
+                let ctx = Ctx::new(top, &n.opts)?;
+                block_on(remote::admin::run(&ctx, &n.verb))
             }
             Command::Health(opts) => {
                 let ctx = Ctx::new(top, opts)?;

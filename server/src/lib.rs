@@ -9,7 +9,9 @@
 //! [`convert`], boundary checks in [`validate`]) ← [`serve`] ← `main.rs`.
 
 pub mod access_api;
+pub mod admin_api;
 pub mod auth;
+pub mod backup;
 pub mod config;
 pub mod convert;
 pub mod demonstration_api;
@@ -36,6 +38,7 @@ use std::future::Future;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+use motion_proto::v1::admin_service_server::AdminServiceServer;
 use motion_proto::v1::audit_service_server::AuditServiceServer;
 use motion_proto::v1::demonstration_service_server::DemonstrationServiceServer;
 use motion_proto::v1::fleet_service_server::FleetServiceServer;
@@ -234,6 +237,7 @@ pub async fn serve_with_metrics(
     let access = access_api::AccessApi::new(state.clone(), auth.clone());
     let tokens = TokenServiceServer::new(access.clone());
     let audit = AuditServiceServer::new(access);
+    let admin = AdminServiceServer::new(admin_api::AdminApi::new(state.clone()));
     let (health_reporter, health) = tonic_health::server::health_reporter();
     health_reporter
         .set_serving::<SessionServiceServer<session_api::SessionApi>>()
@@ -258,6 +262,9 @@ pub async fn serve_with_metrics(
         .await;
     health_reporter
         .set_serving::<AuditServiceServer<access_api::AccessApi>>()
+        .await;
+    health_reporter
+        .set_serving::<AdminServiceServer<admin_api::AdminApi>>()
         .await;
     // Reflection in both protocol versions: v1, and v1alpha for Python's
     // grpcio-reflection client and older tools that speak only that.
@@ -315,6 +322,7 @@ pub async fn serve_with_metrics(
         .add_service(groups)
         .add_service(tokens)
         .add_service(audit)
+        .add_service(admin)
         .serve_with_incoming_shutdown(incoming, async move {
             shutdown.await;
             flag.store(true, Ordering::Relaxed);

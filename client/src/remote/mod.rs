@@ -1,5 +1,6 @@
 //! The server verbs of `motionctl`: one file per noun (`demo`, `pattern`,
-//! `robot`, `session`, `group`, `fleet`, `token`, `audit`, `health`), each
+//! `robot`, `session`, `group`, `fleet`, `token`, `audit`, `admin`,
+//! `health`), each
 //! with its clap types, one small
 //! function per verb and the [`View`](crate::output::View) of its
 //! messages. What they share lives here: [`ServerArgs`] (the connection
@@ -14,6 +15,7 @@
 //! `Command::run`. A verb without sub-verbs (`fleet`, `audit`, `health`)
 //! flattens [`ServerArgs`] into its own arguments instead.
 
+pub(crate) mod admin;
 pub(crate) mod audit;
 pub(crate) mod demo;
 pub(crate) mod fleet;

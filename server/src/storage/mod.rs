@@ -123,6 +123,30 @@ impl Storage {
         self.pool.close().await;
     }
 
+    /// Writes a consistent copy of the whole database to `path` (which
+    /// must not exist) with `VACUUM INTO`, while other connections keep
+    /// reading and writing: the copy is one read transaction's view, and
+    /// compacted.
+    pub async fn vacuum_into(&self, path: &Path) -> Result<()> {
+        let target = path.to_str().ok_or_else(|| {
+            StorageError::Corrupt(format!("backup path {} is not UTF-8", path.display()))
+        })?;
+        sqlx::query("VACUUM INTO ?")
+            .bind(target)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    /// The newest schema migration applied.
+    pub async fn schema_version(&self) -> Result<i64> {
+        let v: Option<i64> =
+            sqlx::query_scalar("SELECT MAX(version) FROM _sqlx_migrations WHERE success = 1")
+                .fetch_one(&self.pool)
+                .await?;
+        Ok(v.unwrap_or(0))
+    }
+
     /// The connection pool (for the storage submodules).
     pub(crate) fn pool(&self) -> &SqlitePool {
         &self.pool
