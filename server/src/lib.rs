@@ -22,6 +22,7 @@ pub mod group_api;
 pub mod library;
 pub mod link;
 pub mod metrics;
+pub mod notify;
 pub mod paging;
 pub mod pattern_api;
 pub mod robot_api;
@@ -299,6 +300,17 @@ pub async fn serve_with_metrics(
         }
         s
     });
+    // systemd (Type=notify): ready now that the database is open and the
+    // listeners are bound (connections queue until the server polls).
+    let notifier = notify::Notifier::from_env().map(Arc::new);
+    let watchdog = notifier.as_ref().map(|n| {
+        n.send(&format!(
+            "READY=1\nSTATUS=serving gRPC on {}",
+            config.listen
+        ));
+        notify::watchdog_period().map(|p| notify::spawn_watchdog(n.clone(), p))
+    });
+    let stopping_notifier = notifier.clone();
     let flag = shutting_down.clone();
     let stopping_sessions = state.sessions.clone();
     let (drained_tx, drained_rx) = tokio::sync::oneshot::channel::<()>();
@@ -326,6 +338,9 @@ pub async fn serve_with_metrics(
         .serve_with_incoming_shutdown(incoming, async move {
             shutdown.await;
             flag.store(true, Ordering::Relaxed);
+            if let Some(n) = &stopping_notifier {
+                n.send("STOPPING=1\nSTATUS=stopping sessions");
+            }
             tracing::info!("shutting down: stopping sessions, no new requests");
             // Sessions first: their watch streams end with them, so the
             // transport can then drain every connection.
@@ -352,6 +367,9 @@ pub async fn serve_with_metrics(
         }
     };
     shutting_down.store(true, Ordering::Relaxed);
+    if let Some(Some(w)) = watchdog {
+        w.abort();
+    }
     if let Some((listener, upkeep)) = metrics_tasks {
         listener.abort();
         upkeep.abort();
