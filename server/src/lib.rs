@@ -9,7 +9,9 @@
 //! [`convert`], boundary checks in [`validate`]) ← [`serve`] ← `main.rs`.
 
 pub mod access_api;
+pub mod admin_api;
 pub mod auth;
+pub mod backup;
 pub mod config;
 pub mod convert;
 pub mod demonstration_api;
@@ -19,6 +21,8 @@ pub mod fleet_api;
 pub mod group_api;
 pub mod library;
 pub mod link;
+pub mod metrics;
+pub mod notify;
 pub mod paging;
 pub mod pattern_api;
 pub mod robot_api;
@@ -35,6 +39,7 @@ use std::future::Future;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+use motion_proto::v1::admin_service_server::AdminServiceServer;
 use motion_proto::v1::audit_service_server::AuditServiceServer;
 use motion_proto::v1::demonstration_service_server::DemonstrationServiceServer;
 use motion_proto::v1::fleet_service_server::FleetServiceServer;
@@ -56,12 +61,13 @@ use storage::{Storage, StorageError};
 #[derive(Debug, Error)]
 pub enum ServeError {
     /// The database could not be opened or migrated.
-    #[error("database {path}: {source}")]
+    #[error("database {path}: {cause}")]
     Storage {
         /// Database path.
         path: String,
-        /// Cause.
-        source: StorageError,
+        /// Cause (said in the message, so not also a `source`: `motiond`
+        /// prints the chain and would say it twice).
+        cause: StorageError,
     },
     /// The gRPC transport failed.
     #[error("transport: {0}")]
@@ -80,6 +86,14 @@ pub enum ServeError {
     /// Reflection could not be built (a bug).
     #[error("reflection: {0}")]
     Reflection(#[from] tonic_reflection::server::Error),
+    /// The metrics address cannot be bound.
+    #[error("cannot listen for metrics on {addr}: {source}")]
+    MetricsListen {
+        /// The address (`--metrics-listen`).
+        addr: std::net::SocketAddr,
+        /// Cause.
+        source: std::io::Error,
+    },
     /// The TLS files cannot be read.
     #[error("TLS: {path}: {reason}")]
     Tls {
@@ -124,10 +138,31 @@ fn warn_insecure(listen: std::net::SocketAddr) {
 
 /// Runs the daemon on `listener` until `shutdown` completes, then stops
 /// accepting, lets in-flight requests finish (fits abort at their next
-/// progress point, writing nothing) and closes the database.
+/// progress point, writing nothing) and closes the database. With
+/// `--metrics-listen`, binds that address for `/metrics` first.
 pub async fn serve(
     config: Config,
     listener: TcpListener,
+    shutdown: impl Future<Output = ()> + Send,
+) -> Result<(), ServeError> {
+    let metrics = match config.metrics_listen {
+        None => None,
+        Some(addr) => Some(
+            TcpListener::bind(addr)
+                .await
+                .map_err(|source| ServeError::MetricsListen { addr, source })?,
+        ),
+    };
+    serve_with_metrics(config, listener, metrics, shutdown).await
+}
+
+/// [`serve`] with the metrics listener already bound (`None`: no
+/// metrics, whatever `metrics_listen` says), as the gRPC one is: a test
+/// binds port 0 and learns the address from its own socket.
+pub async fn serve_with_metrics(
+    config: Config,
+    listener: TcpListener,
+    metrics_listener: Option<TcpListener>,
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), ServeError> {
     let mut config = config;
@@ -136,14 +171,15 @@ pub async fn serve(
         // default, the fleet view and the log.
         config.listen = addr;
     }
+    config.metrics_listen = metrics_listener.as_ref().and_then(|l| l.local_addr().ok());
     config.check()?;
     let tls = tls_config(&config)?;
     let builtin = builtin_robot(&config)?;
     let storage = Storage::open(&config.database)
         .await
-        .map_err(|source| ServeError::Storage {
+        .map_err(|cause| ServeError::Storage {
             path: config.database.display().to_string(),
-            source,
+            cause,
         })?;
     match storage.abort_unfinished_sessions().await {
         Ok(0) => {}
@@ -205,6 +241,7 @@ pub async fn serve(
     let access = access_api::AccessApi::new(state.clone(), auth.clone());
     let tokens = TokenServiceServer::new(access.clone());
     let audit = AuditServiceServer::new(access);
+    let admin = AdminServiceServer::new(admin_api::AdminApi::new(state.clone()));
     let (health_reporter, health) = tonic_health::server::health_reporter();
     health_reporter
         .set_serving::<SessionServiceServer<session_api::SessionApi>>()
@@ -230,6 +267,9 @@ pub async fn serve(
     health_reporter
         .set_serving::<AuditServiceServer<access_api::AccessApi>>()
         .await;
+    health_reporter
+        .set_serving::<AdminServiceServer<admin_api::AdminApi>>()
+        .await;
     // Reflection in both protocol versions: v1, and v1alpha for Python's
     // grpcio-reflection client and older tools that speak only that.
     let reflection = tonic_reflection::server::Builder::configure()
@@ -240,6 +280,17 @@ pub async fn serve(
         .register_encoded_file_descriptor_set(motion_proto::FILE_DESCRIPTOR_SET)
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
         .build_v1alpha()?;
+    // Metrics: the recorder is installed before the first call is counted.
+    let metrics_tasks = metrics_listener.map(|l| {
+        let handle = metrics::install();
+        if let Ok(addr) = l.local_addr() {
+            tracing::info!(%addr, "metrics at http://{addr}/metrics");
+        }
+        (
+            tokio::spawn(metrics::serve_metrics(l, state.clone(), handle.clone())),
+            metrics::spawn_upkeep(handle, std::time::Duration::from_secs(5)),
+        )
+    });
     if let Ok(addr) = listener.local_addr() {
         tracing::info!(%addr, database = %config.database.display(), "motiond listening");
     }
@@ -252,6 +303,17 @@ pub async fn serve(
         }
         s
     });
+    // systemd (Type=notify): ready now that the database is open and the
+    // listeners are bound (connections queue until the server polls).
+    let notifier = notify::Notifier::from_env().map(Arc::new);
+    let watchdog = notifier.as_ref().map(|n| {
+        n.send(&format!(
+            "READY=1\nSTATUS=serving gRPC on {}",
+            config.listen
+        ));
+        notify::watchdog_period().map(|p| notify::spawn_watchdog(n.clone(), p))
+    });
+    let stopping_notifier = notifier.clone();
     let flag = shutting_down.clone();
     let stopping_sessions = state.sessions.clone();
     let (drained_tx, drained_rx) = tokio::sync::oneshot::channel::<()>();
@@ -261,6 +323,7 @@ pub async fn serve(
     }
     let server = builder
         .trace_fn(|req| tracing::info_span!("rpc", method = %req.uri().path()))
+        .layer(metrics::GrpcMetricsLayer)
         .layer(tower::layer::layer_fn(rpc_log::layer))
         .layer(auth::AuthLayer::new(auth.clone()))
         .add_service(health)
@@ -274,9 +337,13 @@ pub async fn serve(
         .add_service(groups)
         .add_service(tokens)
         .add_service(audit)
+        .add_service(admin)
         .serve_with_incoming_shutdown(incoming, async move {
             shutdown.await;
             flag.store(true, Ordering::Relaxed);
+            if let Some(n) = &stopping_notifier {
+                n.send("STOPPING=1\nSTATUS=stopping sessions");
+            }
             tracing::info!("shutting down: stopping sessions, no new requests");
             // Sessions first: their watch streams end with them, so the
             // transport can then drain every connection.
@@ -303,6 +370,13 @@ pub async fn serve(
         }
     };
     shutting_down.store(true, Ordering::Relaxed);
+    if let Some(Some(w)) = watchdog {
+        w.abort();
+    }
+    if let Some((listener, upkeep)) = metrics_tasks {
+        listener.abort();
+        upkeep.abort();
+    }
     storage.close().await;
     tracing::info!("database closed");
     result.map_err(Into::into)
