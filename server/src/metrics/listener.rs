@@ -117,10 +117,10 @@ async fn refresh(state: &AppState) {
         *by_state.entry(name).or_default() += 1;
         let st = &view.stats;
         let now = [
-            st.lateness_p50_us * 1e-6,
-            st.lateness_p99_us * 1e-6,
-            st.lateness_max_us * 1e-6,
-            st.compute_p99_us * 1e-6,
+            st.lateness_p50_us / 1e6,
+            st.lateness_p99_us / 1e6,
+            st.lateness_max_us / 1e6,
+            st.compute_p99_us / 1e6,
             st.tracking_error_max_rad,
         ];
         for robot in s.robots() {
