@@ -194,6 +194,103 @@ pub fn unix_ms() -> i64 {
 mod tests {
     use super::*;
 
+    /// A pattern as JSON: 1 Hz sine on DOF `y`, fitted from 3 s.
+    fn sine_pattern_json() -> String {
+        let times: Vec<f64> = (0..3000).map(|i| f64::from(i) * 1e-3).collect();
+        let rows = times
+            .iter()
+            .map(|t| vec![0.5 * (std::f64::consts::TAU * t).sin()])
+            .collect();
+        let demo = motion_policy::Demonstration::new(vec!["y".into()], times, rows).expect("demo");
+        let options = motion_policy::FitOptions {
+            frequency_hz: Some(1.0),
+            ..Default::default()
+        };
+        motion_policy::fit(&demo, &options)
+            .expect("fit")
+            .pattern
+            .to_json()
+    }
+
+    #[tokio::test]
+    async fn migrations_carry_a_first_schema_database_with_data_to_the_current_one() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("motiond.db");
+        let options = SqliteConnectOptions::from_str("sqlite://")
+            .expect("options")
+            .filename(&path)
+            .create_if_missing(true);
+        let pool = SqlitePoolOptions::new()
+            .max_connections(1)
+            .connect_with(options)
+            .await
+            .expect("raw open");
+        // The first released schema only (0001), as that daemon left it.
+        let all = sqlx::migrate!("../migrations");
+        assert!(all.iter().count() >= 4);
+        let first = sqlx::migrate::Migrator {
+            migrations: std::borrow::Cow::Owned(all.migrations[..1].to_vec()),
+            ..sqlx::migrate::Migrator::DEFAULT
+        };
+        first.run(&pool).await.expect("schema 1");
+        let insert = [
+            "INSERT INTO demonstrations (id, name, dof_names, units, source, samples, duration_s, created_ms) \
+             VALUES (1, 'old', '[\"y\"]', '[\"rad\"]', 'v0.1', 4, 0.03, 7)",
+            "INSERT INTO demonstration_tags (demonstration_id, tag) VALUES (1, 'legacy')",
+        ];
+        for q in insert {
+            sqlx::query(q).execute(&pool).await.expect(q);
+        }
+        for (col, values) in [(0, [0.0, 0.01, 0.02, 0.03]), (1, [1.0, 2.0, 3.0, 4.0])] {
+            sqlx::query(
+                "INSERT INTO demonstration_columns (demonstration_id, col, data) VALUES (1, ?, ?)",
+            )
+            .bind(col)
+            .bind(encode(&values))
+            .execute(&pool)
+            .await
+            .expect("column");
+        }
+        sqlx::query(
+            "INSERT INTO patterns (library, version, demonstration, method, frequency_hz, dof_names, parameters_json, pattern_json, created_ms) \
+             VALUES ('walk', 1, 'old', 'batch', 1.0, '[\"y\"]', '{}', ?, 8)",
+        )
+        .bind(sine_pattern_json())
+        .execute(&pool)
+        .await
+        .expect("pattern");
+        pool.close().await;
+
+        // The current daemon opens it: every later migration applies and
+        // the data reads back through today's code.
+        let storage = Storage::open(&path).await.expect("migrates forward");
+        assert_eq!(
+            storage.schema_version().await.expect("version"),
+            all.iter().map(|m| m.version).max().expect("latest")
+        );
+        let (info, demo) = storage
+            .load_demo("old")
+            .await
+            .expect("load")
+            .expect("the old demonstration");
+        assert_eq!(
+            (info.tags.as_slice(), info.source.as_str(), info.samples),
+            (&["legacy".to_owned()][..], "v0.1", 4)
+        );
+        assert_eq!(demo.times(), [0.0, 0.01, 0.02, 0.03]);
+        assert_eq!(demo.columns()[0], [1.0, 2.0, 3.0, 4.0]);
+        let p = storage
+            .get_pattern("walk", None)
+            .await
+            .expect("get")
+            .expect("the old pattern");
+        assert_eq!((p.version, p.demonstration.as_str()), (1, "old"));
+        assert_eq!(p.pattern.dof_names, ["y"]);
+        // Today's writes work on it.
+        assert!(storage.list_robots().await.expect("robots").is_empty());
+        storage.close().await;
+    }
+
     #[tokio::test]
     async fn a_database_from_a_newer_motiond_is_refused_with_a_clear_message() {
         let dir = tempfile::tempdir().expect("tempdir");
