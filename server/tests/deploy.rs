@@ -16,15 +16,11 @@ fn deploy() -> std::path::PathBuf {
 
 #[test]
 fn the_unit_passes_systemd_analyze_verify() {
-    if Command::new("systemd-analyze")
+    let unit = std::fs::read_to_string(deploy().join("motiond.service")).unwrap();
+    let have_tool = Command::new("systemd-analyze")
         .arg("--version")
         .output()
-        .is_err()
-    {
-        eprintln!("systemd-analyze is not installed: the unit is not verified here");
-        return;
-    }
-    let unit = std::fs::read_to_string(deploy().join("motiond.service")).unwrap();
+        .is_ok();
     for key in [
         "Type=notify",
         "WatchdogSec=",
@@ -47,6 +43,16 @@ fn the_unit_passes_systemd_analyze_verify() {
             "/etc/motion/motiond.toml",
             deploy().join("motiond.toml").to_str().unwrap(),
         );
+    if !have_tool {
+        // CI sets MOTION_REQUIRE_SYSTEMD_ANALYZE=1 (and installs it), so
+        // there a missing tool fails instead of passing unverified.
+        assert!(
+            std::env::var_os("MOTION_REQUIRE_SYSTEMD_ANALYZE").is_none(),
+            "systemd-analyze is required (MOTION_REQUIRE_SYSTEMD_ANALYZE) but not installed"
+        );
+        eprintln!("systemd-analyze is not installed: keys checked, the unit is not verified here");
+        return;
+    }
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("motiond.service");
     std::fs::write(&path, unit).unwrap();
