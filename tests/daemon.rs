@@ -685,20 +685,6 @@ async fn fit_running(
     s
 }
 
-async fn patterns_of(d: &Daemon, library: &str) -> usize {
-    d.patterns()
-        .await
-        .list_patterns(v1::ListPatternsRequest {
-            library: library.into(),
-            ..Default::default()
-        })
-        .await
-        .expect("list")
-        .into_inner()
-        .patterns
-        .len()
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_fit_is_cancelled_when_its_client_leaves_or_the_daemon_stops_and_stores_nothing() {
     let (_dir, db) = temp_db();
@@ -770,9 +756,9 @@ async fn a_fit_is_cancelled_when_its_client_leaves_or_the_daemon_stops_and_store
             Err(e) => panic!("{e}"),
         }
     }
-    assert_eq!(patterns_of(&d, "short").await, 1);
+    assert_eq!(d.pattern_count("short").await, 1);
     assert_eq!(
-        patterns_of(&d, "long").await,
+        d.pattern_count("long").await,
         0,
         "the cancelled fit stored nothing"
     );
@@ -791,8 +777,8 @@ async fn a_fit_is_cancelled_when_its_client_leaves_or_the_daemon_stops_and_store
         }
     }
     let d = Daemon::start_with(config).await;
-    assert_eq!(patterns_of(&d, "long2").await, 0);
-    assert_eq!(patterns_of(&d, "short").await, 1);
+    assert_eq!(d.pattern_count("long2").await, 0);
+    assert_eq!(d.pattern_count("short").await, 1);
     d.stop().await;
 }
 
@@ -843,29 +829,8 @@ async fn concurrent_writers_all_succeed() {
     }
     versions.sort_unstable();
     assert_eq!(versions, (1..=10).collect::<Vec<u32>>());
-    let listed = d
-        .patterns()
-        .await
-        .list_patterns(v1::ListPatternsRequest {
-            library: "shared".into(),
-            ..Default::default()
-        })
-        .await
-        .expect("list")
-        .into_inner()
-        .patterns
-        .len();
-    assert_eq!(listed, 10);
-    let demos = d
-        .demos()
-        .await
-        .list_demonstrations(v1::ListDemonstrationsRequest::default())
-        .await
-        .expect("list")
-        .into_inner()
-        .demonstrations
-        .len();
-    assert_eq!(demos, 10);
+    assert_eq!(d.pattern_count("shared").await, 10);
+    assert_eq!(d.demo_names().await.len(), 10);
     d.stop().await;
 }
 
@@ -906,17 +871,6 @@ async fn a_stalled_upload_is_ended_after_its_idle_timeout_and_uploads_are_capped
     upload(&d, upload_messages("second", &["a"], 50, 0.1, 50, fig2))
         .await
         .expect("upload");
-    let names: Vec<String> = d
-        .demos()
-        .await
-        .list_demonstrations(v1::ListDemonstrationsRequest::default())
-        .await
-        .expect("list")
-        .into_inner()
-        .demonstrations
-        .into_iter()
-        .map(|x| x.name)
-        .collect();
-    assert_eq!(names, ["second"]);
+    assert_eq!(d.demo_names().await, ["second"]);
     d.stop().await;
 }

@@ -80,7 +80,7 @@ fn words_of(part: &str) -> Vec<String> {
     let mut substitution = false;
     for w in part.split_whitespace() {
         if substitution {
-            substitution = !w.ends_with(')');
+            substitution = !w.contains(')');
             continue;
         }
         if w == "&" {
@@ -89,8 +89,9 @@ fn words_of(part: &str) -> Vec<String> {
         if w.starts_with(['>', '<']) || w.starts_with("2>") {
             break;
         }
-        if w.starts_with("$(") {
-            substitution = !w.ends_with(')');
+        if let Some(at) = w.find("$(") {
+            // `$(...)`, also inside a word (`fleet-$(date +%F).db`).
+            substitution = !w[at..].contains(')');
             words.push("x".to_owned());
         } else if w.starts_with("$REPO") {
             words.push(w.replace("$REPO", &repo().display().to_string()));
@@ -175,7 +176,7 @@ fn every_command_in_the_readme_parses() {
 
 #[test]
 fn the_extraction_finds_commands_and_a_broken_one_fails() {
-    let text = "intro\n```sh\nmotionctl demo list   # a comment\nmotionctl fleet --token $(cat a.token) --json\nmotiond token create --role admin | tail -1 > a.token\ncargo run -q --release -p motion-cli --bin motion-robot -- --robot arm & ROBOT=$!\nmotiond --listen 127.0.0.1:1 > d.log\necho motionctl not this\n```\nmotionctl outside a block\n";
+    let text = "intro\n```sh\nmotionctl demo list   # a comment\nmotionctl fleet --token $(cat a.token) --json\nmotionctl admin backup fleet-$(date +%F).db\nmotiond token create --role admin | tail -1 > a.token\ncargo run -q --release -p motion-cli --bin motion-robot -- --robot arm & ROBOT=$!\nmotiond --listen 127.0.0.1:1 > d.log\necho motionctl not this\n```\nmotionctl outside a block\n";
     let found = readme_commands(text);
     let got: Vec<(String, Vec<String>)> = found
         .iter()
@@ -190,6 +191,7 @@ fn the_extraction_finds_commands_and_a_broken_one_fails() {
                 "motionctl".to_owned(),
                 s(&["fleet", "--token", "x", "--json"])
             ),
+            ("motionctl".to_owned(), s(&["admin", "backup", "x"])),
             (
                 "motiond".to_owned(),
                 s(&["token", "create", "--role", "admin"])

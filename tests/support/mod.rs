@@ -404,6 +404,35 @@ impl Daemon {
             .unwrap();
     }
 
+    /// The stored demonstrations' names, in listing order (first page).
+    pub async fn demo_names(&self) -> Vec<String> {
+        self.demos()
+            .await
+            .list_demonstrations(v1::ListDemonstrationsRequest::default())
+            .await
+            .expect("list demonstrations")
+            .into_inner()
+            .demonstrations
+            .into_iter()
+            .map(|x| x.name)
+            .collect()
+    }
+
+    /// How many versions `library` has (first page).
+    pub async fn pattern_count(&self, library: &str) -> usize {
+        self.patterns()
+            .await
+            .list_patterns(v1::ListPatternsRequest {
+                library: library.into(),
+                ..Default::default()
+            })
+            .await
+            .expect("list patterns")
+            .into_inner()
+            .patterns
+            .len()
+    }
+
     /// Adds a robot (auth off).
     pub async fn add_robot(&self, robot: v1::AddRobotRequest) {
         v1::robot_service_client::RobotServiceClient::new(self.channel().await)
