@@ -36,14 +36,6 @@ pub trait Backend: Send + 'static {
     fn link_lost(&mut self) -> bool {
         false
     }
-    /// How long before the last [`read`](Self::read) the newest state it
-    /// took arrived, when that read was fresh and the backend knows (a
-    /// remote robot: the link side stamps each state). The loop uses it to
-    /// place its ticks just after the robot's states arrive (see
-    /// `RtLoop::align`). Default: `None` (a local robot is read on the tick).
-    fn state_age(&self) -> Option<std::time::Duration> {
-        None
-    }
 }
 
 impl Backend for Box<dyn Backend> {
@@ -64,9 +56,6 @@ impl Backend for Box<dyn Backend> {
     }
     fn link_lost(&mut self) -> bool {
         (**self).link_lost()
-    }
-    fn state_age(&self) -> Option<std::time::Duration> {
-        (**self).state_age()
     }
 }
 

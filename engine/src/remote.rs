@@ -25,7 +25,6 @@
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::time::{Duration, Instant};
 
 use rtrb::{Consumer, Producer, RingBuffer};
 
@@ -55,9 +54,6 @@ struct Shared {
     counters: RemoteCounters,
     /// Link epoch: odd while the link is lost; +1 on every change.
     link: AtomicU64,
-    /// When the newest measurement was queued: nanoseconds since the
-    /// pair's `epoch` (0 = none yet).
-    arrived_ns: AtomicU64,
 }
 
 /// The pair's wake-up, when the platform has one.
@@ -77,10 +73,6 @@ pub struct RemoteBackend {
     seen_link: u64,
     shared: Arc<Shared>,
     signal: Signal,
-    /// The pair's time origin for `arrived_ns`.
-    epoch: Instant,
-    /// Age of the newest state at the last fresh `read`.
-    age: Option<Duration>,
 }
 
 /// One setpoint as the link side reads it.
@@ -106,7 +98,6 @@ pub struct RemoteLinkEnds {
     setpoints: Consumer<f64>,
     shared: Arc<Shared>,
     signal: Signal,
-    epoch: Instant,
 }
 
 /// Both sides of a remote robot whose last known pose is `initial` (rad;
@@ -124,7 +115,6 @@ pub fn remote_backend(
     let signal = LinkSignal::new().ok().map(Arc::new);
     let mut latest = initial;
     latest.resize(m, 0.0);
-    let epoch = Instant::now();
     (
         RemoteBackend {
             joints,
@@ -136,8 +126,6 @@ pub fn remote_backend(
             seen_link: 0,
             shared: shared.clone(),
             signal: signal.clone(),
-            epoch,
-            age: None,
         },
         RemoteLinkEnds {
             joints: m,
@@ -145,7 +133,6 @@ pub fn remote_backend(
             setpoints: sc,
             shared,
             signal,
-            epoch,
         },
     )
 }
@@ -183,18 +170,7 @@ impl Backend for RemoteBackend {
                 .fetch_add(1, Ordering::Relaxed);
         }
         measured.copy_from_slice(&self.latest);
-        self.age = if fresh {
-            // `Instant::now()` is a vDSO clock read: no lock, no allocation.
-            let arrived = Duration::from_nanos(self.shared.arrived_ns.load(Ordering::Acquire));
-            Some(self.epoch.elapsed().saturating_sub(arrived))
-        } else {
-            None
-        };
         fresh
-    }
-
-    fn state_age(&self) -> Option<Duration> {
-        self.age
     }
 
     fn write(&mut self, t: f64, positions: &[f64], velocities: &[f64]) {
@@ -252,8 +228,6 @@ impl RemoteLinkEnds {
             *slot = *v;
         }
         chunk.commit_all();
-        let now = self.epoch.elapsed().as_nanos() as u64;
-        self.shared.arrived_ns.store(now.max(1), Ordering::Release);
         true
     }
 

@@ -21,14 +21,6 @@ use crate::mode::{Blend, Mode, RESUME_BLEND, STOPPED_SPEED, StopStep, plan_decel
 use crate::safety::{JointLimits, SafetyFilter};
 use crate::state::{Fault, HoldCause, SessionState, SessionStatus};
 
-/// How long before a tick a remote robot's state should arrive, ns: enough
-/// for the link side's wake-up jitter, short against the 1 ms period.
-const ALIGN_LEAD_NS: i64 = 50_000;
-/// Share of the phase error corrected per fresh state.
-const ALIGN_GAIN: f64 = 0.05;
-/// Largest schedule step per tick, as a share of the period.
-const ALIGN_MAX_STEP: f64 = 0.02;
-
 /// The RT side of a session's queues.
 pub(crate) struct Queues {
     /// Commands from the handle.
@@ -123,9 +115,6 @@ pub(crate) struct RtLoop<B, C> {
     link_was_lost: bool,
     /// A fresh measurement arrived since the link last came up.
     have_measurement: bool,
-    /// Shift of every deadline, ns: tick `k` is due at `k·dt + offset`
-    /// (see [`RtLoop::align`]).
-    offset_ns: i64,
     /// What faulted the session (it then decelerates and ends `Faulted`).
     fault: Option<Fault>,
     /// Tick length, seconds and nanoseconds.
@@ -189,7 +178,6 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
             link_up_at: 0.0,
             link_was_lost: false,
             have_measurement: false,
-            offset_ns: 0,
             fault: None,
             dt,
             dt_ns: (dt * 1e9).round() as u64,
@@ -223,9 +211,7 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
     /// current one; returns that tick and when it started, or `None` when
     /// the stall ran past the last tick (no tick runs then).
     fn wait_for_tick(&mut self, k: u64) -> Option<(u64, Duration)> {
-        let deadline = Duration::from_nanos(
-            (i128::from(k * self.dt_ns) + i128::from(self.offset_ns)).max(0) as u64,
-        );
+        let deadline = Duration::from_nanos(k * self.dt_ns);
         self.clock.sleep_until(deadline);
         let started = self.clock.now();
         let late = started.saturating_sub(deadline).as_nanos() as u64;
@@ -251,7 +237,6 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
         let t = k as f64 * self.dt;
         self.take_commands(k, t);
         let input = self.read_measurements(t);
-        self.align();
         let after = self.plan(t, input);
         self.filter_and_write(t);
         if after == After::Decelerate {
@@ -333,31 +318,6 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
             link_lost,
             measured: self.have_measurement && !link_lost,
         }
-    }
-
-    /// Moves the tick schedule towards `ALIGN_LEAD` after the robot's
-    /// states arrive. A remote robot sends on its own clock, and a state is
-    /// used by the next tick, so with the two clocks at an unlucky phase a
-    /// state waited almost a whole period (measured: round trip median
-    /// 1.07 ms at 1 kHz). From the age of each fresh state at the read
-    /// (`Backend::state_age`), the schedule's offset takes a small step
-    /// (`ALIGN_GAIN` of the error, at most `ALIGN_MAX_STEP`) towards the
-    /// phase where the state arrived `ALIGN_LEAD` before the tick, so the
-    /// tick period changes by at most 2 % and a jittery arrival moves it
-    /// little. Backends that do not report an age (simulated and
-    /// kinematic robots, groups) keep `offset` at 0, so simulated time
-    /// stays deterministic. The tick index and session time are unchanged.
-    fn align(&mut self) {
-        let Some(age) = self.backend.state_age() else {
-            return;
-        };
-        let dt = self.dt_ns as i64;
-        // Arrival before the tick, wrapped into (−dt/2, dt/2] around the lead.
-        let error = (age.as_nanos().min(i64::MAX as u128) as i64 - ALIGN_LEAD_NS).rem_euclid(dt);
-        let error = if error > dt / 2 { error - dt } else { error };
-        let max = (ALIGN_MAX_STEP * dt as f64) as i64;
-        let step = ((error as f64 * ALIGN_GAIN) as i64).clamp(-max, max);
-        self.offset_ns -= step;
     }
 
     /// The backend's link state at this tick; notes when it came back up.

@@ -114,10 +114,6 @@ impl<B: Backend> Backend for Tracked<B> {
     fn link_lost(&mut self) -> bool {
         self.inner.link_lost()
     }
-
-    fn state_age(&self) -> Option<std::time::Duration> {
-        self.inner.state_age()
-    }
 }
 
 #[cfg(test)]

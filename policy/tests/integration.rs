@@ -140,3 +140,40 @@ fn an_extreme_amplitude_cut_in_one_tick_stays_finite_and_converges() {
         );
     }
 }
+
+#[test]
+fn a_modulation_reaches_its_amplitude_and_frequency() {
+    // ×2 amplitude and ×2 frequency over a 0.3 s ramp: two seconds later
+    // the span of each DOF is twice what it was and the phase runs at 2×.
+    let pattern = fig2_pattern();
+    let mut p = Policy::new(&pattern, &PolicyConfig::default()).expect("policy");
+    let span_over = |p: &mut Policy, ticks: usize| {
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        let mut advance = 0.0;
+        let mut last = p.phase();
+        for _ in 0..ticks {
+            p.step();
+            lo = lo.min(p.position()[0]);
+            hi = hi.max(p.position()[0]);
+            advance += (p.phase() - last).rem_euclid(TAU);
+            last = p.phase();
+        }
+        (hi - lo, advance / TAU / (ticks as f64 * p.dt()))
+    };
+    let (base, f0) = span_over(&mut p, 3000);
+    p.modulate(&motion_policy::Modulation {
+        amplitude_scale: Some(2.0),
+        frequency: Some(motion_policy::Frequency::Scale(2.0)),
+        ramp: 0.3,
+        ..Default::default()
+    })
+    .expect("modulate");
+    span_over(&mut p, 2000);
+    let (after, f1) = span_over(&mut p, 2000);
+    assert!(
+        (after / base - 2.0).abs() < 0.01,
+        "amplitude ×{}",
+        after / base
+    );
+    assert!((f1 / f0 - 2.0).abs() < 1e-3, "frequency ×{}", f1 / f0);
+}
