@@ -785,9 +785,12 @@ async fn a_fit_is_cancelled_when_its_client_leaves_or_the_daemon_stops_and_store
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn concurrent_writers_all_succeed() {
     // Twenty clients at once, each on its own connection: ten imports
-    // into one library (each must get its own version) and ten uploads.
+    // into one library (each must get its own version) and ten uploads
+    // (all ten allowed at once here).
     let (_dir, db) = temp_db();
-    let d = Daemon::start(&db).await;
+    let mut config = motion_server::Config::with_database(db.clone());
+    config.max_concurrent_uploads = 10;
+    let d = Daemon::start_with(config).await;
     let json = sine_pattern_json("l_knee", 0.6, 0.3, 4.0);
     let mut tasks = Vec::new();
     for i in 0..10 {
