@@ -33,16 +33,7 @@ async fn the_fleet_shows_every_robot_its_link_and_its_sessions() {
     }
     let mut robots = Vec::new();
     for arm in ["arm1", "arm2"] {
-        robots.push(
-            FakeRobot::link(
-                d.channel().await,
-                arm,
-                &["l_knee"],
-                vec![0.6],
-                Duration::from_millis(1),
-            )
-            .await,
-        );
+        robots.push(d.link_knee_robot(arm).await);
     }
     let mut sc = v1::session_service_client::SessionServiceClient::new(d.channel().await);
     let mut ids = std::collections::BTreeMap::new();

@@ -70,14 +70,7 @@ async fn a_group_stays_phase_locked_for_a_minute_and_waits_together_when_one_mem
         .await;
     d.add_robot(sim_robot("sim2")).await;
     d.add_robot(remote_knee_robot("arm")).await;
-    let _robot = FakeRobot::link(
-        d.channel().await,
-        "arm",
-        &["l_knee"],
-        vec![0.6],
-        Duration::from_millis(1),
-    )
-    .await;
+    let _robot = d.link_knee_robot("arm").await;
     let mut gc = Groups::new(d.channel().await);
     let started = gc
         .start_group(v1::StartGroupRequest {

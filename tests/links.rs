@@ -67,14 +67,7 @@ async fn a_lost_link_holds_at_once_and_silence_after_the_watchdog() {
     let d = Daemon::start_with(config).await;
     d.add_robot(remote_knee_robot("arm")).await;
     d.import("knee", knee_pattern_json()).await;
-    let robot = FakeRobot::link(
-        d.channel().await,
-        "arm",
-        &["l_knee"],
-        vec![0.6],
-        Duration::from_millis(1),
-    )
-    .await;
+    let robot = d.link_knee_robot("arm").await;
     let mut sc = v1::session_service_client::SessionServiceClient::new(d.channel().await);
     let s = sc
         .start_session(v1::StartSessionRequest {
@@ -120,14 +113,7 @@ async fn a_lost_link_holds_at_once_and_silence_after_the_watchdog() {
 
     // A new link resumes it; then silence on the open link holds after the
     // watchdog, with its own cause.
-    let robot = FakeRobot::link(
-        d.channel().await,
-        "arm",
-        &["l_knee"],
-        vec![0.6],
-        Duration::from_millis(1),
-    )
-    .await;
+    let robot = d.link_knee_robot("arm").await;
     wait_state(
         &mut sc,
         &s.id,

@@ -319,14 +319,7 @@ async fn metrics_match_the_api_while_a_session_runs_and_after_it_ended() {
     // A session on a linked remote robot.
     d.add_robot(remote_knee_robot("arm")).await;
     d.import("knee", knee_pattern_json()).await;
-    let robot = FakeRobot::link(
-        d.channel().await,
-        "arm",
-        &["l_knee"],
-        vec![0.6],
-        Duration::from_millis(1),
-    )
-    .await;
+    let robot = d.link_knee_robot("arm").await;
     let mut sc = Sessions {
         client: v1::session_service_client::SessionServiceClient::new(d.channel().await),
         ok: 0,

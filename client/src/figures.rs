@@ -48,7 +48,6 @@ fn fig1() -> String {
         mu: 10.0,
         slowdown: 1.0,
         scale_z: false,
-        max_damping: f64::INFINITY,
     };
     let mut panel = Panel::new("phase plane (u, z), μ = 10, k = 2π, E0 = 0.5", "u", "z");
     panel.equal_aspect = false;

@@ -93,21 +93,13 @@ pub struct OscillatorParams {
     /// speed `c` and its phase truly pauses (see
     /// [`PhaseCoupling`](crate::PhaseCoupling)); when false, only `u̇` as in eq 7.
     pub scale_z: bool,
-    /// Cap on the energy term's damping rate `(μ/E0)(E − E0)`, 1/s
-    /// (`f64::INFINITY`: none). Far above its limit cycle (after a large
-    /// amplitude cut, `E/E0` up to 10⁶) the term is stiff, and an explicit
-    /// step of length `h` diverges once the rate passes ≈ 2.8/h; capped,
-    /// the energy still falls at the fastest rate the step resolves. The
-    /// cap never acts near the limit cycle.
-    pub max_damping: f64,
 }
 
 impl OscillatorParams {
     #[inline]
     fn derivative(&self, s: OscillatorState) -> OscillatorState {
         let e = s.energy(self.k);
-        let damping = ((self.mu / self.e0) * (e - self.e0)).min(self.max_damping);
-        let zdot = -damping * s.z - self.k * self.k * s.u;
+        let zdot = -(self.mu / self.e0) * (e - self.e0) * s.z - self.k * self.k * s.u;
         OscillatorState {
             u: s.z * self.slowdown,
             z: if self.scale_z {
@@ -178,7 +170,6 @@ mod tests {
             mu: 20.0,
             slowdown: 1.0,
             scale_z: false,
-            max_damping: f64::INFINITY,
         };
         for &(h, phase_tol, energy_tol) in &[(0.02, 2e-4, 5e-4), (0.001, 1e-9, 1e-8)] {
             let mut s = OscillatorState::on_limit_cycle(0.0, 0.5, TAU);

@@ -299,10 +299,7 @@ impl Policy {
     /// rotated by `2π·offset_m` at angular frequency `k`, rad/s.
     #[inline]
     fn member_state(&self, m: usize, k: f64) -> OscillatorState {
-        match self.rotations[m] {
-            None => self.reference,
-            Some(r) => self.reference.rotated(r, k),
-        }
+        at_member(self.rotations[m], self.reference, k)
     }
     /// How far member `m` is from its place in the group, cycles:
     /// `(θ_m − θ)/2π − offset_m` wrapped to `(−0.5, 0.5]`, with `θ` the
@@ -581,9 +578,6 @@ impl Policy {
             mu: self.mu,
             slowdown,
             scale_z: self.phase_coupling == PhaseCoupling::TimeScaling,
-            // Two RK4 half-steps per tick: a rate of 2/(h/2) keeps each
-            // inside RK4's stability interval (≈ 2.8).
-            max_damping: 4.0 / h,
         };
         // Every member's oscillator, with the forcing at the tick start
         // (reused from the previous end when valid), middle and end.
@@ -597,10 +591,7 @@ impl Policy {
         let end = osc_params.rk4(mid, 0.5 * h);
         for (m, rot) in self.rotations.iter().enumerate() {
             let block = m * stride..(m + 1) * stride;
-            let at = |s: OscillatorState| match rot {
-                None => s,
-                Some(r) => s.rotated(*r, k),
-            };
+            let at = |s| at_member(*rot, s, k);
             if fresh_start {
                 self.forcing
                     .eval(at(start), k, e0, &mut self.f_start[block.clone()]);
@@ -729,6 +720,16 @@ fn check_offsets(offsets: &[f64]) -> Result<Vec<f64>> {
             Ok(if w >= 1.0 { 0.0 } else { w })
         })
         .collect()
+}
+
+/// A member's oscillator state from the reference's state `s`: `s`
+/// itself at offset 0, else `s` rotated by the member's `rotation`.
+#[inline]
+fn at_member(rotation: Option<(f64, f64)>, s: OscillatorState, k: f64) -> OscillatorState {
+    match rotation {
+        None => s,
+        Some(r) => s.rotated(r, k),
+    }
 }
 
 /// The rotation `(cos δ, sin δ)`, `δ = 2π·offset`, of a member at

@@ -111,7 +111,7 @@ fn an_extreme_amplitude_cut_in_one_tick_stays_finite_and_converges() {
     // Found by the API fuzz run: amplitude × 0.00117 over a 2.7 ms ramp
     // made E/E0 ≈ 10⁶, the energy term's damping (μ/E0)(E − E0) ≈ 10⁷ 1/s,
     // and the explicit step diverged to NaN (the session faulted). The
-    // capped damping lets the energy fall as fast as the step resolves.
+    // oscillator now follows the change (`E/E0` stays 1).
     let pattern = fig2_pattern();
     for (scale, ramp) in [(1e-3, 0.0), (1.17e-3, 0.0027), (1e-3, 0.001), (10.0, 0.0)] {
         let mut p = Policy::new(&pattern, &PolicyConfig::default()).expect("policy");

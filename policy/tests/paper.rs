@@ -19,7 +19,6 @@ fn fig1_energy_converges_to_e0_from_any_start_but_the_origin() {
         mu: 10.0,
         slowdown: 1.0,
         scale_z: false,
-        max_damping: f64::INFINITY,
     };
     for &u in &[-0.5, -0.1, -0.01, 0.0, 0.02, 0.3] {
         for &z in &[-4.0, -0.5, 0.0, 0.05, 1.0, 6.0] {

@@ -433,6 +433,19 @@ impl Daemon {
             .len()
     }
 
+    /// Links a fake robot as the knee robot `name` of
+    /// [`remote_knee_robot`]: `l_knee` at 0.6 rad, states every 1 ms.
+    pub async fn link_knee_robot(&self, name: &str) -> FakeRobot {
+        FakeRobot::link(
+            self.channel().await,
+            name,
+            &["l_knee"],
+            vec![0.6],
+            std::time::Duration::from_millis(1),
+        )
+        .await
+    }
+
     /// Adds a robot (auth off).
     pub async fn add_robot(&self, robot: v1::AddRobotRequest) {
         v1::robot_service_client::RobotServiceClient::new(self.channel().await)

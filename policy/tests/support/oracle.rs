@@ -256,8 +256,6 @@ impl Oracle {
             mu: self.mu,
             slowdown,
             scale_z: self.coupling == PhaseCoupling::TimeScaling,
-            // The paper's equations as printed: no cap.
-            max_damping: f64::INFINITY,
         };
         let start = self.osc;
         let mid = p.rk4(start, 0.5 * h);
