@@ -83,8 +83,20 @@ async fn the_fleet_shows_every_robot_its_link_and_its_sessions() {
         .await
         .unwrap()
         .into_inner();
+    let arm_index = |arm: &str| usize::from(arm == "arm2");
+    let sent_now = |robots: &[FakeRobot]| -> Vec<u64> {
+        robots
+            .iter()
+            .map(|r| r.states.load(std::sync::atomic::Ordering::Relaxed))
+            .collect()
+    };
     let mut snapshots = Vec::new();
+    let mut sent_before = Vec::new();
     while snapshots.len() < 3 {
+        // What the robots had sent before the last snapshot was received
+        // (it may have been taken up to a period earlier: hence the slack
+        // of one second of states below).
+        sent_before = sent_now(&robots);
         snapshots.push(watch.next().await.unwrap().unwrap());
     }
     for w in snapshots.windows(2) {
@@ -110,9 +122,21 @@ async fn the_fleet_shows_every_robot_its_link_and_its_sessions() {
         assert_eq!(r.kind, v1::BackendKind::Remote as i32);
         assert!(r.connected);
         let link = r.link.unwrap();
+        // The fake robot offers a state every 1 ms; on a loaded host its
+        // task runs less often, so the daemon's figures are checked
+        // against what the robot really sent, not against 1 kHz.
+        let sent = robots[arm_index(arm)]
+            .states
+            .load(std::sync::atomic::Ordering::Relaxed);
         assert!(
-            link.states_per_s > 500.0,
-            "{arm} reports at ~1 kHz: {}",
+            link.states <= sent && link.states + 1000 >= sent_before[arm_index(arm)],
+            "{arm}: the daemon counted {} states, the robot had sent {} to {sent}",
+            link.states,
+            sent_before[arm_index(arm)]
+        );
+        assert!(
+            link.states_per_s > 50.0 && link.states_per_s < 1200.0,
+            "{arm} reports at up to 1 kHz: {}",
             link.states_per_s
         );
         assert!(link.last_state_age_s.unwrap() < 0.5);

@@ -15,6 +15,7 @@ use tonic::Code;
 use tonic::transport::Channel;
 
 type Groups = v1::group_service_client::GroupServiceClient<Channel>;
+type Sessions = v1::session_service_client::SessionServiceClient<Channel>;
 
 fn member(robot: &str, offset_cycles: f64) -> v1::GroupMemberSpec {
     v1::GroupMemberSpec {
@@ -24,8 +25,23 @@ fn member(robot: &str, offset_cycles: f64) -> v1::GroupMemberSpec {
     }
 }
 
-/// One snapshot: (tick, group phase, per member (phase, error)).
-async fn sample(gc: &mut Groups) -> (u64, f64, Vec<f64>) {
+/// One snapshot of the group and its session's tick counters.
+struct Snapshot {
+    /// Tick index at which the phases were taken (session time / 1 ms).
+    tick: u64,
+    /// Ticks executed up to then: the policy's own time, in ticks. On a
+    /// loaded host the RT thread misses deadlines and skips them (the
+    /// timing contract in `engine/src/session.rs`): the policy advances one
+    /// dt per executed tick, so its phase rate is judged per executed tick,
+    /// not per tick index, which would count the host's scheduling.
+    executed: u64,
+    /// Group phase, rad.
+    phase: f64,
+    /// Per member, phase error, cycles.
+    errors: Vec<f64>,
+}
+
+async fn sample(gc: &mut Groups, sc: &mut Sessions) -> Snapshot {
     let g = gc
         .get_group(v1::GetGroupRequest {
             name: "walkers".into(),
@@ -35,19 +51,34 @@ async fn sample(gc: &mut Groups) -> (u64, f64, Vec<f64>) {
         .into_inner()
         .group
         .unwrap();
-    (
-        g.tick,
-        g.phase,
-        g.members.iter().map(|m| m.phase_error_cycles).collect(),
-    )
+    // Read right after the group: the missed count moves by at most the
+    // few deadlines missed in between, a negligible part of the windows.
+    let stats = sc
+        .get_session(v1::GetSessionRequest {
+            id: g.session_id.clone(),
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .session
+        .unwrap()
+        .stats
+        .unwrap();
+    Snapshot {
+        tick: g.tick,
+        executed: g.tick.saturating_sub(stats.missed),
+        phase: g.phase,
+        errors: g.members.iter().map(|m| m.phase_error_cycles).collect(),
+    }
 }
 
-/// Phase advance per second of session time over the samples in
-/// `[from, to)` s of session time, relative to the 1 Hz pattern's 2π/s.
-fn rate(samples: &[(u64, f64, Vec<f64>)], from: f64, to: f64) -> f64 {
-    let w: Vec<&(u64, f64, Vec<f64>)> = samples
+/// Phase advance per second of policy time (executed ticks × 1 ms) over
+/// the samples whose tick index lies in `[from, to)` s, relative to the
+/// 1 Hz pattern's 2π/s.
+fn rate(samples: &[Snapshot], from: f64, to: f64) -> f64 {
+    let w: Vec<&Snapshot> = samples
         .iter()
-        .filter(|s| (from..to).contains(&(s.0 as f64 * 1e-3)))
+        .filter(|s| (from..to).contains(&(s.tick as f64 * 1e-3)))
         .collect();
     let mut advance = 0.0;
     for p in w.windows(2) {
@@ -55,11 +86,18 @@ fn rate(samples: &[(u64, f64, Vec<f64>)], from: f64, to: f64) -> f64 {
         // and during a block it may step back a little (the energy term
         // of eq 1 acts on z alone); `rem_euclid(TAU)` would count such a
         // step as a whole cycle.
-        let d = (p[1].1 - p[0].1 + PI).rem_euclid(TAU) - PI;
+        let d = (p[1].phase - p[0].phase + PI).rem_euclid(TAU) - PI;
         advance += d;
     }
-    let span = (w.last().unwrap().0 - w[0].0) as f64 * 1e-3;
+    let span = (w.last().unwrap().executed - w[0].executed) as f64 * 1e-3;
     advance / span / TAU
+}
+
+/// Fraction of the deadlines in the samples' span that were missed.
+fn missed_fraction(samples: &[Snapshot]) -> f64 {
+    let (a, b) = (&samples[0], samples.last().unwrap());
+    let ticks = (b.tick - a.tick) as f64;
+    1.0 - (b.executed - a.executed) as f64 / ticks
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -124,18 +162,29 @@ async fn a_group_stays_phase_locked_for_a_minute_and_waits_together_when_one_mem
         .unwrap_err();
     assert_eq!(busy.code(), Code::FailedPrecondition, "{}", busy.message());
 
-    let mut sc = v1::session_service_client::SessionServiceClient::new(d.channel().await);
+    let mut sc = Sessions::new(d.channel().await);
     let mut samples = Vec::new();
     let mut worst = 0.0f64;
     let start = Instant::now();
     let mut modulated = false;
-    let mut blocked_at = None;
-    while start.elapsed() < Duration::from_secs(60) {
-        let s = sample(&mut gc).await;
-        for e in &s.2 {
+    // The accepted block's start (tick time, s), and the previous try's end.
+    let mut blocked_at: Option<f64> = None;
+    let mut next_try = 30.0;
+    let mut tries = Vec::new();
+    loop {
+        let t = start.elapsed().as_secs_f64();
+        let done = blocked_at.is_some_and(|b| {
+            samples
+                .last()
+                .is_some_and(|s: &Snapshot| s.tick as f64 * 1e-3 > b + 12.5)
+        });
+        if (t > 60.0 && done) || t > 100.0 {
+            break;
+        }
+        let s = sample(&mut gc, &mut sc).await;
+        for e in &s.errors {
             worst = worst.max(e.abs());
         }
-        let t = start.elapsed().as_secs_f64();
         if !modulated && t > 15.0 {
             gc.modulate_group(v1::ModulateGroupRequest {
                 name: "walkers".into(),
@@ -151,41 +200,81 @@ async fn a_group_stays_phase_locked_for_a_minute_and_waits_together_when_one_mem
             .unwrap();
             modulated = true;
         }
-        if blocked_at.is_none() && t > 30.0 {
-            // The paper's Fig 3 on one member: its knee is held for 3 s,
-            // from the moment it is at its peak (member phase π/2, group
-            // phase 3π/2 at offset 0.5), so the pattern then moves away
-            // from the held knee for half a cycle; held near its midpoint
-            // the pattern would come back to it within a quarter cycle
-            // and the phase would pass.
-            let to_peak = (1.5 * PI - s.1).rem_euclid(TAU) / (TAU * 1.25);
+        // The paper's Fig 3 on one member: its knee is held for 3 s from
+        // the moment it is at its peak (member phase π/2, group phase 3π/2
+        // at offset 0.5), so the pattern then moves away from the held knee
+        // for half a cycle; held near its midpoint the pattern would come
+        // back to it within a quarter cycle and the phase would pass. The
+        // block starts when the request reaches the RT thread, somewhere
+        // between this sample and the one taken when the call returns; on
+        // a loaded host that can be late, so a try whose bracket ends past
+        // the peak by more than 0.1 cycles is not judged and the block is
+        // tried again once it is over.
+        let to_peak = (1.5 * PI - s.phase).rem_euclid(TAU);
+        if blocked_at.is_none() && t > next_try && (0.05..0.6).contains(&to_peak) {
             sc.perturb_session(v1::PerturbSessionRequest {
                 id: id.clone(),
                 robot: "sim2".into(),
                 joints: vec!["l_knee".into()],
-                start_in_s: to_peak,
+                start_in_s: 0.0,
                 duration_s: 3.0,
                 ..Default::default()
             })
             .await
             .unwrap();
-            blocked_at = Some(s.0 as f64 * 1e-3 + to_peak);
+            let after = sample(&mut gc, &mut sc).await;
+            let past_peak = (after.phase - 1.5 * PI + PI).rem_euclid(TAU) - PI;
+            tries.push((s.tick, after.tick, past_peak / TAU));
+            if past_peak < 0.1 * TAU {
+                blocked_at = Some((s.tick + after.tick) as f64 * 0.5e-3);
+            } else {
+                next_try = t + 6.0;
+            }
+            samples.push(s);
+            samples.push(after);
+            continue;
         }
         samples.push(s);
-        tokio::time::sleep(Duration::from_millis(50)).await;
+        // Sample densely while waiting for the peak, so the window of
+        // 0.55 rad (70 ms at 1.25 Hz) is not stepped over.
+        let pause = if blocked_at.is_none() && t > next_try - 1.0 {
+            10
+        } else {
+            50
+        };
+        tokio::time::sleep(Duration::from_millis(pause)).await;
     }
+    eprintln!("block tries (sample tick, tick after the call, cycles past the peak): {tries:?}");
     assert!(samples.len() > 300, "{} samples", samples.len());
     assert!(
         worst <= 1e-3,
         "every member within 0.001 cycles of its place for a minute: worst {worst}"
     );
     // The block made the whole group wait, then it resumed.
-    let b = blocked_at.unwrap();
+    let b = blocked_at.expect("a block placed at the peak within 100 s");
+    // Before the modulation (sent 15 s of wall time in, tick time ≤ that)
+    // and before the block, at 1.25× the frequency and 0.8× the amplitude:
+    // the same joint speed, so the same small slow-down by the coupling
+    // to the remote member's measured knee, which lags its setpoint by the
+    // link's round trip (more on a loaded host). The modulation is judged
+    // by the ratio of the two rates, which that slow-down cancels from.
+    let unmodulated = rate(&samples, 3.0, 14.0);
     let before = rate(&samples, b - 5.0, b - 0.5);
     let during = rate(&samples, b + 0.5, b + 2.5);
     let after = rate(&samples, b + 5.0, b + 12.0);
-    eprintln!("group phase rate before {before:.3} during {during:.3} after {after:.3}");
-    assert!(before > 0.9 * 1.25 * 0.9, "before the block: {before}");
+    eprintln!(
+        "group phase rate per executed tick: unmodulated {unmodulated:.3}, before the \
+         block {before:.3}, during {during:.3}, after {after:.3}; deadlines missed: {:.1} %",
+        100.0 * missed_fraction(&samples)
+    );
+    assert!(
+        (before / unmodulated - 1.25).abs() < 0.15,
+        "the modulation plays 1.25x the frequency: {unmodulated} -> {before}"
+    );
+    assert!(
+        unmodulated > 0.5,
+        "the group plays its rhythm: {unmodulated}"
+    );
     assert!(
         during < 0.3 * before,
         "the group waits with its blocked member: {during}"

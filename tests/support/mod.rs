@@ -247,6 +247,8 @@ pub struct FakeRobot {
     task: Option<JoinHandle<()>>,
     /// Setpoints received so far.
     pub setpoints: std::sync::Arc<std::sync::atomic::AtomicU64>,
+    /// States handed to the link's stream so far.
+    pub states: std::sync::Arc<std::sync::atomic::AtomicU64>,
 }
 
 impl FakeRobot {
@@ -281,7 +283,8 @@ impl FakeRobot {
         ));
         let pause = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let setpoints = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
-        let (p, n) = (pause.clone(), setpoints.clone());
+        let states = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let (p, n, sent) = (pause.clone(), setpoints.clone(), states.clone());
         let task = tokio::spawn(async move {
             let mut position = start;
             let mut seq = 0u64;
@@ -304,6 +307,7 @@ impl FakeRobot {
                         if tx.send(state).await.is_err() {
                             return;
                         }
+                        sent.fetch_add(1, Ordering::Relaxed);
                     }
                     msg = inbound.message() => match msg {
                         Ok(Some(v1::LinkResponse { msg: Some(v1::link_response::Msg::Setpoint(s)) })) => {
@@ -320,6 +324,7 @@ impl FakeRobot {
             pause,
             task: Some(task),
             setpoints,
+            states,
         }
     }
 
