@@ -877,3 +877,88 @@ async fn a_stalled_upload_is_ended_after_its_idle_timeout_and_uploads_are_capped
     assert_eq!(d.demo_names().await, ["second"]);
     d.stop().await;
 }
+
+#[tokio::test]
+async fn a_full_database_refuses_writes_whole_and_works_again_once_room_is_freed() {
+    // A 2 MiB database (the same SQLITE_FULL a full disk gives): uploads
+    // of ~0.5 MB fill it, the one that does not fit is refused with
+    // RESOURCE_EXHAUSTED and leaves nothing, a fit that cannot store its
+    // pattern likewise; deleting a demonstration makes room again.
+    let (_dir, db) = temp_db();
+    let mut config = motion_server::Config::with_database(db.clone());
+    config.database_max_mb = Some(2);
+    let d = Daemon::start_with(config).await;
+    let big = |name: &str| upload_messages(name, &["a", "b"], 20_000, 1e-3, 5_000, fig2);
+    let mut stored = Vec::new();
+    let refused = loop {
+        let name = format!("big{}", stored.len());
+        match upload(&d, big(&name)).await {
+            Ok(_) => stored.push(name),
+            Err(e) => break e,
+        }
+        assert!(
+            stored.len() < 10,
+            "2 MiB cannot hold {} uploads",
+            stored.len()
+        );
+    };
+    assert!(!stored.is_empty(), "the first upload fits");
+    assert_eq!(refused.code(), Code::ResourceExhausted, "{refused:?}");
+    assert!(
+        refused.message().contains("database is full"),
+        "{refused:?}"
+    );
+    // Fill what is left with small uploads, then a fit has no room.
+    for i in 0.. {
+        let small = upload_messages(&format!("small{i}"), &["a"], 50, 1e-2, 50, fig2);
+        if let Err(e) = upload(&d, small).await {
+            assert_eq!(e.code(), Code::ResourceExhausted, "{e:?}");
+            break;
+        }
+        assert!(i < 5_000, "small uploads never filled 2 MiB");
+    }
+    let full_fit = fit(&d, "big0", "knee", v1::FitMethod::Batch)
+        .await
+        .unwrap_err();
+    assert_eq!(full_fit.code(), Code::ResourceExhausted, "{full_fit:?}");
+    // Nothing partial: every listed demonstration has all its samples, the
+    // refused one is absent, and no pattern version was stored.
+    let mut dc = d.demos().await;
+    let listed = dc
+        .list_demonstrations(v1::ListDemonstrationsRequest {
+            page_size: 1000,
+            name_prefix: "big".into(),
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .demonstrations;
+    let names: Vec<&str> = listed.iter().map(|x| x.name.as_str()).collect();
+    assert_eq!(names, stored, "the refused upload is not listed");
+    assert!(listed.iter().all(|x| x.samples == 20_000), "{listed:?}");
+    assert_eq!(d.pattern_count("knee").await, 0);
+
+    // Room again: delete two uploads (one alone frees exactly what a new
+    // one of its size needs, less the index pages the small ones took),
+    // and both a big upload and the fit go in.
+    assert!(stored.len() >= 3, "{stored:?}");
+    for _ in 0..2 {
+        dc.delete_demonstration(v1::DeleteDemonstrationRequest {
+            name: stored.pop().unwrap(),
+        })
+        .await
+        .unwrap();
+    }
+    upload(&d, big("again"))
+        .await
+        .expect("fits once room is freed");
+    let (p, _) = fit(&d, "big0", "knee", v1::FitMethod::Batch)
+        .await
+        .expect("the fit stores once room is freed");
+    assert_eq!(p.version, 1);
+    d.stop().await;
+    let s = motion_server::storage::Storage::open(&db).await.unwrap();
+    assert_eq!(s.integrity_check().await.unwrap(), "ok");
+    s.close().await;
+}

@@ -49,6 +49,13 @@ pub struct Config {
         global = true
     )]
     pub database: PathBuf,
+    /// Largest size the database may grow to, MiB (unset: the disk's free
+    /// space). A write that would pass it fails with RESOURCE_EXHAUSTED
+    /// ("the database is full") and leaves nothing partial, exactly as a
+    /// full disk does; deleting demonstrations or patterns frees room.
+    /// At least 1; the schema alone takes about 0.2 MiB.
+    #[arg(long, env = "MOTION_DATABASE_MAX_MB")]
+    pub database_max_mb: Option<u64>,
     /// Log format.
     #[arg(long, env = "MOTION_LOG_FORMAT", value_enum, default_value = "human")]
     pub log_format: LogFormat,
@@ -294,6 +301,9 @@ impl Config {
         if self.max_concurrent_fits == 0 {
             return invalid("max_concurrent_fits", "= 0; at least 1".into());
         }
+        if self.database_max_mb == Some(0) {
+            return invalid("database_max_mb", "= 0; at least 1".into());
+        }
         if self.max_concurrent_uploads == 0 {
             return invalid("max_concurrent_uploads", "= 0; at least 1".into());
         }
@@ -528,6 +538,12 @@ mod tests {
         c.max_concurrent_uploads = 0;
         let e = c.check().unwrap_err().to_string();
         assert!(e.contains("max_concurrent_uploads"), "{e}");
+        let mut c = Config::with_database("x.db".into());
+        c.database_max_mb = Some(0);
+        let e = c.check().unwrap_err().to_string();
+        assert!(e.contains("database_max_mb"), "{e}");
+        c.database_max_mb = Some(1);
+        c.check().expect("1 MiB is a valid limit");
         for bad in [0.0, -1.0, f64::INFINITY, f64::NAN, 1e6] {
             let mut c = Config::with_database("x.db".into());
             c.upload_idle_timeout_s = bad;

@@ -143,6 +143,12 @@ impl From<ServiceError> for Status {
             ServiceError::PermissionDenied(_) => Status::permission_denied(e.to_string()),
             ServiceError::Cancelled => Status::cancelled("cancelled"),
             ServiceError::IdleTimeout(_) => Status::deadline_exceeded(e.to_string()),
+            ServiceError::Storage(s) if s.is_full() => {
+                tracing::warn!(error = %s, "database full: a write was refused");
+                Status::resource_exhausted(
+                    "the database is full (its --database-max-mb limit or the disk): nothing was stored; delete demonstrations or patterns, or give it more room",
+                )
+            }
             ServiceError::Storage(s) => {
                 tracing::error!(error = %s, "storage failure");
                 Status::internal("storage failure (see the server log)")

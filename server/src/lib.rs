@@ -175,12 +175,15 @@ pub async fn serve_with_metrics(
     config.check()?;
     let tls = tls_config(&config)?;
     let builtin = builtin_robot(&config)?;
-    let storage = Storage::open(&config.database)
-        .await
-        .map_err(|cause| ServeError::Storage {
-            path: config.database.display().to_string(),
-            cause,
-        })?;
+    let storage = Storage::open_limited(
+        &config.database,
+        config.database_max_mb.map(|mb| mb.saturating_mul(1 << 20)),
+    )
+    .await
+    .map_err(|cause| ServeError::Storage {
+        path: config.database.display().to_string(),
+        cause,
+    })?;
     match storage.abort_unfinished_sessions().await {
         Ok(0) => {}
         Ok(n) => tracing::warn!(

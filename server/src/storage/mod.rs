@@ -40,6 +40,22 @@ pub enum StorageError {
     Corrupt(String),
 }
 
+impl StorageError {
+    /// The write failed because the database reached its size limit
+    /// (`--database-max-mb`) or the disk is full (SQLite's `SQLITE_FULL`,
+    /// result code 13): the transaction was rolled back whole.
+    pub fn is_full(&self) -> bool {
+        const SQLITE_FULL: i32 = 13;
+        match self {
+            StorageError::Database(sqlx::Error::Database(e)) => e
+                .code()
+                .and_then(|c| c.parse::<i32>().ok())
+                .is_some_and(|c| c & 0xff == SQLITE_FULL),
+            _ => false,
+        }
+    }
+}
+
 type Result<T> = std::result::Result<T, StorageError>;
 
 mod access;
@@ -96,8 +112,16 @@ pub(crate) fn to_json(v: &[String]) -> String {
 
 impl Storage {
     /// Opens (creating if missing) the database at `path`, in WAL mode, and
-    /// applies the migrations.
+    /// applies the migrations; no size limit.
     pub async fn open(path: &Path) -> Result<Self> {
+        Self::open_limited(path, None).await
+    }
+
+    /// [`Storage::open`] with the database's size capped at `max_bytes`
+    /// (SQLite's `max_page_count` on every connection, rounded down to
+    /// whole pages): a write past it fails as a full disk does
+    /// ([`StorageError::is_full`]).
+    pub async fn open_limited(path: &Path, max_bytes: Option<u64>) -> Result<Self> {
         let options = SqliteConnectOptions::from_str("sqlite://")?
             .filename(path)
             .create_if_missing(true)
@@ -107,6 +131,22 @@ impl Storage {
             .busy_timeout(std::time::Duration::from_secs(10));
         let pool = SqlitePoolOptions::new()
             .max_connections(4)
+            .after_connect(move |conn, _| {
+                Box::pin(async move {
+                    if let Some(max) = max_bytes {
+                        let page: i64 = sqlx::query_scalar("PRAGMA page_size")
+                            .fetch_one(&mut *conn)
+                            .await?;
+                        let pages = (max / page.max(512) as u64).max(1);
+                        // An integer we computed: nothing to inject.
+                        let sql = format!("PRAGMA max_page_count = {pages}");
+                        sqlx::query(sqlx::AssertSqlSafe(sql))
+                            .execute(&mut *conn)
+                            .await?;
+                    }
+                    Ok(())
+                })
+            })
             .connect_with(options)
             .await?;
         let migrator = sqlx::migrate!("../migrations");
@@ -136,6 +176,14 @@ impl Storage {
             .execute(&self.pool)
             .await?;
         Ok(())
+    }
+
+    /// SQLite's `PRAGMA integrity_check`: `"ok"`, or what it found.
+    pub async fn integrity_check(&self) -> Result<String> {
+        let rows: Vec<String> = sqlx::query_scalar("PRAGMA integrity_check")
+            .fetch_all(&self.pool)
+            .await?;
+        Ok(rows.join("\n"))
     }
 
     /// The newest schema migration applied.
