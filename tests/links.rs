@@ -140,3 +140,250 @@ async fn a_lost_link_holds_at_once_and_silence_after_the_watchdog() {
     drop(robot);
     d.stop().await;
 }
+
+/// One scripted fault of [`a_faulty_robot_stream_stays_inside_the_limits_and_is_reported`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Fault {
+    /// A state every 1 ms, sequence numbers in order.
+    Clean,
+    /// Every state sent twice.
+    Duplicated,
+    /// Pairs swapped: seq n+1 before n.
+    Reordered,
+    /// Every third sequence number skipped.
+    Dropped,
+    /// 25 states at once, then 25 ms of silence.
+    Bursts,
+    /// The robot's clock jumps ±1000 s every 100 states.
+    ClockJumps,
+    /// A state every 100 ms (a 10 Hz robot).
+    Slow,
+    /// Every fifth position far outside the joint's range.
+    Wild,
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_faulty_robot_stream_stays_inside_the_limits_and_is_reported() {
+    // A robot that misbehaves in every way a real link can, one fault
+    // per 0.6 s phase, following each setpoint it gets: every setpoint it
+    // receives is finite, inside the joint's range and speed, the daemon
+    // counts what it saw (repeats and reorders as stale, skips as gaps,
+    // wild values as implausible), and the session never faults.
+    use v1::link_request::Msg;
+    let (_dir, db) = temp_db();
+    let mut config = motion_server::Config::with_database(db.clone());
+    // Longer than the 10 Hz robot's period: that phase plays on, stale.
+    config.link_watchdog_s = 0.3;
+    let d = Daemon::start_with(config).await;
+    d.add_robot(remote_knee_robot("arm")).await;
+    d.import("knee", knee_pattern_json()).await;
+    let mut rc = v1::robot_service_client::RobotServiceClient::new(d.channel().await);
+    let (tx, rx) = tokio::sync::mpsc::channel(4096);
+    tx.send(v1::LinkRequest {
+        msg: Some(Msg::Hello(v1::LinkHello {
+            robot: "arm".into(),
+            joints: vec!["l_knee".into()],
+        })),
+    })
+    .await
+    .unwrap();
+    let mut inbound = rc
+        .link(tokio_stream::wrappers::ReceiverStream::new(rx))
+        .await
+        .unwrap()
+        .into_inner();
+    inbound.message().await.unwrap().expect("accepted");
+    // What the robot received: (tick, position); it follows the newest.
+    let received = std::sync::Arc::new(std::sync::Mutex::new(vec![(0u64, 0.6f64)]));
+    let r = received.clone();
+    let reader = tokio::spawn(async move {
+        while let Ok(Some(m)) = inbound.message().await {
+            if let Some(v1::link_response::Msg::Setpoint(s)) = m.msg {
+                r.lock().unwrap().push((s.tick, s.position[0]));
+            }
+        }
+    });
+    let position = || received.lock().unwrap().last().unwrap().1;
+    let state = |seq: u64, time_s: f64, q: f64| v1::LinkRequest {
+        msg: Some(Msg::State(v1::JointState {
+            seq,
+            time_s,
+            position: vec![q],
+            velocity: vec![],
+        })),
+    };
+    // Clean first so the session starts on a healthy link.
+    let mut seq = 0u64;
+    for _ in 0..200 {
+        seq += 1;
+        tx.send(state(seq, seq as f64 * 1e-3, position()))
+            .await
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(1)).await;
+    }
+    let mut sc = v1::session_service_client::SessionServiceClient::new(d.channel().await);
+    let id = sc
+        .start_session(v1::StartSessionRequest {
+            robot: "arm".into(),
+            pattern: Some(v1::PatternRef {
+                library: "knee".into(),
+                version: 0,
+            }),
+            soft_start_s: Some(0.2),
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .session
+        .unwrap()
+        .id;
+    let (mut repeated, mut reordered, mut skipped, mut wild) = (0u64, 0u64, 0u64, 0u64);
+    let phases = [
+        Fault::Clean,
+        Fault::Duplicated,
+        Fault::Reordered,
+        Fault::Dropped,
+        Fault::Bursts,
+        Fault::ClockJumps,
+        Fault::Slow,
+        Fault::Wild,
+        Fault::Clean,
+    ];
+    for fault in phases {
+        let until = Instant::now() + Duration::from_millis(600);
+        let mut n = 0u64;
+        while Instant::now() < until {
+            n += 1;
+            let t = seq as f64 * 1e-3;
+            let q = position();
+            match fault {
+                Fault::Clean => {
+                    seq += 1;
+                    tx.send(state(seq, t, q)).await.unwrap();
+                }
+                Fault::Duplicated => {
+                    seq += 1;
+                    tx.send(state(seq, t, q)).await.unwrap();
+                    tx.send(state(seq, t, q)).await.unwrap();
+                    repeated += 1;
+                }
+                Fault::Reordered => {
+                    seq += 2;
+                    tx.send(state(seq, t, q)).await.unwrap();
+                    tx.send(state(seq - 1, t, q)).await.unwrap();
+                    reordered += 1;
+                }
+                Fault::Dropped => {
+                    seq += if n.is_multiple_of(3) { 2 } else { 1 };
+                    skipped += u64::from(n.is_multiple_of(3));
+                    tx.send(state(seq, t, q)).await.unwrap();
+                }
+                Fault::Bursts => {
+                    for _ in 0..25 {
+                        seq += 1;
+                        tx.send(state(seq, t, q)).await.unwrap();
+                    }
+                    tokio::time::sleep(Duration::from_millis(24)).await;
+                }
+                Fault::ClockJumps => {
+                    seq += 1;
+                    let jump = if (n / 100).is_multiple_of(2) {
+                        1e3
+                    } else {
+                        -1e3
+                    };
+                    tx.send(state(seq, t + jump, q)).await.unwrap();
+                }
+                Fault::Slow => {
+                    seq += 1;
+                    tx.send(state(seq, t, q)).await.unwrap();
+                    tokio::time::sleep(Duration::from_millis(99)).await;
+                }
+                Fault::Wild => {
+                    seq += 1;
+                    let far = if n.is_multiple_of(5) {
+                        wild += 1;
+                        1e6
+                    } else {
+                        q
+                    };
+                    tx.send(state(seq, t, far)).await.unwrap();
+                }
+            }
+            tokio::time::sleep(Duration::from_millis(1)).await;
+        }
+    }
+    let mut fc = v1::fleet_service_client::FleetServiceClient::new(d.channel().await);
+    let fleet = fc
+        .get_fleet(v1::GetFleetRequest {})
+        .await
+        .unwrap()
+        .into_inner();
+    let arm = fleet.robots.iter().find(|r| r.name == "arm").unwrap();
+    let link = arm.link.clone().unwrap();
+    let s = sc
+        .get_session(v1::GetSessionRequest { id: id.clone() })
+        .await
+        .unwrap()
+        .into_inner()
+        .session
+        .unwrap();
+    let stats = s.stats.clone().unwrap();
+    eprintln!(
+        "link: {link:?}; sent {seq} sequence numbers, {repeated} repeated, {reordered} pairs swapped, {skipped} skipped, {wild} wild; session {:?}, stale ticks {}, clamped {}",
+        v1::SessionState::try_from(s.state),
+        stats.stale_ticks,
+        stats.clamped
+    );
+    // A swapped pair shows as a skip (n+1 arrives first) and then a late
+    // state (n, dropped).
+    assert_eq!(
+        link.stale_states,
+        repeated + reordered,
+        "every repeated or late state is dropped and counted"
+    );
+    assert_eq!(
+        link.sequence_gaps,
+        skipped + reordered,
+        "every skip is counted"
+    );
+    assert!(
+        matches!(
+            v1::SessionState::try_from(s.state),
+            Ok(v1::SessionState::Running | v1::SessionState::Holding)
+        ),
+        "the session plays on: {s:?}"
+    );
+    assert!(
+        stats.stale_ticks > 0,
+        "the bursts and the 10 Hz phase leave ticks stale"
+    );
+    // The daemon's view of wild values: implausible measurements are
+    // screened out of the coupling, so tracking error stays that of the
+    // robot's real following, far below the 1e6 rad it was told.
+    assert!(
+        stats.tracking_error_max_rad < 1.0,
+        "wild values did not reach the coupling: {}",
+        stats.tracking_error_max_rad
+    );
+    // Everything the robot received was finite, inside [-0.5, 2.5] rad and
+    // within 10 rad/s of its predecessor (ticks 1 ms apart).
+    let got = received.lock().unwrap().clone();
+    assert!(got.len() > 1000, "{} setpoints", got.len());
+    for w in got[1..].windows(2) {
+        let ((k0, q0), (k1, q1)) = (w[0], w[1]);
+        assert!(
+            q1.is_finite() && (-0.5..=2.5).contains(&q1),
+            "setpoint {q1} at tick {k1}"
+        );
+        let dt = (k1.saturating_sub(k0)).max(1) as f64 * 1e-3;
+        assert!(
+            (q1 - q0).abs() <= 10.0 * dt + 1e-9,
+            "{q0} -> {q1} over {dt} s"
+        );
+    }
+    drop(tx);
+    reader.abort();
+    d.stop().await;
+}
