@@ -321,7 +321,7 @@ async fn a_faulty_robot_stream_stays_inside_the_limits_and_is_reported() {
         .unwrap()
         .into_inner();
     let arm = fleet.robots.iter().find(|r| r.name == "arm").unwrap();
-    let link = arm.link.clone().unwrap();
+    let link = arm.link.unwrap();
     let s = sc
         .get_session(v1::GetSessionRequest { id: id.clone() })
         .await
@@ -329,7 +329,7 @@ async fn a_faulty_robot_stream_stays_inside_the_limits_and_is_reported() {
         .into_inner()
         .session
         .unwrap();
-    let stats = s.stats.clone().unwrap();
+    let stats = s.stats.unwrap();
     eprintln!(
         "link: {link:?}; sent {seq} sequence numbers, {repeated} repeated, {reordered} pairs swapped, {skipped} skipped, {wild} wild; session {:?}, stale ticks {}, clamped {}",
         v1::SessionState::try_from(s.state),
