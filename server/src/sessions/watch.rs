@@ -78,3 +78,59 @@ pub(super) fn spawn_watcher(
     });
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use motion_engine::SessionState;
+    use motion_policy::EffectiveParams;
+
+    fn frame(tick: u64) -> Watched {
+        Watched::Frame(Arc::new(Frame {
+            t: tick as f64 * 1e-3,
+            tick,
+            phase: 0.0,
+            energy: 0.0,
+            state: SessionState::Running,
+            hold_cause: None,
+            fault: None,
+            y: vec![0.0],
+            ydot: vec![0.0],
+            measured: vec![0.0],
+            setpoint: vec![0.0],
+            params: EffectiveParams {
+                e0: 0.5,
+                k: std::f64::consts::TAU,
+                midpoint: vec![0.0],
+                alpha_u: 0.0,
+                alpha_y: 0.0,
+            },
+            member_phases: vec![0.0],
+        }))
+    }
+
+    #[tokio::test]
+    async fn a_watcher_that_does_not_read_loses_samples_and_is_told_how_many() {
+        let (tx, rx) = broadcast::channel(4096);
+        let mut out = spawn_watcher(rx, 1000.0, 0);
+        let extra = 100;
+        for k in 0..(WATCH_BUFFER + extra) as u64 {
+            tx.send(frame(k)).unwrap();
+        }
+        // Let the watcher task take every frame while nobody reads.
+        while tx.len() > 0 {
+            tokio::task::yield_now().await;
+        }
+        let mut got = Vec::new();
+        while let Ok(s) = out.try_recv() {
+            got.push(s);
+        }
+        assert_eq!(got.len(), WATCH_BUFFER, "the buffer holds, no more");
+        assert!(got.iter().all(|s| s.lost == 0));
+        // The next sample after the drops says how many were lost.
+        tx.send(frame(10_000)).unwrap();
+        let next = out.recv().await.unwrap();
+        assert_eq!(next.frame.tick, 10_000);
+        assert_eq!(next.lost, extra as u64);
+    }
+}
