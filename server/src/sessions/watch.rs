@@ -118,7 +118,7 @@ mod tests {
             tx.send(frame(k)).unwrap();
         }
         // Let the watcher task take every frame while nobody reads.
-        while tx.len() > 0 {
+        while !tx.is_empty() {
             tokio::task::yield_now().await;
         }
         let mut got = Vec::new();
