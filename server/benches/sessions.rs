@@ -16,113 +16,17 @@
 //! platform floor: an idle thread ticking with the same scheduling.
 //! `MOTION_RT_CPUS=1` pins the RT threads (and the probe) to CPU 1.
 
+mod common;
+
 use std::time::{Duration, Instant};
 
-use motion_policy::{Demonstration, FitOptions, fit};
+use common::{gait_pattern_json, play_robot, quantile};
 use motion_proto::v1;
 use motion_proto::v1::pattern_service_client::PatternServiceClient;
 use motion_proto::v1::robot_service_client::RobotServiceClient;
 use motion_proto::v1::session_service_client::SessionServiceClient;
 use tokio_stream::StreamExt;
-use tokio_stream::wrappers::ReceiverStream;
 use tonic::transport::Channel;
-
-const DOFS: [&str; 6] = [
-    "l_hip_pitch",
-    "l_knee",
-    "l_ankle_pitch",
-    "r_hip_pitch",
-    "r_knee",
-    "r_ankle_pitch",
-];
-
-/// A 1 Hz gait-like pattern on the six leg joints.
-fn gait_pattern_json() -> String {
-    let times: Vec<f64> = (0..800).map(|i| i as f64 / 100.0).collect();
-    let rows = times
-        .iter()
-        .map(|&t| {
-            (0..6)
-                .map(|j| {
-                    let w = std::f64::consts::TAU * t + j as f64 * 0.9;
-                    let mid = if j % 3 == 1 { 0.6 } else { 0.0 };
-                    mid + 0.25 * w.sin() + 0.05 * (2.0 * w).sin()
-                })
-                .collect()
-        })
-        .collect();
-    let demo = Demonstration::new(DOFS.iter().map(|s| s.to_string()).collect(), times, rows)
-        .expect("demo");
-    fit(&demo, &FitOptions::default())
-        .expect("fit")
-        .pattern
-        .to_json()
-}
-
-/// One robot's link: follows setpoints with a 5 ms lag, reports at 1 kHz
-/// until `until`; returns round trips in µs.
-async fn play_robot(channel: Channel, name: String, until: Instant) -> Vec<f64> {
-    let mut client = RobotServiceClient::new(channel);
-    let (tx, rx) = tokio::sync::mpsc::channel(1024);
-    tx.send(v1::LinkRequest {
-        msg: Some(v1::link_request::Msg::Hello(v1::LinkHello {
-            robot: name,
-            joints: DOFS.iter().map(|s| s.to_string()).collect(),
-        })),
-    })
-    .await
-    .expect("hello");
-    let mut inbound = client
-        .link(ReceiverStream::new(rx))
-        .await
-        .expect("link")
-        .into_inner();
-    let _accepted = inbound.next().await;
-    let mut pos = [0.0f64; 6];
-    let mut target = [0.0f64; 6];
-    let mut seq = 0u64;
-    let mut sent = std::collections::VecDeque::<(u64, Instant)>::new();
-    let mut trips = Vec::new();
-    let mut tick = tokio::time::interval(Duration::from_millis(1));
-    let a = 1.0 - (-1e-3f64 / 5e-3).exp();
-    loop {
-        tokio::select! {
-            m = inbound.next() => match m {
-                Some(Ok(v1::LinkResponse { msg: Some(v1::link_response::Msg::Setpoint(s)) })) => {
-                    target.copy_from_slice(&s.position);
-                    while let Some(&(q, at)) = sent.front() {
-                        if q > s.measurement_seq { break; }
-                        sent.pop_front();
-                        if q == s.measurement_seq {
-                            trips.push(at.elapsed().as_secs_f64() * 1e6);
-                        }
-                    }
-                }
-                Some(Ok(_)) => {}
-                _ => break,
-            },
-            _ = tick.tick() => {
-                if Instant::now() >= until { break; }
-                for (p, t) in pos.iter_mut().zip(&target) { *p += a * (t - *p); }
-                seq += 1;
-                sent.push_back((seq, Instant::now()));
-                let msg = v1::LinkRequest { msg: Some(v1::link_request::Msg::State(v1::JointState {
-                    seq, time_s: 0.0, position: pos.to_vec(), velocity: vec![],
-                }))};
-                if tx.send(msg).await.is_err() { break; }
-            }
-        }
-    }
-    trips
-}
-
-fn quantile(v: &mut [f64], q: f64) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q) as usize]
-}
 
 async fn run(kind: &str, n: usize, seconds: f64) {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -149,21 +53,7 @@ async fn run(kind: &str, n: usize, seconds: f64) {
         let name = if kind == "remote" {
             let name = format!("r{i}");
             robots
-                .add_robot(v1::AddRobotRequest {
-                    name: name.clone(),
-                    backend: v1::BackendKind::Remote as i32,
-                    urdf: String::new(),
-                    joints: DOFS
-                        .iter()
-                        .map(|d| v1::Joint {
-                            name: d.to_string(),
-                            lower: -2.0,
-                            upper: 2.5,
-                            max_velocity: 10.0,
-                            max_effort: 0.0,
-                        })
-                        .collect(),
-                })
+                .add_robot(common::remote_gait_robot(&name))
                 .await
                 .expect("add robot");
             // Each robot on its own connection, like separate machines.
