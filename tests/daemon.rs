@@ -188,6 +188,59 @@ async fn upload_fit_get_export_import_delete_round_trip() {
     d.stop().await;
 }
 
+/// Everything a client can read back that says what the daemon holds:
+/// the demonstration with every sample, the pattern document, and a
+/// stopped session with its statistics and events.
+async fn read_back(d: &Daemon, session: &str) -> (Vec<String>, Vec<f64>, String, String) {
+    let mut dc = d.demos().await;
+    let names = d.demo_names().await;
+    let mut samples = Vec::new();
+    let mut stream = dc
+        .get_demonstration(v1::GetDemonstrationRequest {
+            name: "walk".into(),
+            include_samples: true,
+            ..Default::default()
+        })
+        .await
+        .expect("get demo")
+        .into_inner();
+    while let Some(m) = stream.next().await {
+        if let Some(v1::get_demonstration_response::Part::Chunk(c)) = m.expect("chunk").part {
+            samples.extend(c.times);
+            samples.extend(c.values);
+        }
+    }
+    let mut pc = d.patterns().await;
+    let doc = pc
+        .export_pattern(v1::ExportPatternRequest {
+            pattern: pref("walk", 1),
+        })
+        .await
+        .expect("export")
+        .into_inner()
+        .pattern_json;
+    let mut sc = v1::session_service_client::SessionServiceClient::new(d.channel().await);
+    let info = sc
+        .get_session(v1::GetSessionRequest { id: session.into() })
+        .await
+        .expect("get session")
+        .into_inner()
+        .session
+        .expect("info");
+    let events = sc
+        .list_session_events(v1::ListSessionEventsRequest { id: session.into() })
+        .await
+        .expect("events")
+        .into_inner()
+        .events;
+    let kinds: Vec<&str> = events.iter().map(|e| e.kind.as_str()).collect();
+    let session_view = format!(
+        "state {:?}, ended {}, stats {:?}, events {kinds:?}",
+        info.state, info.ended_unix_ms, info.stats
+    );
+    (names, samples, doc, session_view)
+}
+
 #[tokio::test]
 async fn everything_survives_a_restart_on_the_same_file() {
     let (_dir, db) = temp_db();
@@ -201,26 +254,86 @@ async fn everything_survives_a_restart_on_the_same_file() {
     fit(&d, "walk", "walk", v1::FitMethod::Batch)
         .await
         .expect("fit");
+    // A session that ran, was modulated and stopped: its record, final
+    // statistics and events are history that must outlive the daemon.
+    d.import("knee", knee_pattern_json()).await;
+    let mut sc = v1::session_service_client::SessionServiceClient::new(d.channel().await);
+    let id = sc
+        .start_session(v1::StartSessionRequest {
+            robot: "sim".into(),
+            pattern: pref("knee", 0),
+            soft_start_s: Some(0.1),
+            ..Default::default()
+        })
+        .await
+        .expect("start")
+        .into_inner()
+        .session
+        .expect("info")
+        .id;
+    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    sc.modulate_session(v1::ModulateSessionRequest {
+        id: id.clone(),
+        modulation: Some(v1::Modulation {
+            frequency_scale: Some(1.2),
+            ..Default::default()
+        }),
+        allow_clamping: false,
+    })
+    .await
+    .expect("modulate");
+    sc.stop_session(v1::StopSessionRequest {
+        id: id.clone(),
+        mode: v1::StopMode::Hold as i32,
+        decay_s: 0.0,
+    })
+    .await
+    .expect("stop");
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    loop {
+        let s = sc
+            .get_session(v1::GetSessionRequest { id: id.clone() })
+            .await
+            .expect("get")
+            .into_inner()
+            .session
+            .expect("info");
+        if s.state == v1::SessionState::Stopped as i32 {
+            break;
+        }
+        assert!(std::time::Instant::now() < deadline, "the session ended");
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    }
+    let before = read_back(&d, &id).await;
     d.stop().await;
 
     let d = Daemon::start(&db).await;
-    let mut dc = d.demos().await;
-    let list = dc
-        .list_demonstrations(v1::ListDemonstrationsRequest::default())
-        .await
-        .expect("list")
-        .into_inner();
-    assert_eq!(list.demonstrations.len(), 1);
-    assert_eq!(list.demonstrations[0].dof_names, ["hip", "knee"]);
-    let mut pc = d.patterns().await;
-    let p = pc
-        .get_pattern(v1::GetPatternRequest {
-            pattern: pref("walk", 0),
-        })
-        .await
-        .expect("get")
-        .into_inner();
-    assert_eq!(p.pattern.expect("info").version, 1);
+    let after = read_back(&d, &id).await;
+    assert_eq!(after.0, ["walk"], "the one demonstration");
+    assert_eq!(before.1.len(), 4000 * 3, "times and two DOFs");
+    assert!(
+        before
+            .1
+            .iter()
+            .zip(&after.1)
+            .all(|(a, b)| a.to_bits() == b.to_bits())
+            && before.1.len() == after.1.len(),
+        "every sample bit for bit"
+    );
+    assert!(
+        after.2.contains("\"weights\""),
+        "a pattern document: {}",
+        &after.2[..100.min(after.2.len())]
+    );
+    assert_eq!(before.2, after.2, "the pattern document unchanged");
+    assert_eq!(
+        before.3, after.3,
+        "the session's record, statistics and events"
+    );
+    for kind in ["modulated", "stopped"] {
+        assert!(after.3.contains(kind), "{kind} in {}", after.3);
+    }
+    assert!(after.3.contains("ticks: "), "{}", after.3);
     d.stop().await;
 }
 

@@ -289,7 +289,10 @@ async fn run(seconds: f64) {
     tokio::time::sleep(Duration::from_secs_f64(seconds - warm)).await;
     let errors = churner.await.expect("churn");
     let at_end = footprint();
-    print_footprint(&format!("at {:.0} s", started.elapsed().as_secs_f64()), at_end);
+    print_footprint(
+        &format!("at {:.0} s", started.elapsed().as_secs_f64()),
+        at_end,
+    );
     let probe = tokio::task::spawn_blocking(|| {
         motion_engine::probe_jitter(Duration::from_millis(1), Duration::from_secs(5), true, None)
     })
@@ -375,7 +378,11 @@ async fn cycles(n: usize) {
         .add_robot(remote_gait_robot("arm"))
         .await
         .expect("add robot");
-    let link = Channel::from_shared(url).expect("url").connect().await.expect("connect");
+    let link = Channel::from_shared(url)
+        .expect("url")
+        .connect()
+        .await
+        .expect("connect");
     let player = tokio::spawn(play_robot(
         link,
         "arm".into(),

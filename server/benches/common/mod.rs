@@ -110,7 +110,6 @@ pub(crate) fn quantile(v: &mut [f64], q: f64) -> f64 {
     v[((v.len() - 1) as f64 * q) as usize]
 }
 
-
 /// A remote robot named `name` with the six leg joints.
 pub(crate) fn remote_gait_robot(name: &str) -> v1::AddRobotRequest {
     v1::AddRobotRequest {
