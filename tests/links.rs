@@ -387,3 +387,176 @@ async fn a_faulty_robot_stream_stays_inside_the_limits_and_is_reported() {
     reader.abort();
     d.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_link_hello_is_checked_and_a_robot_has_one_link_and_one_session() {
+    use tonic::Code;
+    use v1::link_request::Msg;
+    let (_dir, db) = temp_db();
+    let d = Daemon::start(&db).await;
+    d.add_robot(remote_knee_robot("arm")).await;
+    d.import("knee", knee_pattern_json()).await;
+    let mut rc = v1::robot_service_client::RobotServiceClient::new(d.channel().await);
+    let hello = |robot: &str, joints: &[&str]| v1::LinkRequest {
+        msg: Some(Msg::Hello(v1::LinkHello {
+            robot: robot.into(),
+            joints: joints.iter().map(|j| j.to_string()).collect(),
+        })),
+    };
+    let state = |seq: u64, position: Vec<f64>| v1::LinkRequest {
+        msg: Some(Msg::State(v1::JointState {
+            seq,
+            time_s: 0.0,
+            position,
+            velocity: vec![],
+        })),
+    };
+    // Refused at the hello, each with its own code and a message naming
+    // what is wrong.
+    let cases = [
+        (
+            vec![state(1, vec![0.6])],
+            Code::InvalidArgument,
+            "must be a hello",
+        ),
+        (vec![hello("", &[])], Code::InvalidArgument, "hello.robot"),
+        (vec![hello("nobody", &[])], Code::NotFound, "nobody"),
+        (
+            vec![hello("sim", &[])],
+            Code::FailedPrecondition,
+            "simulated",
+        ),
+        (
+            vec![hello("arm", &["r_knee"])],
+            Code::InvalidArgument,
+            "has joints [l_knee]",
+        ),
+    ];
+    for (msgs, code, says) in cases {
+        let e = rc.link(tokio_stream::iter(msgs)).await.unwrap_err();
+        assert_eq!(e.code(), code, "{says}: {}", e.message());
+        assert!(e.message().contains(says), "{says}: {}", e.message());
+    }
+
+    // An empty joint list means the registered ones, and the acceptance
+    // names them; a second link to the same robot is refused while the
+    // first is open.
+    let first = FakeRobot::link(
+        d.channel().await,
+        "arm",
+        &[],
+        vec![0.6],
+        Duration::from_millis(1),
+    )
+    .await;
+    let mut raw = rc
+        .link(tokio_stream::iter(vec![hello("arm", &[])]))
+        .await
+        .map(|r| r.into_inner());
+    let second = match &mut raw {
+        Ok(stream) => stream.message().await.unwrap_err(),
+        Err(e) => e.clone(),
+    };
+    assert_eq!(
+        second.code(),
+        Code::FailedPrecondition,
+        "{}",
+        second.message()
+    );
+    assert!(
+        second.message().contains("already has a link open"),
+        "{}",
+        second.message()
+    );
+
+    // A robot already driven by a session refuses a second one.
+    let mut sc = v1::session_service_client::SessionServiceClient::new(d.channel().await);
+    let start = v1::StartSessionRequest {
+        robot: "arm".into(),
+        pattern: Some(v1::PatternRef {
+            library: "knee".into(),
+            version: 0,
+        }),
+        ..Default::default()
+    };
+    sc.start_session(start.clone())
+        .await
+        .expect("the first session");
+    let e = sc.start_session(start).await.unwrap_err();
+    assert_eq!(e.code(), Code::FailedPrecondition, "{}", e.message());
+
+    // Once the first link is gone another may open; after its hello it
+    // may send only states of the right shape: a second hello, or a state
+    // with two positions for one joint, ends it with INVALID_ARGUMENT and
+    // is recorded as the link's fault.
+    drop(first);
+    let mut fc = v1::fleet_service_client::FleetServiceClient::new(d.channel().await);
+    for (bad, says) in [
+        (hello("arm", &[]), "only joint states"),
+        (state(5, vec![0.6, 0.6]), "position"),
+    ] {
+        let (tx, rx) = tokio::sync::mpsc::channel(4);
+        tx.send(hello("arm", &[])).await.unwrap();
+        let mut stream = loop {
+            // The daemon notices the previous link's end at once, but give
+            // it the moment it takes.
+            match rc
+                .link(tokio_stream::wrappers::ReceiverStream::new(rx))
+                .await
+            {
+                Ok(s) => break s.into_inner(),
+                Err(e) => panic!("a new link after the old one ended: {}", e.message()),
+            }
+        };
+        let accepted = stream.message().await.unwrap().unwrap();
+        let Some(v1::link_response::Msg::Accepted(a)) = accepted.msg else {
+            panic!("{accepted:?}");
+        };
+        assert_eq!(a.joints, ["l_knee"]);
+        tx.send(state(1, vec![0.6])).await.unwrap();
+        tx.send(bad).await.unwrap();
+        let ended = loop {
+            match stream.message().await {
+                Ok(Some(_)) => continue,
+                Ok(None) => panic!("the link ended without a status"),
+                Err(e) => break e,
+            }
+        };
+        assert_eq!(ended.code(), Code::InvalidArgument, "{}", ended.message());
+        assert!(
+            ended.message().contains(says),
+            "{says}: {}",
+            ended.message()
+        );
+        let fleet = fc
+            .get_fleet(v1::GetFleetRequest {})
+            .await
+            .unwrap()
+            .into_inner();
+        let arm = fleet.robots.iter().find(|r| r.name == "arm").unwrap();
+        let fault = format!("{:?}", arm.last_fault);
+        assert!(fault.contains(says), "the fault is recorded: {fault}");
+        drop(tx);
+        // Wait for the daemon to close this link before the next opens.
+        let deadline = Instant::now() + Duration::from_secs(5);
+        loop {
+            let fleet = fc
+                .get_fleet(v1::GetFleetRequest {})
+                .await
+                .unwrap()
+                .into_inner();
+            if !fleet
+                .robots
+                .iter()
+                .find(|r| r.name == "arm")
+                .unwrap()
+                .connected
+            {
+                break;
+            }
+            assert!(Instant::now() < deadline, "the link closed");
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    }
+    d.stop().await;
+}
