@@ -497,17 +497,11 @@ async fn a_link_hello_is_checked_and_a_robot_has_one_link_and_one_session() {
     ] {
         let (tx, rx) = tokio::sync::mpsc::channel(4);
         tx.send(hello("arm", &[])).await.unwrap();
-        let mut stream = loop {
-            // The daemon notices the previous link's end at once, but give
-            // it the moment it takes.
-            match rc
-                .link(tokio_stream::wrappers::ReceiverStream::new(rx))
-                .await
-            {
-                Ok(s) => break s.into_inner(),
-                Err(e) => panic!("a new link after the old one ended: {}", e.message()),
-            }
-        };
+        let mut stream = rc
+            .link(tokio_stream::wrappers::ReceiverStream::new(rx))
+            .await
+            .unwrap_or_else(|e| panic!("a new link after the old one ended: {}", e.message()))
+            .into_inner();
         let accepted = stream.message().await.unwrap().unwrap();
         let Some(v1::link_response::Msg::Accepted(a)) = accepted.msg else {
             panic!("{accepted:?}");
