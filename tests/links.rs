@@ -491,6 +491,7 @@ async fn a_link_hello_is_checked_and_a_robot_has_one_link_and_one_session() {
     // is recorded as the link's fault.
     drop(first);
     let mut fc = v1::fleet_service_client::FleetServiceClient::new(d.channel().await);
+    wait_unlinked(&mut fc, "arm").await;
     for (bad, says) in [
         (hello("arm", &[]), "only joint states"),
         (state(5, vec![0.6, 0.6]), "position"),
@@ -531,26 +532,27 @@ async fn a_link_hello_is_checked_and_a_robot_has_one_link_and_one_session() {
         let fault = format!("{:?}", arm.last_fault);
         assert!(fault.contains(says), "the fault is recorded: {fault}");
         drop(tx);
-        // Wait for the daemon to close this link before the next opens.
-        let deadline = Instant::now() + Duration::from_secs(5);
-        loop {
-            let fleet = fc
-                .get_fleet(v1::GetFleetRequest {})
-                .await
-                .unwrap()
-                .into_inner();
-            if !fleet
-                .robots
-                .iter()
-                .find(|r| r.name == "arm")
-                .unwrap()
-                .connected
-            {
-                break;
-            }
-            assert!(Instant::now() < deadline, "the link closed");
-            tokio::time::sleep(Duration::from_millis(10)).await;
-        }
+        wait_unlinked(&mut fc, "arm").await;
     }
     d.stop().await;
+}
+
+/// Waits (up to 5 s) until the fleet shows `robot` without a link.
+async fn wait_unlinked(
+    fc: &mut v1::fleet_service_client::FleetServiceClient<tonic::transport::Channel>,
+    robot: &str,
+) {
+    let deadline = Instant::now() + Duration::from_secs(5);
+    loop {
+        let fleet = fc
+            .get_fleet(v1::GetFleetRequest {})
+            .await
+            .unwrap()
+            .into_inner();
+        if !fleet.robots.iter().any(|r| r.name == robot && r.connected) {
+            return;
+        }
+        assert!(Instant::now() < deadline, "{robot}'s link closed");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
 }
