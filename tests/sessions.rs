@@ -630,3 +630,116 @@ async fn a_slow_watcher_loses_counted_samples_and_slows_no_one() {
     );
     d.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_graceful_shutdown_stops_every_session_ends_every_watch_and_records_it() {
+    // Two humanoid sessions and a remote robot's, each watched, plus a
+    // watcher that never reads: stopping the daemon ends every session
+    // (recorded `stopped` with its event, not `aborted`), ends every
+    // watch stream, and does not wait forever for the stuck watcher.
+    let (_dir, db) = temp_db();
+    let d = Daemon::start(&db).await;
+    d.import("knee", knee_pattern_json()).await;
+    d.add_robot(sim_robot("sim2")).await;
+    d.add_robot(remote_knee_robot("arm")).await;
+    let robot = d.link_knee_robot("arm").await;
+    let mut sc = sessions(&d).await;
+    let mut ids = Vec::new();
+    let mut watchers = Vec::new();
+    for r in ["sim", "sim2", "arm"] {
+        let id = sc
+            .start_session(v1::StartSessionRequest {
+                robot: r.into(),
+                pattern: Some(v1::PatternRef {
+                    library: "knee".into(),
+                    version: 0,
+                }),
+                soft_start_s: Some(0.1),
+                ..Default::default()
+            })
+            .await
+            .expect("start")
+            .into_inner()
+            .session
+            .expect("info")
+            .id;
+        let mut stream = sessions(&d)
+            .await
+            .watch_session(v1::WatchSessionRequest {
+                id: id.clone(),
+                rate_hz: 50.0,
+            })
+            .await
+            .expect("watch")
+            .into_inner();
+        watchers.push(tokio::spawn(async move {
+            let mut last = None;
+            loop {
+                match stream.next().await {
+                    Some(Ok(m)) => last = Some(m.state),
+                    Some(Err(e)) => return (last, Some(e.code())),
+                    None => return (last, None),
+                }
+            }
+        }));
+        ids.push(id);
+    }
+    let _stuck = sessions(&d)
+        .await
+        .watch_session(v1::WatchSessionRequest {
+            id: ids[0].clone(),
+            rate_hz: 250.0,
+        })
+        .await
+        .expect("watch")
+        .into_inner();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let asked = std::time::Instant::now();
+    tokio::time::timeout(Duration::from_secs(15), d.stop())
+        .await
+        .expect("the daemon stops within systemd's 15 s stop timeout");
+    let took = asked.elapsed();
+    for (w, id) in watchers.into_iter().zip(&ids) {
+        let (last, error) = tokio::time::timeout(Duration::from_secs(5), w)
+            .await
+            .expect("the watch ended with the daemon")
+            .unwrap();
+        assert!(last.is_some(), "{id}: the watcher got samples");
+        assert!(
+            error.is_none() || error == Some(tonic::Code::Unavailable),
+            "{id}: the watch ended cleanly: {error:?}"
+        );
+    }
+    drop(robot);
+
+    let d = Daemon::start(&db).await;
+    let mut sc = sessions(&d).await;
+    for id in &ids {
+        let s = sc
+            .get_session(v1::GetSessionRequest { id: id.clone() })
+            .await
+            .expect("get")
+            .into_inner()
+            .session
+            .expect("info");
+        assert_eq!(
+            s.state,
+            v1::SessionState::Stopped as i32,
+            "{id} ended as stopped, not aborted"
+        );
+        assert!(s.stats.expect("stats").ticks > 300, "{id}: its statistics");
+        let events = sc
+            .list_session_events(v1::ListSessionEventsRequest { id: id.clone() })
+            .await
+            .expect("events")
+            .into_inner()
+            .events;
+        assert!(
+            events.iter().any(|e| e.kind == "stopped"),
+            "{id}: {:?}",
+            events.iter().map(|e| &e.kind).collect::<Vec<_>>()
+        );
+    }
+    eprintln!("shutdown with 3 sessions, 4 watchers (one stuck) took {took:?}");
+    d.stop().await;
+}
