@@ -284,6 +284,94 @@ async fn a_sim_session_tracks_modulates_and_stops() {
         .unwrap_err();
     assert_eq!(e.code(), Code::FailedPrecondition);
     assert!(e.message().contains("joint `l_knee`"), "{}", e.message());
+    // A refused modulation changes nothing: the targets are those of the
+    // last accepted one.
+    let targets = |s: v1::SessionInfo| s.parameters.expect("parameters");
+    let get = v1::GetSessionRequest {
+        id: info.id.clone(),
+    };
+    let held = targets(
+        sc.get_session(get.clone())
+            .await
+            .expect("get")
+            .into_inner()
+            .session
+            .expect("info"),
+    );
+    assert!((held.frequency_hz - 2.0).abs() < 1e-9, "{held:?}");
+    let unclamped = sc
+        .get_session(get.clone())
+        .await
+        .expect("get")
+        .into_inner()
+        .session
+        .expect("info")
+        .stats
+        .expect("stats");
+    assert_eq!(
+        unclamped.clamped, 0,
+        "the pattern stayed inside the limits until clamping was allowed"
+    );
+    // Asked for with allow_clamping the same change is accepted and the
+    // safety filter clamps the setpoints at the knee's limits; the next
+    // modulation without it whose cycle still leaves the range is refused
+    // again (each is checked on its own).
+    let accepted = sc
+        .modulate_session(v1::ModulateSessionRequest {
+            id: info.id.clone(),
+            modulation: Some(v1::Modulation {
+                ramp_s: 0.1,
+                ..m.clone()
+            }),
+            allow_clamping: true,
+        })
+        .await
+        .expect("accepted with allow_clamping")
+        .into_inner()
+        .parameters
+        .expect("parameters");
+    assert!(accepted.e0 > 8.0 * held.e0, "{accepted:?} after {held:?}");
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    loop {
+        let stats = sc
+            .get_session(get.clone())
+            .await
+            .expect("get")
+            .into_inner()
+            .session
+            .expect("info")
+            .stats
+            .expect("stats");
+        if stats.clamped > 0 {
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "clamped setpoints: {stats:?}"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let e = sc
+        .modulate_session(v1::ModulateSessionRequest {
+            id: info.id.clone(),
+            modulation: Some(v1::Modulation {
+                frequency_scale: Some(1.1),
+                ..Default::default()
+            }),
+            allow_clamping: false,
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::FailedPrecondition, "{}", e.message());
+    let now = targets(
+        sc.get_session(get)
+            .await
+            .expect("get")
+            .into_inner()
+            .session
+            .expect("info"),
+    );
+    assert_eq!(now, accepted, "the refused one left the targets alone");
 
     sc.stop_session(v1::StopSessionRequest {
         id: info.id.clone(),
@@ -315,7 +403,7 @@ async fn a_sim_session_tracks_modulates_and_stops() {
         .into_inner();
     let stats = list.sessions[0].stats.expect("stats");
     assert!(stats.ticks > 2500);
-    assert_eq!(stats.clamped, 0, "the pattern stayed inside the limits");
+    assert!(stats.clamped > 0, "clamped once allowed: {stats:?}");
     d.stop().await;
 }
 
