@@ -194,4 +194,75 @@ mod tests {
         assert_eq!(d.dof_names(), ["hip", "knee"]);
         assert_eq!(d.column(0), [1.0, 1.5, 1.0, 0.5]);
     }
+
+    /// Mutation fuzzing of the demonstration parser: valid files with
+    /// bytes inserted, deleted and replaced from the characters CSVs are
+    /// made of, plus random shapes. Invariants: no panic; an accepted file
+    /// is a well-formed demonstration (names, one value per DOF per row,
+    /// increasing finite times, finite values); a refused one names the
+    /// file. `MOTION_FUZZ_ITERS` sets the count (default 3000).
+    #[test]
+    fn fuzzed_files_are_parsed_or_refused_with_their_name_never_panic() {
+        let iters: usize = std::env::var("MOTION_FUZZ_ITERS")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(3000);
+        let mut r = motion_testkit::Rng::new(0xc5f0_0d00);
+        const ALPHABET: &[u8] = b"0123456789.,-+eE#\n\r\t tNnaIif_x";
+        let (mut accepted, mut refused) = (0, 0);
+        for i in 0..iters {
+            let dofs = 1 + r.below(4);
+            let rows = r.below(30);
+            let mut text = String::from("t");
+            for j in 0..dofs {
+                text.push_str(&format!(",d{j}"));
+            }
+            text.push('\n');
+            for k in 0..rows {
+                text.push_str(&format!("{}", k as f64 * 0.01));
+                for j in 0..dofs {
+                    text.push_str(&format!(",{}", (k * (j + 1)) as f64 * 0.1 - 1.0));
+                }
+                text.push('\n');
+            }
+            let mut bytes = text.into_bytes();
+            for _ in 0..(if i % 10 == 0 { 0 } else { 1 + r.below(6) }) {
+                let at = r.below(bytes.len() + 1);
+                let c = ALPHABET[r.below(ALPHABET.len())];
+                match r.below(3) {
+                    0 => bytes.insert(at, c),
+                    1 if at < bytes.len() => {
+                        bytes.remove(at);
+                    }
+                    _ if at < bytes.len() => bytes[at] = c,
+                    _ => bytes.push(c),
+                }
+            }
+            let text = String::from_utf8(bytes).expect("ASCII stays UTF-8");
+            match parse_demo("f.csv", &text) {
+                Ok(d) => {
+                    accepted += 1;
+                    let n = d.dof_names().len();
+                    assert!(n >= 1, "{text:?}");
+                    let t = d.times();
+                    assert!(t.windows(2).all(|w| w[1] > w[0]), "{text:?}");
+                    assert!(t.iter().all(|v| v.is_finite()), "{text:?}");
+                    for j in 0..n {
+                        let c = d.column(j);
+                        assert_eq!(c.len(), t.len(), "{text:?}");
+                        assert!(c.iter().all(|v| v.is_finite()), "{text:?}");
+                    }
+                }
+                Err(e) => {
+                    refused += 1;
+                    assert!(e.to_string().starts_with("f.csv"), "{e} for {text:?}");
+                }
+            }
+        }
+        eprintln!("csv fuzz: {iters} inputs, {accepted} accepted, {refused} refused, 0 panics");
+        assert!(
+            accepted > 0 && refused > 0,
+            "both paths ran: {accepted}/{refused}"
+        );
+    }
 }
