@@ -184,6 +184,13 @@ pub async fn serve_with_metrics(
         path: config.database.display().to_string(),
         cause,
     })?;
+    storage
+        .check_writable()
+        .await
+        .map_err(|cause| ServeError::Storage {
+            path: config.database.display().to_string(),
+            cause,
+        })?;
     match storage.abort_unfinished_sessions().await {
         Ok(0) => {}
         Ok(n) => tracing::warn!(

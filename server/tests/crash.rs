@@ -452,3 +452,48 @@ async fn fifty_kill_9s_during_writes_lose_nothing_acknowledged_and_corrupt_nothi
     assert!(!c.patterns.is_empty() && !c.robots.is_empty() && !c.tokens.is_empty());
     assert!(aborted > 0, "some session was running when a kill came");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_locked_database_at_start_is_one_clear_line_and_a_failure_exit() {
+    // Another process holds the write lock (here: this test, inside an
+    // immediate transaction): motiond says so in one line and exits 1
+    // instead of serving a library it cannot write.
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("motiond.db");
+    Motiond::start(dir.path(), &db, 0).await.kill();
+    let url = format!("sqlite://{}", db.display());
+    let mut holder = sqlx::SqliteConnection::connect(&url).await.unwrap();
+    sqlx::query("BEGIN IMMEDIATE")
+        .execute(&mut holder)
+        .await
+        .unwrap();
+    let started = Instant::now();
+    let out = tokio::task::spawn_blocking({
+        let db = db.clone();
+        move || {
+            Command::new(env!("CARGO_BIN_EXE_motiond"))
+                .args(["--listen", "127.0.0.1:0", "--database"])
+                .arg(&db)
+                .env_remove("MOTION_CONFIG")
+                .env("MOTION_LOG", "off")
+                .output()
+                .unwrap()
+        }
+    })
+    .await
+    .unwrap();
+    let took = started.elapsed();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    let lines: Vec<&str> = stderr.lines().collect();
+    assert_eq!(lines.len(), 1, "one line: {stderr}");
+    assert!(
+        lines[0].starts_with("motiond: error: database ")
+            && lines[0].contains("another process holds its write lock"),
+        "{stderr}"
+    );
+    assert!(took < Duration::from_secs(15), "{took:?}");
+    sqlx::query("ROLLBACK").execute(&mut holder).await.unwrap();
+    // Once the lock is free, the same file serves again.
+    Motiond::start(dir.path(), &db, 1).await.kill();
+}

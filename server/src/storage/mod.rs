@@ -38,6 +38,11 @@ pub enum StorageError {
     /// A stored row cannot be decoded (corruption or a foreign writer).
     #[error("corrupt row: {0}")]
     Corrupt(String),
+    /// The database opens but cannot be written: another process holds
+    /// its write lock (another `motiond` on the same file?) or the file or
+    /// its directory is read-only.
+    #[error("cannot write to it: {0}")]
+    Unwritable(String),
 }
 
 impl StorageError {
@@ -175,6 +180,41 @@ impl Storage {
             .bind(target)
             .execute(&self.pool)
             .await?;
+        Ok(())
+    }
+
+    /// Takes the write lock once and releases it, so a daemon finds out at
+    /// start (after waiting 2 s for a lock held elsewhere) that it could
+    /// not store anything, instead of failing every write later.
+    pub async fn check_writable(&self) -> Result<()> {
+        let mut conn = self.pool.acquire().await?;
+        sqlx::query("PRAGMA busy_timeout = 2000")
+            .execute(&mut *conn)
+            .await?;
+        let taken = sqlx::query("BEGIN IMMEDIATE").execute(&mut *conn).await;
+        sqlx::query("PRAGMA busy_timeout = 10000")
+            .execute(&mut *conn)
+            .await?;
+        if let Err(e) = taken {
+            const SQLITE_BUSY: i32 = 5;
+            const SQLITE_LOCKED: i32 = 6;
+            const SQLITE_READONLY: i32 = 8;
+            let code = match &e {
+                sqlx::Error::Database(d) => d
+                    .code()
+                    .and_then(|c| c.parse::<i32>().ok())
+                    .map(|c| c & 0xff),
+                _ => None,
+            };
+            return Err(StorageError::Unwritable(match code {
+                Some(SQLITE_BUSY | SQLITE_LOCKED) => format!(
+                    "another process holds its write lock (another motiond on the same file?): {e}"
+                ),
+                Some(SQLITE_READONLY) => format!("the file or its directory is read-only: {e}"),
+                _ => e.to_string(),
+            }));
+        }
+        sqlx::query("ROLLBACK").execute(&mut *conn).await?;
         Ok(())
     }
 
