@@ -128,6 +128,12 @@ pub struct Config {
     /// control: keep it on loopback or a trusted network.
     #[arg(long, env = "MOTION_METRICS_LISTEN")]
     pub metrics_listen: Option<SocketAddr>,
+    /// Serve the read-only web view (the fleet table and live session
+    /// plots) over HTTP on this address, e.g. `127.0.0.1:8080` (default:
+    /// off). The same port answers `/metrics` as `--metrics-listen` does;
+    /// its `/api` needs a viewer token when auth is on.
+    #[arg(long, env = "MOTION_HTTP_LISTEN")]
+    pub http_listen: Option<SocketAddr>,
     /// Offline work on the database instead of serving (e.g. bootstrap
     /// the first admin token).
     #[command(subcommand)]
@@ -339,18 +345,29 @@ impl Config {
                     .into(),
             );
         }
-        if let Some(m) = self.metrics_listen
-            && m.port() != 0
-            && m.port() == self.listen.port()
-            && (m.ip() == self.listen.ip()
-                || m.ip().is_unspecified()
-                || self.listen.ip().is_unspecified())
+        for (key, addr) in [
+            ("metrics_listen", self.metrics_listen),
+            ("http_listen", self.http_listen),
+        ] {
+            if let Some(a) = addr
+                && clashes(a, self.listen)
+            {
+                return invalid(
+                    key,
+                    format!(
+                        "= {a} is the gRPC address (`listen` = {}); give it its own port",
+                        self.listen
+                    ),
+                );
+            }
+        }
+        if let (Some(h), Some(m)) = (self.http_listen, self.metrics_listen)
+            && clashes(h, m)
         {
             return invalid(
-                "metrics_listen",
+                "http_listen",
                 format!(
-                    "= {m} is the gRPC address (`listen` = {}); give it its own port",
-                    self.listen
+                    "= {h} is the metrics address (`metrics_listen` = {m}); the web listener serves /metrics itself, so one of the two is enough"
                 ),
             );
         }
@@ -365,6 +382,14 @@ impl Config {
         }
         Ok(())
     }
+}
+
+/// Whether two listen addresses would take the same port (port 0 never
+/// clashes: each bind gets its own).
+fn clashes(a: SocketAddr, b: SocketAddr) -> bool {
+    a.port() != 0
+        && a.port() == b.port()
+        && (a.ip() == b.ip() || a.ip().is_unspecified() || b.ip().is_unspecified())
 }
 
 #[cfg(test)]
@@ -548,6 +573,43 @@ mod tests {
             c.metrics_listen,
             Some("127.0.0.1:9464".parse().expect("addr"))
         );
+        assert!(c.check().is_ok());
+    }
+
+    #[test]
+    fn the_web_listener_is_off_by_default_and_comes_from_flag_env_or_file() {
+        let c = Config::with_database("x.db".into());
+        assert_eq!(c.http_listen, None, "the web view is off by default");
+        let want = Some("127.0.0.1:8080".parse().expect("addr"));
+        let c = Config::load(["motiond", "--http-listen", "127.0.0.1:8080"]).expect("parses");
+        assert_eq!(c.http_listen, want);
+        assert!(c.check().is_ok());
+        // The environment variable is the argument's `env` (setting one
+        // here would race the other tests): check it is the documented one.
+        let arg = Config::command()
+            .get_arguments()
+            .find(|a| a.get_id() == "http_listen")
+            .map(|a| a.get_env().map(|e| e.to_string_lossy().into_owned()));
+        assert_eq!(arg, Some(Some("MOTION_HTTP_LISTEN".into())));
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("web.toml");
+        std::fs::write(&path, "http_listen = \"127.0.0.1:8080\"\n").expect("write");
+        let c = Config::load(["motiond", "--config", path.to_str().expect("utf8")]).expect("loads");
+        assert_eq!(c.http_listen, want, "the file key");
+        // Its own port: not the gRPC one, not the metrics one.
+        let mut c = Config::with_database("x.db".into());
+        c.http_listen = Some(c.listen);
+        let e = c.check().unwrap_err().to_string();
+        assert!(e.contains("http_listen") && e.contains("gRPC"), "{e}");
+        c.http_listen = Some("127.0.0.1:9464".parse().expect("addr"));
+        c.metrics_listen = c.http_listen;
+        let e = c.check().unwrap_err().to_string();
+        assert!(e.contains("http_listen") && e.contains("metrics"), "{e}");
+        c.metrics_listen = Some("127.0.0.1:9465".parse().expect("addr"));
+        assert!(c.check().is_ok());
+        // Port 0 (tests) never clashes.
+        c.http_listen = Some("127.0.0.1:0".parse().expect("addr"));
+        c.metrics_listen = c.http_listen;
         assert!(c.check().is_ok());
     }
 }

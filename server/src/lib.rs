@@ -19,6 +19,7 @@ pub mod error;
 pub mod fleet;
 pub mod fleet_api;
 pub mod group_api;
+pub mod httpd;
 pub mod library;
 pub mod link;
 pub mod metrics;
@@ -34,6 +35,7 @@ pub mod state;
 pub mod storage;
 pub mod sync;
 pub mod validate;
+pub mod web;
 
 use std::future::Future;
 use std::sync::Arc;
@@ -94,6 +96,14 @@ pub enum ServeError {
         /// Cause.
         source: std::io::Error,
     },
+    /// The web view's address cannot be bound.
+    #[error("cannot listen for the web view on {addr}: {source}")]
+    HttpListen {
+        /// The address (`--http-listen`).
+        addr: std::net::SocketAddr,
+        /// Cause.
+        source: std::io::Error,
+    },
     /// The TLS files cannot be read.
     #[error("TLS: {path}: {reason}")]
     Tls {
@@ -139,7 +149,7 @@ fn warn_insecure(listen: std::net::SocketAddr) {
 /// Runs the daemon on `listener` until `shutdown` completes, then stops
 /// accepting, lets in-flight requests finish (fits abort at their next
 /// progress point, writing nothing) and closes the database. With
-/// `--metrics-listen`, binds that address for `/metrics` first.
+/// `--metrics-listen` and `--http-listen`, binds those addresses first.
 pub async fn serve(
     config: Config,
     listener: TcpListener,
@@ -153,16 +163,48 @@ pub async fn serve(
                 .map_err(|source| ServeError::MetricsListen { addr, source })?,
         ),
     };
-    serve_with_metrics(config, listener, metrics, shutdown).await
+    let web = match config.http_listen {
+        None => None,
+        Some(addr) => Some(
+            TcpListener::bind(addr)
+                .await
+                .map_err(|source| ServeError::HttpListen { addr, source })?,
+        ),
+    };
+    serve_with_listeners(config, listener, HttpListeners { metrics, web }, shutdown).await
+}
+
+/// The daemon's HTTP listeners, bound by the caller as the gRPC one is
+/// (a test binds port 0 and learns the address from its own socket).
+#[derive(Debug, Default)]
+pub struct HttpListeners {
+    /// `/metrics` alone (`--metrics-listen`).
+    pub metrics: Option<TcpListener>,
+    /// The web view, with `/metrics` too (`--http-listen`).
+    pub web: Option<TcpListener>,
 }
 
 /// [`serve`] with the metrics listener already bound (`None`: no
-/// metrics, whatever `metrics_listen` says), as the gRPC one is: a test
-/// binds port 0 and learns the address from its own socket.
+/// metrics, whatever `metrics_listen` says) and no web view.
 pub async fn serve_with_metrics(
     config: Config,
     listener: TcpListener,
     metrics_listener: Option<TcpListener>,
+    shutdown: impl Future<Output = ()> + Send,
+) -> Result<(), ServeError> {
+    let http = HttpListeners {
+        metrics: metrics_listener,
+        web: None,
+    };
+    serve_with_listeners(config, listener, http, shutdown).await
+}
+
+/// [`serve`] with the HTTP listeners already bound (each `None`: that
+/// listener is off, whatever the configuration says).
+pub async fn serve_with_listeners(
+    config: Config,
+    listener: TcpListener,
+    http: HttpListeners,
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), ServeError> {
     let mut config = config;
@@ -171,7 +213,8 @@ pub async fn serve_with_metrics(
         // default, the fleet view and the log.
         config.listen = addr;
     }
-    config.metrics_listen = metrics_listener.as_ref().and_then(|l| l.local_addr().ok());
+    config.metrics_listen = http.metrics.as_ref().and_then(|l| l.local_addr().ok());
+    config.http_listen = http.web.as_ref().and_then(|l| l.local_addr().ok());
     config.check()?;
     let tls = tls_config(&config)?;
     let builtin = builtin_robot(&config)?;
@@ -280,17 +323,33 @@ pub async fn serve_with_metrics(
         .register_encoded_file_descriptor_set(motion_proto::FILE_DESCRIPTOR_SET)
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
         .build_v1alpha()?;
-    // Metrics: the recorder is installed before the first call is counted.
-    let metrics_tasks = metrics_listener.map(|l| {
-        let handle = metrics::install();
-        if let Ok(addr) = l.local_addr() {
-            tracing::info!(%addr, "metrics at http://{addr}/metrics");
+    // Metrics (on either HTTP listener): the recorder is installed before
+    // the first call is counted.
+    let handle = (http.metrics.is_some() || http.web.is_some()).then(metrics::install);
+    let mut http_tasks = Vec::new();
+    if let Some(handle) = &handle {
+        http_tasks.push(metrics::spawn_upkeep(
+            handle.clone(),
+            std::time::Duration::from_secs(5),
+        ));
+        if let Some(l) = http.metrics {
+            if let Ok(addr) = l.local_addr() {
+                tracing::info!(%addr, "metrics at http://{addr}/metrics");
+            }
+            http_tasks.push(tokio::spawn(metrics::serve_metrics(
+                l,
+                state.clone(),
+                handle.clone(),
+            )));
         }
-        (
-            tokio::spawn(metrics::serve_metrics(l, state.clone(), handle.clone())),
-            metrics::spawn_upkeep(handle, std::time::Duration::from_secs(5)),
-        )
-    });
+        if let Some(l) = http.web {
+            if let Ok(addr) = l.local_addr() {
+                tracing::info!(%addr, "web view at http://{addr}/ (metrics at /metrics)");
+            }
+            let web = web::Web::new(state.clone(), auth.clone(), handle.clone());
+            http_tasks.push(tokio::spawn(web::serve_web(l, web)));
+        }
+    }
     if let Ok(addr) = listener.local_addr() {
         tracing::info!(%addr, database = %config.database.display(), "motiond listening");
     }
@@ -373,9 +432,8 @@ pub async fn serve_with_metrics(
     if let Some(Some(w)) = watchdog {
         w.abort();
     }
-    if let Some((listener, upkeep)) = metrics_tasks {
-        listener.abort();
-        upkeep.abort();
+    for task in http_tasks {
+        task.abort();
     }
     storage.close().await;
     tracing::info!("database closed");

@@ -39,6 +39,68 @@ pub struct Auth {
     pub audit: AuditLog,
 }
 
+impl Auth {
+    /// Who sends a request with `headers`: `anonymous` (admin) with auth
+    /// off; with auth required, the caller of its bearer token. `Err` is
+    /// the reason it is refused (UNAUTHENTICATED on gRPC, 401 on HTTP),
+    /// audited as a failed call of `method` (at most 20 a second).
+    pub async fn authenticate(
+        &self,
+        headers: &http::HeaderMap,
+        method: &str,
+        peer: &str,
+    ) -> Result<Caller, String> {
+        if self.mode == AuthMode::Off {
+            return Ok(Caller::anonymous(peer.to_owned()));
+        }
+        let verified = match bearer(headers) {
+            Ok(Some(t)) => self.tokens.verify(&t).await,
+            Ok(None) => {
+                Err("this daemon requires a token: send `authorization: Bearer <token>`".into())
+            }
+            Err(e) => Err(e),
+        };
+        match verified {
+            Ok(t) => {
+                let role = Role::parse(&t.role).unwrap_or(Role::Viewer);
+                Ok(Caller::token(t.name, role, t.robots, peer.to_owned()))
+            }
+            Err(reason) => {
+                self.audit.record_failure(AuditRecord {
+                    unix_ms: unix_ms(),
+                    identity: "-".into(),
+                    method: method.to_owned(),
+                    code: "UNAUTHENTICATED".into(),
+                    detail: reason.clone(),
+                    peer: peer.to_owned(),
+                    ..AuditRecord::default()
+                });
+                Err(reason)
+            }
+        }
+    }
+}
+
+/// Why `caller` may not call `method`, which needs `need` (PERMISSION_DENIED
+/// on gRPC, 403 on HTTP); `Ok` when its role includes it.
+pub fn authorize(caller: &Caller, need: Need, method: &str) -> Result<(), String> {
+    if caller.role.satisfies(need) {
+        return Ok(());
+    }
+    Err(format!(
+        "token `{}` has the {} role; {method} needs {}",
+        caller.identity,
+        caller.role.as_str(),
+        match need {
+            Need::Viewer => "viewer, operator or admin",
+            Need::Operator => "operator or admin",
+            Need::Admin => "admin",
+            Need::Link => "a robot token (or admin)",
+            Need::Open => "nothing",
+        }
+    ))
+}
+
 /// Wraps a service with authentication and auditing.
 #[derive(Debug, Clone)]
 pub struct AuthLayer {
@@ -82,8 +144,8 @@ fn peer_of<B>(req: &http::Request<B>) -> String {
         .map_or_else(|| "-".to_owned(), |a| a.to_string())
 }
 
-fn bearer<B>(req: &http::Request<B>) -> Result<Option<String>, String> {
-    let Some(v) = req.headers().get(http::header::AUTHORIZATION) else {
+fn bearer(headers: &http::HeaderMap) -> Result<Option<String>, String> {
+    let Some(v) = headers.get(http::header::AUTHORIZATION) else {
         return Ok(None);
     };
     let v = v
@@ -180,46 +242,11 @@ where
                 peer: peer.clone(),
                 ..AuditRecord::default()
             };
-            let caller = match auth.mode {
-                AuthMode::Off => Caller::anonymous(peer.clone()),
-                AuthMode::Required => {
-                    let verified = match bearer(&req) {
-                        Ok(Some(t)) => auth.tokens.verify(&t).await,
-                        Ok(None) => Err(
-                            "this daemon requires a token: send `authorization: Bearer <token>`"
-                                .into(),
-                        ),
-                        Err(e) => Err(e),
-                    };
-                    match verified {
-                        Ok(t) => {
-                            let role = Role::parse(&t.role).unwrap_or(Role::Viewer);
-                            Caller::token(t.name, role, t.robots, peer.clone())
-                        }
-                        Err(reason) => {
-                            auth.audit.record_failure(audit(
-                                None,
-                                "UNAUTHENTICATED",
-                                reason.clone(),
-                            ));
-                            return Ok(refusal(tonic::Status::unauthenticated(reason)));
-                        }
-                    }
-                }
+            let caller = match auth.authenticate(req.headers(), &method, &peer).await {
+                Ok(c) => c,
+                Err(reason) => return Ok(refusal(tonic::Status::unauthenticated(reason))),
             };
-            if !caller.role.satisfies(rule.need) {
-                let reason = format!(
-                    "token `{}` has the {} role; {method} needs {}",
-                    caller.identity,
-                    caller.role.as_str(),
-                    match rule.need {
-                        Need::Viewer => "viewer, operator or admin",
-                        Need::Operator => "operator or admin",
-                        Need::Admin => "admin",
-                        Need::Link => "a robot token (or admin)",
-                        Need::Open => "nothing",
-                    }
-                );
+            if let Err(reason) = authorize(&caller, rule.need, &method) {
                 if rule.audited {
                     auth.audit
                         .record(audit(Some(&caller), "PERMISSION_DENIED", reason.clone()));

@@ -23,7 +23,7 @@ mod tokens;
 use std::sync::{Arc, Mutex};
 
 pub use audit::AuditLog;
-pub use layer::{Auth, AuthLayer, AuthMode, code_name};
+pub use layer::{Auth, AuthLayer, AuthMode, authorize, code_name};
 pub use rules::{Need, Rule, rule, rules};
 pub use tokens::{MAX_LIFETIME_S as MAX_TOKEN_LIFETIME_S, TOKEN_PREFIX, Tokens};
 

@@ -9,16 +9,15 @@
 //! the snapshots and atomics the sessions and links already keep.
 
 use std::collections::HashMap;
-use std::convert::Infallible;
 
-use http_body_util::Full;
-use hyper::body::Bytes;
+use http::{HeaderValue, Method, StatusCode};
 use metrics_exporter_prometheus::PrometheusHandle;
 use tokio::net::TcpListener;
 
 use motion_engine::SessionState;
 
 use super::*;
+use crate::httpd;
 use crate::robots::RobotKind;
 use crate::sessions::ViewState;
 use crate::state::AppState;
@@ -28,72 +27,44 @@ use crate::state::AppState;
 const LIVE_STATES: &[&str] = &["starting", "running", "holding", "stopping"];
 
 /// Serves `/metrics` on `listener` until the task is dropped or aborted
-/// (connections are served on tasks of a set owned by this future, so
-/// they end with it).
+/// (the shared HTTP server of [`crate::httpd`]).
 pub async fn serve_metrics(listener: TcpListener, state: AppState, handle: PrometheusHandle) {
-    let mut connections = tokio::task::JoinSet::new();
-    loop {
-        let stream = tokio::select! {
-            accepted = listener.accept() => match accepted {
-                Ok((stream, _)) => stream,
-                Err(e) => {
-                    tracing::warn!(error = %e, "metrics listener: accept failed");
-                    tokio::time::sleep(std::time::Duration::from_millis(100)).await;
-                    continue;
-                }
-            },
-            // Reap finished connections so the set does not grow.
-            Some(_) = connections.join_next(), if !connections.is_empty() => continue,
-        };
-        let state = state.clone();
-        let handle = handle.clone();
-        connections.spawn(async move {
-            let service = hyper::service::service_fn(move |req| {
-                let state = state.clone();
-                let handle = handle.clone();
-                async move { Ok::<_, Infallible>(answer(&req, &state, &handle).await) }
-            });
-            let io = hyper_util::rt::TokioIo::new(stream);
-            if let Err(e) = hyper::server::conn::http1::Builder::new()
-                .serve_connection(io, service)
-                .await
-            {
-                tracing::debug!(error = %e, "metrics connection ended");
+    httpd::serve(listener, "metrics", move |req, _peer| {
+        let (state, handle) = (state.clone(), handle.clone());
+        async move {
+            if req.uri().path() != "/metrics" {
+                return httpd::text(
+                    StatusCode::NOT_FOUND,
+                    "not found; metrics are at /metrics\n",
+                );
             }
-        });
-    }
+            metrics_answer(&req, &state, &handle).await
+        }
+    })
+    .await;
 }
 
-async fn answer<B>(
+/// The answer to a request for `/metrics`, on the metrics listener and on
+/// the web listener alike: GET (or HEAD) renders the Prometheus text
+/// after reading the daemon's state; any other method is 405.
+pub async fn metrics_answer<B>(
     req: &http::Request<B>,
     state: &AppState,
     handle: &PrometheusHandle,
-) -> http::Response<Full<Bytes>> {
-    let reply = |status: http::StatusCode, body: String| {
-        let mut r = http::Response::new(Full::new(Bytes::from(body)));
-        *r.status_mut() = status;
-        r
-    };
-    if req.uri().path() != "/metrics" {
-        return reply(
-            http::StatusCode::NOT_FOUND,
-            "not found; metrics are at /metrics\n".into(),
-        );
-    }
-    if req.method() != http::Method::GET && req.method() != http::Method::HEAD {
-        return reply(
-            http::StatusCode::METHOD_NOT_ALLOWED,
-            "GET /metrics\n".into(),
-        );
+) -> httpd::Response {
+    if req.method() != Method::GET && req.method() != Method::HEAD {
+        let mut r = httpd::text(StatusCode::METHOD_NOT_ALLOWED, "GET /metrics\n");
+        r.headers_mut()
+            .insert(http::header::ALLOW, HeaderValue::from_static("GET, HEAD"));
+        return r;
     }
     refresh(state).await;
     handle.run_upkeep();
-    let mut r = reply(http::StatusCode::OK, handle.render());
-    r.headers_mut().insert(
-        http::header::CONTENT_TYPE,
-        http::HeaderValue::from_static("text/plain; version=0.0.4; charset=utf-8"),
-    );
-    r
+    httpd::reply(
+        StatusCode::OK,
+        "text/plain; version=0.0.4; charset=utf-8",
+        handle.render(),
+    )
 }
 
 /// Reads sessions, robots and links into the recorder.

@@ -33,7 +33,7 @@ use metrics::{Unit, describe_counter, describe_gauge, describe_histogram};
 use metrics_exporter_prometheus::{Matcher, PrometheusBuilder, PrometheusHandle};
 
 pub use grpc::{GrpcMetrics, GrpcMetricsLayer};
-pub use listener::serve_metrics;
+pub use listener::{metrics_answer, serve_metrics};
 
 /// Calls handled, by `grpc_service` (full name, e.g.
 /// `motion.v1.SessionService`), `grpc_method` and `grpc_code` (canonical

@@ -52,8 +52,9 @@ struct SlotState {
     rate_hz: f64,
 }
 
-/// How well a remote robot's link is doing (for the fleet view).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+/// How well a remote robot's link is doing (for the fleet view; the web
+/// view's JSON has these fields by name).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
 pub struct LinkQuality {
     /// A link is open.
     pub connected: bool,

@@ -32,6 +32,22 @@ pub enum ViewState {
     Aborted,
 }
 
+impl ViewState {
+    /// The state's name as shown: `starting`, `running`, `holding`,
+    /// `stopping`, `stopped`, `faulted` or `aborted`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Engine(SessionState::Starting) => "starting",
+            Self::Engine(SessionState::Running) => "running",
+            Self::Engine(SessionState::Holding) => "holding",
+            Self::Engine(SessionState::Stopping) => "stopping",
+            Self::Engine(SessionState::Stopped) => "stopped",
+            Self::Engine(SessionState::Faulted) => "faulted",
+            Self::Aborted => "aborted",
+        }
+    }
+}
+
 /// What Get/List answer for a session, live or read back from SQLite.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SessionView {
