@@ -3,8 +3,17 @@
 //! test summary) on a machine without them instead of passing without
 //! doing anything. With `MOTION_REQUIRE_PYTHON=1` (CI) a missing grpcio
 //! fails the build with the command to fix it.
+//!
+//! Likewise for the web view's browser test: Chromium and Python's
+//! `websockets` (cfg `have_chromium`; `MOTION_REQUIRE_CHROMIUM=1`, set by
+//! CI, makes their absence an error).
 
 fn main() {
+    python_client();
+    browser();
+}
+
+fn python_client() {
     println!("cargo:rustc-check-cfg=cfg(have_grpcio)");
     println!("cargo:rerun-if-env-changed=MOTION_REQUIRE_PYTHON");
     // A different PATH may find a different python3.
@@ -19,6 +28,33 @@ fn main() {
     } else if std::env::var("MOTION_REQUIRE_PYTHON").as_deref() == Ok("1") {
         panic!(
             "MOTION_REQUIRE_PYTHON=1 but grpcio/grpcio-tools are not importable by python3: pip install -r client/python/requirements.txt"
+        );
+    }
+}
+
+/// Chromium (Debian's `chromium`) and the browser test's Python client.
+fn browser() {
+    println!("cargo:rustc-check-cfg=cfg(have_chromium)");
+    println!("cargo:rerun-if-env-changed=MOTION_REQUIRE_CHROMIUM");
+    println!("cargo:rerun-if-changed=web/requirements.txt");
+    let chromium = std::process::Command::new("chromium")
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    let websockets = std::process::Command::new("python3")
+        .args(["-c", "import websockets"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if chromium && websockets {
+        println!("cargo:rustc-cfg=have_chromium");
+    } else if std::env::var("MOTION_REQUIRE_CHROMIUM").as_deref() == Ok("1") {
+        panic!(
+            "MOTION_REQUIRE_CHROMIUM=1 but {}: apt-get install chromium && pip install -r tests/web/requirements.txt",
+            if chromium {
+                "python3 cannot import websockets"
+            } else {
+                "`chromium --version` does not run"
+            }
         );
     }
 }

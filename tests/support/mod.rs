@@ -20,6 +20,8 @@ pub struct Daemon {
     pub url: String,
     /// The `/metrics` listener's address ([`Daemon::start_with_metrics`]).
     pub metrics: Option<std::net::SocketAddr>,
+    /// The web view's address ([`Daemon::start_with_http`]).
+    pub http: Option<std::net::SocketAddr>,
     stop: Option<oneshot::Sender<()>>,
     task: Option<JoinHandle<()>>,
 }
@@ -31,23 +33,37 @@ impl Daemon {
     }
 
     pub async fn start_with(config: Config) -> Self {
-        Self::start_listening(config, false).await
+        Self::start_listening(config, false, false).await
     }
 
     /// Starts motiond with a metrics listener on another ephemeral
     /// loopback port (its address in [`Daemon::metrics`]).
     pub async fn start_with_metrics(config: Config) -> Self {
-        Self::start_listening(config, true).await
+        Self::start_listening(config, true, false).await
     }
 
-    async fn start_listening(config: Config, metrics: bool) -> Self {
+    /// Starts motiond with the web view (`--http-listen`) on another
+    /// ephemeral loopback port (its address in [`Daemon::http`]), and a
+    /// metrics listener too when `metrics`.
+    pub async fn start_with_http(config: Config, metrics: bool) -> Self {
+        Self::start_listening(config, metrics, true).await
+    }
+
+    async fn start_listening(config: Config, metrics: bool, http: bool) -> Self {
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let metrics_listener = if metrics {
-            Some(tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap())
-        } else {
-            None
+        let ephemeral = |on: bool| async move {
+            if on {
+                Some(tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap())
+            } else {
+                None
+            }
         };
-        let metrics = metrics_listener.as_ref().map(|l| l.local_addr().unwrap());
+        let listeners = motion_server::HttpListeners {
+            metrics: ephemeral(metrics).await,
+            web: ephemeral(http).await,
+        };
+        let metrics = listeners.metrics.as_ref().map(|l| l.local_addr().unwrap());
+        let http = listeners.web.as_ref().map(|l| l.local_addr().unwrap());
         let scheme = if config.tls_cert.is_some() {
             "https"
         } else {
@@ -56,7 +72,7 @@ impl Daemon {
         let url = format!("{scheme}://{}", listener.local_addr().unwrap());
         let (tx, rx) = oneshot::channel();
         let task = tokio::spawn(async move {
-            motion_server::serve_with_metrics(config, listener, metrics_listener, async {
+            motion_server::serve_with_listeners(config, listener, listeners, async {
                 let _ = rx.await;
             })
             .await
@@ -65,6 +81,7 @@ impl Daemon {
         Self {
             url,
             metrics,
+            http,
             stop: Some(tx),
             task: Some(task),
         }
