@@ -176,21 +176,33 @@ async def check_page(ws_url, args):
         if not (second[0] > first[0] and second[1] > first[1]):
             raise Failed(f"the plot did not advance: (samples drawn, last tick) {first} then {second}")
 
-        # Something is drawn: the phase plot and each joint's plot have ink.
+        # Let the plot fill a little (for the picture, too).
+        await asyncio.sleep(args.settle)
+
+        # The data is drawn: each plot has its series' colours on it (the
+        # page's own: phase, setpoint, measured), well beyond the legend's
+        # swatches, which alone are ~30 pixels.
         ink = await dt.evaluate(
-            "[...document.querySelectorAll('canvas.plot')].map(c => {"
-            " const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;"
-            " let n = 0; for (let i = 3; i < d.length; i += 4) if (d[i] > 0) n++; return n; })"
+            "(() => { const count = (c, rgb) => {"
+            " const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data; let n = 0;"
+            " for (let i = 0; i < d.length; i += 4) if (d[i + 3] > 200 && Math.abs(d[i] - rgb[0])"
+            " + Math.abs(d[i + 1] - rgb[1]) + Math.abs(d[i + 2] - rgb[2]) < 60) n++; return n; };"
+            " return { phase: count(document.getElementById('phase'), [0x6f, 0x42, 0xc1]),"
+            " joints: [...document.querySelectorAll('#joints canvas')].map(c =>"
+            " [count(c, [0x1f, 0x6f, 0xeb]), count(c, [0xd9, 0x48, 0x0f])]) }; })()"
         )
-        if len(ink) != 1 + args.joints or min(ink) < 100:
-            raise Failed(f"want the phase and {args.joints} joint plot(s) with ink; pixels drawn per canvas: {ink}")
+        if len(ink["joints"]) != args.joints:
+            raise Failed(f"want {args.joints} joint plot(s), the page has {len(ink['joints'])}")
+        if ink["phase"] < 100 or any(min(j) < 100 for j in ink["joints"]):
+            raise Failed(f"a series is not drawn (pixels of its colour: phase, [setpoint, measured] per joint): {ink}")
         status = await dt.evaluate("document.getElementById('watch-status').textContent")
         if dt.exceptions:
             raise Failed(f"the page threw: {dt.exceptions}")
 
-        # Let the plot fill a little for the picture.
-        await asyncio.sleep(args.settle)
-        shot = await dt.call("Page.captureScreenshot", format="png", captureBeyondViewport=False)
+        # The page down to the end of its content (not the empty window).
+        height = await dt.evaluate("Math.ceil(document.querySelector('main').getBoundingClientRect().bottom) + 8")
+        clip = {"x": 0, "y": 0, "width": 1400, "height": min(max(int(height), 200), 1000), "scale": 1}
+        shot = await dt.call("Page.captureScreenshot", format="png", clip=clip)
         data = base64.b64decode(shot["data"])
         os.makedirs(os.path.dirname(os.path.abspath(args.screenshot)), exist_ok=True)
         tmp = args.screenshot + ".tmp"

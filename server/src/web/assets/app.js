@@ -403,11 +403,10 @@
       const dof = w.session.dof_names[j];
       const joint = w.session.joints[j];
       const name = dof === joint ? dof : dof + ' → ' + joint;
-      plot(canvas, w.samples, t0, t1, lo, hi,
-        name + '  ' + num(last.setpoint[j], 3) + ' / ' + num(last.measured[j], 3) + ' rad', [
-          { label: 'setpoint', color: COLORS.setpoint, value: (s) => s.setpoint[j] },
-          { label: 'measured', color: COLORS.measured, dash: [4, 3], value: (s) => s.measured[j] },
-        ]);
+      plot(canvas, w.samples, t0, t1, lo, hi, name + ' (rad)', [
+        { label: 'setpoint ' + num(last.setpoint[j], 3), color: COLORS.setpoint, value: (s) => s.setpoint[j] },
+        { label: 'measured ' + num(last.measured[j], 3), color: COLORS.measured, dash: [4, 3], value: (s) => s.measured[j] },
+      ]);
     });
     // What a test (or a curious person) can read: samples drawn so far
     // and the newest tick on screen.
