@@ -4,7 +4,8 @@
 //!
 //! Bounded: at most [`MAX_CONNECTIONS`] connections are served at once
 //! per listener (further ones wait in the kernel's backlog until one
-//! ends); each connection is a task of a set owned by [`serve`]'s future,
+//! ends), a request's headers must arrive within [`HEADER_READ_TIMEOUT`];
+//! each connection is a task of a set owned by [`serve`]'s future,
 //! so aborting that future ends every connection and the streams on them.
 
 use std::convert::Infallible;
@@ -26,6 +27,11 @@ pub type Response = http::Response<Body>;
 /// Connections served at once per listener (the rest wait to be
 /// accepted).
 pub const MAX_CONNECTIONS: usize = 128;
+
+/// How long a client may take to send a request's headers before its
+/// connection is closed (so a client that sends nothing cannot keep one
+/// of the [`MAX_CONNECTIONS`] forever).
+pub const HEADER_READ_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
 
 /// An answer with a whole body, its status and content type.
 pub fn reply(
@@ -88,6 +94,8 @@ where
             });
             let io = hyper_util::rt::TokioIo::new(stream);
             if let Err(e) = hyper::server::conn::http1::Builder::new()
+                .timer(hyper_util::rt::TokioTimer::new())
+                .header_read_timeout(HEADER_READ_TIMEOUT)
                 .serve_connection(io, service)
                 .await
             {
