@@ -102,8 +102,8 @@ pub struct Config {
     #[arg(long, env = "MOTION_ADVERTISE")]
     pub advertise: Option<String>,
     /// Whether calls need an API token (`authorization: Bearer <token>`).
-    /// Default: `off` when listening on a loopback address only,
-    /// `required` otherwise.
+    /// Default: `off` when listening on a loopback address only (gRPC and
+    /// the web view), `required` otherwise.
     #[arg(long, env = "MOTION_AUTH", value_enum)]
     pub auth: Option<AuthMode>,
     /// Allow `--auth off` on a non-loopback address (anyone who can reach
@@ -186,14 +186,24 @@ impl Config {
         })
     }
 
-    /// The auth mode in force: as configured, or by the listen address
-    /// (`off` on loopback, `required` otherwise).
+    /// The auth mode in force: as configured, or by the addresses served
+    /// (`off` when the gRPC and web listeners are on loopback only,
+    /// `required` otherwise).
     pub fn auth_mode(&self) -> AuthMode {
-        self.auth.unwrap_or(if self.listen.ip().is_loopback() {
+        self.auth.unwrap_or(if self.exposed().is_none() {
             AuthMode::Off
         } else {
             AuthMode::Required
         })
+    }
+
+    /// The first address served with access control that is not a
+    /// loopback one: `listen`, then `http_listen` (`None`: loopback
+    /// only). The metrics listener has no access control either way.
+    pub fn exposed(&self) -> Option<SocketAddr> {
+        std::iter::once(self.listen)
+            .chain(self.http_listen)
+            .find(|a| !a.ip().is_loopback())
     }
 }
 
@@ -326,12 +336,19 @@ impl Config {
                 "max_samples, max_dofs and max_values must be > 0".into(),
             );
         }
-        if self.auth_mode() == AuthMode::Off && !self.listen.ip().is_loopback() && !self.insecure {
+        if self.auth_mode() == AuthMode::Off
+            && let Some(exposed) = self.exposed()
+            && !self.insecure
+        {
             return invalid(
                 "auth",
                 format!(
-                    "is off on {}, which is not a loopback address: anyone who can reach it could drive the robots; use --auth required (with tokens), or add --insecure if this network is trusted",
-                    self.listen
+                    "is off on {exposed}, which is not a loopback address: anyone who can reach it could {}; use --auth required (with tokens), or add --insecure if this network is trusted",
+                    if exposed == self.listen {
+                        "drive the robots"
+                    } else {
+                        "watch the fleet and its sessions"
+                    }
                 ),
             );
         }
@@ -606,6 +623,20 @@ mod tests {
         let e = c.check().unwrap_err().to_string();
         assert!(e.contains("http_listen") && e.contains("metrics"), "{e}");
         c.metrics_listen = Some("127.0.0.1:9465".parse().expect("addr"));
+        assert!(c.check().is_ok());
+        // The web listener counts for the auth default: off only when
+        // everything with access control is on loopback.
+        let mut c = Config::with_database("x.db".into());
+        c.http_listen = Some("0.0.0.0:8080".parse().expect("addr"));
+        assert_eq!(c.auth_mode(), AuthMode::Required);
+        assert!(c.check().is_ok());
+        c.auth = Some(AuthMode::Off);
+        let e = c.check().unwrap_err().to_string();
+        assert!(
+            e.contains("0.0.0.0:8080") && e.contains("--insecure"),
+            "{e}"
+        );
+        c.insecure = true;
         assert!(c.check().is_ok());
         // Port 0 (tests) never clashes.
         c.http_listen = Some("127.0.0.1:0".parse().expect("addr"));

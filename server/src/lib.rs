@@ -134,14 +134,15 @@ fn tls_config(config: &Config) -> Result<Option<tonic::transport::ServerTlsConfi
     Ok(Some(tls))
 }
 
-/// Warns at start and every hour that anyone on the network can drive
-/// the robots (auth off on a non-loopback address, `--insecure`).
-fn warn_insecure(listen: std::net::SocketAddr) {
+/// Warns at start and every hour that anyone on the network can reach
+/// the daemon without a token (auth off on a non-loopback address,
+/// `--insecure`).
+fn warn_insecure(listen: std::net::SocketAddr, can: &'static str) {
     tokio::spawn(async move {
         let mut every = tokio::time::interval(std::time::Duration::from_secs(3600));
         loop {
             every.tick().await;
-            tracing::warn!(%listen, "auth is OFF on a non-loopback address (--insecure): anyone who can reach this port can drive the robots, remove them and delete patterns");
+            tracing::warn!(%listen, "auth is OFF on a non-loopback address (--insecure): anyone who can reach this port can {can}");
         }
     });
 }
@@ -263,8 +264,17 @@ pub async fn serve_with_listeners(
         tokens: auth::Tokens::new(storage.clone()),
         audit: auth::AuditLog::start(storage.clone()),
     });
-    if auth.mode == auth::AuthMode::Off && !config.listen.ip().is_loopback() {
-        warn_insecure(config.listen);
+    if auth.mode == auth::AuthMode::Off
+        && let Some(exposed) = config.exposed()
+    {
+        warn_insecure(
+            exposed,
+            if exposed == config.listen {
+                "drive the robots, remove them and delete patterns"
+            } else {
+                "watch the fleet and its sessions"
+            },
+        );
     }
     tracing::info!(auth = ?auth.mode, tls = tls.is_some(), client_certificates = config.tls_client_ca.is_some(), "access control");
     let max = config.max_message_bytes;
