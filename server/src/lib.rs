@@ -89,20 +89,21 @@ pub enum ServeError {
     #[error("reflection: {0}")]
     Reflection(#[from] tonic_reflection::server::Error),
     /// The metrics address cannot be bound.
-    #[error("cannot listen for metrics on {addr}: {source}")]
+    #[error("cannot listen for metrics on {addr}: {cause}")]
     MetricsListen {
         /// The address (`--metrics-listen`).
         addr: std::net::SocketAddr,
-        /// Cause.
-        source: std::io::Error,
+        /// Cause (in the message, so not also a `source`: `motiond`
+        /// prints the chain and would say it twice).
+        cause: std::io::Error,
     },
     /// The web view's address cannot be bound.
-    #[error("cannot listen for the web view on {addr}: {source}")]
+    #[error("cannot listen for the web view on {addr}: {cause}")]
     HttpListen {
         /// The address (`--http-listen`).
         addr: std::net::SocketAddr,
-        /// Cause.
-        source: std::io::Error,
+        /// Cause (in the message only, as for the metrics address).
+        cause: std::io::Error,
     },
     /// The TLS files cannot be read.
     #[error("TLS: {path}: {reason}")]
@@ -161,7 +162,7 @@ pub async fn serve(
         Some(addr) => Some(
             TcpListener::bind(addr)
                 .await
-                .map_err(|source| ServeError::MetricsListen { addr, source })?,
+                .map_err(|cause| ServeError::MetricsListen { addr, cause })?,
         ),
     };
     let web = match config.http_listen {
@@ -169,7 +170,7 @@ pub async fn serve(
         Some(addr) => Some(
             TcpListener::bind(addr)
                 .await
-                .map_err(|source| ServeError::HttpListen { addr, source })?,
+                .map_err(|cause| ServeError::HttpListen { addr, cause })?,
         ),
     };
     serve_with_listeners(config, listener, HttpListeners { metrics, web }, shutdown).await
