@@ -322,6 +322,76 @@ async fn the_fleet_json_lists_the_robots_and_their_sessions() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_group_is_listed_once_with_its_members_and_streams_their_phases() {
+    let (_dir, db) = temp_db();
+    let d = Daemon::start_with_http(config(&db), false).await;
+    let http = d.http.expect("web listener");
+    d.add_robot(sim_robot("sim2")).await;
+    d.import("knee", knee_pattern_json()).await;
+    let member = |robot: &str, offset_cycles| v1::GroupMemberSpec {
+        robot: robot.into(),
+        offset_cycles,
+        mapping: vec![],
+    };
+    let group = v1::group_service_client::GroupServiceClient::new(d.channel().await)
+        .start_group(v1::StartGroupRequest {
+            name: "pair".into(),
+            pattern: Some(v1::PatternRef {
+                library: "knee".into(),
+                version: 0,
+            }),
+            members: vec![member("sim", 0.0), member("sim2", 0.5)],
+            soft_start_s: Some(0.1),
+            ..Default::default()
+        })
+        .await
+        .expect("start group")
+        .into_inner()
+        .group
+        .expect("group");
+    let fleet = get(http, "/api/fleet", None).await.json();
+    let groups = fleet["groups"].as_array().expect("groups");
+    assert_eq!(
+        groups.len(),
+        1,
+        "one group, though two robots play it: {fleet}"
+    );
+    let g = &groups[0];
+    assert_eq!(g["name"], "pair");
+    assert_eq!(g["session_id"], group.session_id.as_str());
+    let members: Vec<(&str, f64)> = g["members"]
+        .as_array()
+        .expect("members")
+        .iter()
+        .map(|m| {
+            (
+                m["robot"].as_str().expect("robot"),
+                m["offset_cycles"].as_f64().expect("offset"),
+            )
+        })
+        .collect();
+    assert_eq!(members, [("sim", 0.0), ("sim2", 0.5)]);
+    for robot in &fleet["robots"].as_array().expect("robots")[..2] {
+        assert_eq!(robot["sessions"][0]["group"], "pair", "{robot}");
+    }
+    let mut sse = Sse::open(
+        http,
+        &format!("/api/sessions/{}/watch", group.session_id),
+        None,
+    )
+    .await;
+    sse.expect("open").await;
+    let s = sse.expect("sample").await;
+    assert_eq!(
+        s["member_phases"].as_array().expect("phases").len(),
+        2,
+        "{s}"
+    );
+    assert_eq!(s["setpoint"].as_array().expect("setpoint").len(), 2, "{s}");
+    d.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_watch_streams_samples_with_increasing_ticks_at_a_bounded_rate_until_the_session_ends() {
     let (_dir, db) = temp_db();
     let d = Daemon::start_with_http(config(&db), false).await;
