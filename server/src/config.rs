@@ -109,8 +109,8 @@ pub struct Config {
     #[arg(long, env = "MOTION_ADVERTISE")]
     pub advertise: Option<String>,
     /// Whether calls need an API token (`authorization: Bearer <token>`).
-    /// Default: `off` when listening on a loopback address only,
-    /// `required` otherwise.
+    /// Default: `off` when listening on a loopback address only (gRPC and
+    /// the web view), `required` otherwise.
     #[arg(long, env = "MOTION_AUTH", value_enum)]
     pub auth: Option<AuthMode>,
     /// Allow `--auth off` on a non-loopback address (anyone who can reach
@@ -135,6 +135,12 @@ pub struct Config {
     /// control: keep it on loopback or a trusted network.
     #[arg(long, env = "MOTION_METRICS_LISTEN")]
     pub metrics_listen: Option<SocketAddr>,
+    /// Serve the read-only web view (the fleet table and live session
+    /// plots) over HTTP on this address, e.g. `127.0.0.1:8080` (default:
+    /// off). The same port answers `/metrics` as `--metrics-listen` does;
+    /// its `/api` needs a viewer token when auth is on.
+    #[arg(long, env = "MOTION_HTTP_LISTEN")]
+    pub http_listen: Option<SocketAddr>,
     /// Offline work on the database instead of serving (e.g. bootstrap
     /// the first admin token).
     #[command(subcommand)]
@@ -187,14 +193,24 @@ impl Config {
         })
     }
 
-    /// The auth mode in force: as configured, or by the listen address
-    /// (`off` on loopback, `required` otherwise).
+    /// The auth mode in force: as configured, or by the addresses served
+    /// (`off` when the gRPC and web listeners are on loopback only,
+    /// `required` otherwise).
     pub fn auth_mode(&self) -> AuthMode {
-        self.auth.unwrap_or(if self.listen.ip().is_loopback() {
+        self.auth.unwrap_or(if self.exposed().is_none() {
             AuthMode::Off
         } else {
             AuthMode::Required
         })
+    }
+
+    /// The first address served with access control that is not a
+    /// loopback one: `listen`, then `http_listen` (`None`: loopback
+    /// only). The metrics listener has no access control either way.
+    pub fn exposed(&self) -> Option<SocketAddr> {
+        std::iter::once(self.listen)
+            .chain(self.http_listen)
+            .find(|a| !a.ip().is_loopback())
     }
 }
 
@@ -330,12 +346,19 @@ impl Config {
                 "max_samples, max_dofs and max_values must be > 0".into(),
             );
         }
-        if self.auth_mode() == AuthMode::Off && !self.listen.ip().is_loopback() && !self.insecure {
+        if self.auth_mode() == AuthMode::Off
+            && let Some(exposed) = self.exposed()
+            && !self.insecure
+        {
             return invalid(
                 "auth",
                 format!(
-                    "is off on {}, which is not a loopback address: anyone who can reach it could drive the robots; use --auth required (with tokens), or add --insecure if this network is trusted",
-                    self.listen
+                    "is off on {exposed}, which is not a loopback address: anyone who can reach it could {}; use --auth required (with tokens), or add --insecure if this network is trusted",
+                    if exposed == self.listen {
+                        "drive the robots"
+                    } else {
+                        "watch the fleet and its sessions"
+                    }
                 ),
             );
         }
@@ -349,18 +372,29 @@ impl Config {
                     .into(),
             );
         }
-        if let Some(m) = self.metrics_listen
-            && m.port() != 0
-            && m.port() == self.listen.port()
-            && (m.ip() == self.listen.ip()
-                || m.ip().is_unspecified()
-                || self.listen.ip().is_unspecified())
+        for (key, addr) in [
+            ("metrics_listen", self.metrics_listen),
+            ("http_listen", self.http_listen),
+        ] {
+            if let Some(a) = addr
+                && clashes(a, self.listen)
+            {
+                return invalid(
+                    key,
+                    format!(
+                        "= {a} is the gRPC address (`listen` = {}); give it its own port",
+                        self.listen
+                    ),
+                );
+            }
+        }
+        if let (Some(h), Some(m)) = (self.http_listen, self.metrics_listen)
+            && clashes(h, m)
         {
             return invalid(
-                "metrics_listen",
+                "http_listen",
                 format!(
-                    "= {m} is the gRPC address (`listen` = {}); give it its own port",
-                    self.listen
+                    "= {h} is the metrics address (`metrics_listen` = {m}); the web listener serves /metrics itself, so one of the two is enough"
                 ),
             );
         }
@@ -375,6 +409,14 @@ impl Config {
         }
         Ok(())
     }
+}
+
+/// Whether two listen addresses would take the same port (port 0 never
+/// clashes: each bind gets its own).
+fn clashes(a: SocketAddr, b: SocketAddr) -> bool {
+    a.port() != 0
+        && a.port() == b.port()
+        && (a.ip() == b.ip() || a.ip().is_unspecified() || b.ip().is_unspecified())
 }
 
 #[cfg(test)]
@@ -564,6 +606,57 @@ mod tests {
             c.metrics_listen,
             Some("127.0.0.1:9464".parse().expect("addr"))
         );
+        assert!(c.check().is_ok());
+    }
+
+    #[test]
+    fn the_web_listener_is_off_by_default_and_comes_from_flag_env_or_file() {
+        let c = Config::with_database("x.db".into());
+        assert_eq!(c.http_listen, None, "the web view is off by default");
+        let want = Some("127.0.0.1:8080".parse().expect("addr"));
+        let c = Config::load(["motiond", "--http-listen", "127.0.0.1:8080"]).expect("parses");
+        assert_eq!(c.http_listen, want);
+        assert!(c.check().is_ok());
+        // The environment variable is the argument's `env` (setting one
+        // here would race the other tests): check it is the documented one.
+        let arg = Config::command()
+            .get_arguments()
+            .find(|a| a.get_id() == "http_listen")
+            .map(|a| a.get_env().map(|e| e.to_string_lossy().into_owned()));
+        assert_eq!(arg, Some(Some("MOTION_HTTP_LISTEN".into())));
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("web.toml");
+        std::fs::write(&path, "http_listen = \"127.0.0.1:8080\"\n").expect("write");
+        let c = Config::load(["motiond", "--config", path.to_str().expect("utf8")]).expect("loads");
+        assert_eq!(c.http_listen, want, "the file key");
+        // Its own port: not the gRPC one, not the metrics one.
+        let mut c = Config::with_database("x.db".into());
+        c.http_listen = Some(c.listen);
+        let e = c.check().unwrap_err().to_string();
+        assert!(e.contains("http_listen") && e.contains("gRPC"), "{e}");
+        c.http_listen = Some("127.0.0.1:9464".parse().expect("addr"));
+        c.metrics_listen = c.http_listen;
+        let e = c.check().unwrap_err().to_string();
+        assert!(e.contains("http_listen") && e.contains("metrics"), "{e}");
+        c.metrics_listen = Some("127.0.0.1:9465".parse().expect("addr"));
+        assert!(c.check().is_ok());
+        // The web listener counts for the auth default: off only when
+        // everything with access control is on loopback.
+        let mut c = Config::with_database("x.db".into());
+        c.http_listen = Some("0.0.0.0:8080".parse().expect("addr"));
+        assert_eq!(c.auth_mode(), AuthMode::Required);
+        assert!(c.check().is_ok());
+        c.auth = Some(AuthMode::Off);
+        let e = c.check().unwrap_err().to_string();
+        assert!(
+            e.contains("0.0.0.0:8080") && e.contains("--insecure"),
+            "{e}"
+        );
+        c.insecure = true;
+        assert!(c.check().is_ok());
+        // Port 0 (tests) never clashes.
+        c.http_listen = Some("127.0.0.1:0".parse().expect("addr"));
+        c.metrics_listen = c.http_listen;
         assert!(c.check().is_ok());
     }
 }
