@@ -23,7 +23,10 @@ work=$(mktemp -d /tmp/motion-podman.XXXXXX)
 trap 'rm -rf "$work"' EXIT
 iso=(--isolation chroot --pull=never --network host)
 
+# (Removed again at the end, like the stand-in, when made here.)
+made_base=
 if ! podman image exists docker.io/library/debian:trixie-slim; then
+  made_base=docker.io/library/debian:trixie-slim
   debootstrap --variant=minbase trixie "$work/root" http://deb.debian.org/debian > "$work/debootstrap.log"
   rm -rf "$work/root/var/lib/apt/lists/"* "$work/root/var/cache/apt/archives/"*.deb
   tar -C "$work/root" -c . | podman import - docker.io/library/debian:trixie-slim > /dev/null
@@ -43,7 +46,11 @@ FROM docker.io/library/debian:trixie-slim
 COPY motiond motionctl /prebuilt/
 COPY cargo /usr/local/bin/cargo
 EOF
-podman build -q "${iso[@]}" -t "docker.io/library/rust:${rust_tag}-slim-trixie" "$work/standin" > /dev/null
+standin="docker.io/library/rust:${rust_tag}-slim-trixie"
+# Never leave the stand-in under the real image's name: a later build
+# here would take it instead of pulling the real one.
+trap 'podman rmi -f "$standin" $made_base > /dev/null 2>&1 || true; rm -rf "$work"' EXIT
+podman build -q "${iso[@]}" -t "$standin" "$work/standin" > /dev/null
 
 podman build -q "${iso[@]}" --format docker -f "$repo/deploy/Containerfile" -t motion/motiond:rehearsal "$repo" > /dev/null
 podman image inspect motion/motiond:rehearsal --format \
@@ -64,4 +71,4 @@ EOF
 podman build "${iso[@]}" --no-cache -t motion/motiond:rehearsal-check "$work/check" 2>&1 \
   | grep -E '^(uid=|drwx|http|sim |podman-rehearse|error: Unauth|FAIL)' || true
 podman image exists motion/motiond:rehearsal-check
-podman rmi -f motion/motiond:rehearsal-check > /dev/null
+podman rmi -f motion/motiond:rehearsal-check motion/motiond:rehearsal > /dev/null
