@@ -114,6 +114,7 @@ async fn churn(
     robot: String,
     until: Instant,
     rounds: Arc<AtomicU64>,
+    refused: Arc<AtomicU64>,
 ) -> Vec<String> {
     let mut dc = DemonstrationServiceClient::new(channel.clone());
     let mut pc = PatternServiceClient::new(channel.clone());
@@ -202,6 +203,11 @@ async fn churn(
                 // The robot is free once the session has ended.
                 tokio::time::sleep(Duration::from_millis(200)).await;
             }
+            // Admission control refusing a humanoid whose tick does not
+            // fit the CPU left on a loaded host is the daemon working.
+            Err(e) if e.code() == tonic::Code::ResourceExhausted => {
+                refused.fetch_add(1, Ordering::Relaxed);
+            }
             Err(e) => errors.push(format!("start: {e}")),
         }
         rounds.fetch_add(1, Ordering::Relaxed);
@@ -237,7 +243,9 @@ async fn run(seconds: f64) {
             .await
             .expect("add sim");
     }
-    let until = Instant::now() + Duration::from_secs_f64(seconds + 5.0);
+    // The robots outlive the run and its closing measurements (the probe
+    // takes 5 s), so the sessions are read while their links are up.
+    let until = Instant::now() + Duration::from_secs_f64(seconds + 30.0);
     let mut players = Vec::new();
     let mut names = vec!["sim".to_owned(), "sim2".to_owned()];
     for i in 0..20 {
@@ -271,11 +279,13 @@ async fn run(seconds: f64) {
         ids.push(id);
     }
     let rounds = Arc::new(AtomicU64::new(0));
+    let refused = Arc::new(AtomicU64::new(0));
     let churner = tokio::spawn(churn(
         channel.clone(),
         "sim3".into(),
         Instant::now() + Duration::from_secs_f64(seconds),
         rounds.clone(),
+        refused.clone(),
     ));
     let started = Instant::now();
     println!(
@@ -343,8 +353,9 @@ async fn run(seconds: f64) {
         trips.extend(p.await.unwrap_or_default());
     }
     println!(
-        "  background: {} rounds; watchers got {samples} samples; round trip median {:.0} us, p99 {:.0} us",
+        "  background: {} rounds ({} session starts refused by admission control); watchers got {samples} samples; round trip median {:.0} us, p99 {:.0} us",
         rounds.load(Ordering::Relaxed),
+        refused.load(Ordering::Relaxed),
         quantile(&mut trips, 0.5),
         quantile(&mut trips, 0.99)
     );

@@ -46,7 +46,9 @@ pub(crate) fn gait_pattern_json() -> String {
 }
 
 /// One robot's link: follows setpoints with a 5 ms lag, reports at 1 kHz
-/// until `until`; returns round trips in µs.
+/// until `until`; returns round trips in µs: all of them up to
+/// [`TRIPS_KEPT`], beyond that a uniform sample of that many (reservoir
+/// sampling), so a long soak's own measurements do not grow its memory.
 pub(crate) async fn play_robot(channel: Channel, name: String, until: Instant) -> Vec<f64> {
     let mut client = RobotServiceClient::new(channel);
     let (tx, rx) = tokio::sync::mpsc::channel(1024);
@@ -68,7 +70,8 @@ pub(crate) async fn play_robot(channel: Channel, name: String, until: Instant) -
     let mut target = [0.0f64; 6];
     let mut seq = 0u64;
     let mut sent = std::collections::VecDeque::<(u64, Instant)>::new();
-    let mut trips = Vec::new();
+    let mut trips = Vec::with_capacity(TRIPS_KEPT);
+    let (mut seen, mut lcg) = (0u64, 0x2545_f491_4f6c_dd1du64);
     let mut tick = tokio::time::interval(Duration::from_millis(1));
     let a = 1.0 - (-1e-3f64 / 5e-3).exp();
     loop {
@@ -80,7 +83,17 @@ pub(crate) async fn play_robot(channel: Channel, name: String, until: Instant) -
                         if q > s.measurement_seq { break; }
                         sent.pop_front();
                         if q == s.measurement_seq {
-                            trips.push(at.elapsed().as_secs_f64() * 1e6);
+                            let trip = at.elapsed().as_secs_f64() * 1e6;
+                            seen += 1;
+                            if trips.len() < TRIPS_KEPT {
+                                trips.push(trip);
+                            } else {
+                                lcg = lcg.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+                                let slot = (lcg >> 11) % seen;
+                                if let Some(t) = trips.get_mut(slot as usize) {
+                                    *t = trip;
+                                }
+                            }
                         }
                     }
                 }
@@ -109,6 +122,10 @@ pub(crate) fn quantile(v: &mut [f64], q: f64) -> f64 {
     v.sort_by(f64::total_cmp);
     v[((v.len() - 1) as f64 * q) as usize]
 }
+
+/// Round trips a robot keeps (100 s at 1 kHz: every one in the sessions
+/// bench's runs).
+pub(crate) const TRIPS_KEPT: usize = 100_000;
 
 /// A remote robot named `name` with the six leg joints.
 pub(crate) fn remote_gait_robot(name: &str) -> v1::AddRobotRequest {
