@@ -11,7 +11,8 @@
 //! and each driven by a 1 kHz session, 2 sessions on simulated humanoids,
 //! a 50 Hz watcher on every session, and a background client that
 //! uploads, fits, imports, lists and starts/stops sessions on a third
-//! humanoid in a loop. After a 30 s warm-up and at the end it prints the
+//! humanoid in a loop. After a warm-up (110 s, or half a shorter run: the
+//! bench's own round-trip buffers fill in 100 s) and at the end it prints the
 //! process's RSS, open file descriptors and threads; at the end the
 //! sessions' tick figures beside the platform floor and every error seen.
 //! `cycles N`: N start/stop cycles of a session on a remote robot, with
@@ -292,7 +293,10 @@ async fn run(seconds: f64) {
         "soak: 20 remote robots at 1 kHz, 2 humanoid sessions, {} watchers, background uploads/fits/imports/lists/start-stop, {seconds} s",
         ids.len()
     );
-    let warm = 30.0f64.min(seconds / 4.0);
+    // Warm-up: until the robots' round-trip reservoirs are full (100 s at
+    // 1 kHz, `TRIPS_KEPT`), so the growth measured after it is the
+    // daemon's, not the bench's own buffers.
+    let warm = 110.0f64.min(seconds / 2.0);
     tokio::time::sleep(Duration::from_secs_f64(warm)).await;
     let at_warm = footprint();
     print_footprint(&format!("after {warm:.0} s warm-up"), at_warm);
