@@ -3,7 +3,7 @@
 use std::process::Command;
 
 mod support;
-use support::{Daemon, motionctl, ok};
+use support::{Daemon, motionctl, motionctl_cmd, ok};
 
 #[test]
 fn upload_fit_show_export_import_download_through_the_cli() {
@@ -240,6 +240,26 @@ fn session_verbs_start_watch_modulate_and_stop() {
         n += 1;
     }
     assert!(n >= 5, "{n} samples");
+    // A modulation made while a JSON watch runs shows up in that watch:
+    // once, as a `modulated` event in the `events` of a sample, followed
+    // by samples whose parameters head for the new frequency.
+    let watch = motionctl_cmd()
+        .arg("--server")
+        .arg(s)
+        .args([
+            "session",
+            "watch",
+            &id,
+            "--rate",
+            "50",
+            "--duration",
+            "1.2",
+            "--json",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .expect("watch runs");
+    std::thread::sleep(std::time::Duration::from_millis(400));
     let m: serde_json::Value = serde_json::from_str(&ok(&motionctl(
         s,
         &[
@@ -255,6 +275,32 @@ fn session_verbs_start_watch_modulate_and_stop() {
     )))
     .expect("json");
     assert!((m["frequency_hz"].as_f64().expect("hz") - 1.5).abs() < 1e-9);
+    let watched = ok(&watch.wait_with_output().expect("watch ends"));
+    let samples: Vec<serde_json::Value> = watched
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("a JSON line"))
+        .collect();
+    let with_event: Vec<usize> = samples
+        .iter()
+        .enumerate()
+        .filter(|(_, v)| {
+            v["events"]
+                .as_array()
+                .expect("events")
+                .iter()
+                .any(|e| e["kind"] == "modulated")
+        })
+        .map(|(i, _)| i)
+        .collect();
+    assert_eq!(with_event.len(), 1, "one `modulated` event: {watched}");
+    let after = &samples[with_event[0]..];
+    let last_hz = after.last().expect("samples after")["parameters"]["frequency_hz"]
+        .as_f64()
+        .expect("hz");
+    assert!(
+        (last_hz - 1.5).abs() < 1e-6,
+        "the watch plays on at the new frequency: {last_hz}"
+    );
     // Text answers without float noise; a perturbation starting at once
     // says "now".
     let text = ok(&motionctl(
