@@ -2,9 +2,11 @@
 //! and find out which deployment validators are installed, so the tests of
 //! `tests/deploy_k8s.rs` that need a missing one are *reported* as ignored
 //! (with the reason, in the test summary) instead of passing without
-//! checking anything. With `MOTION_REQUIRE_K8S_VALIDATE=1` (CI) a missing
+//! checking anything (the same for `tests/deploy.rs` and
+//! systemd-analyze). With `MOTION_REQUIRE_K8S_VALIDATE=1` (CI) a missing
 //! hadolint, kubernetes-validate or PyYAML fails the build with the
-//! command that installs it.
+//! command that installs it, and `MOTION_REQUIRE_SYSTEMD_ANALYZE` a
+//! missing systemd-analyze.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -59,6 +61,21 @@ fn main() {
         } else if required {
             panic!("MOTION_REQUIRE_K8S_VALIDATE=1 but {cfg} is false: {install}");
         }
+    }
+    // systemd-analyze (Debian's systemd package) verifies the unit;
+    // `MOTION_REQUIRE_SYSTEMD_ANALYZE=1` (CI) requires it.
+    println!("cargo:rerun-if-env-changed=MOTION_REQUIRE_SYSTEMD_ANALYZE");
+    println!("cargo:rustc-check-cfg=cfg(have_systemd_analyze)");
+    let analyze = Command::new("systemd-analyze")
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if analyze {
+        println!("cargo:rustc-cfg=have_systemd_analyze");
+    } else if std::env::var_os("MOTION_REQUIRE_SYSTEMD_ANALYZE").is_some() {
+        panic!(
+            "MOTION_REQUIRE_SYSTEMD_ANALYZE is set but systemd-analyze is not installed: apt-get install systemd"
+        );
     }
     // kubectl is no registry package: used where installed, never required.
     println!("cargo:rustc-check-cfg=cfg(have_kubectl)");

@@ -14,13 +14,14 @@ fn deploy() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy")
 }
 
+/// The shipped unit.
+fn unit() -> String {
+    std::fs::read_to_string(deploy().join("motiond.service")).unwrap()
+}
+
 #[test]
-fn the_unit_passes_systemd_analyze_verify() {
-    let unit = std::fs::read_to_string(deploy().join("motiond.service")).unwrap();
-    let have_tool = Command::new("systemd-analyze")
-        .arg("--version")
-        .output()
-        .is_ok();
+fn the_unit_sets_what_a_months_long_deployment_needs() {
+    let unit = unit();
     for key in [
         "Type=notify",
         "WatchdogSec=",
@@ -35,24 +36,22 @@ fn the_unit_passes_systemd_analyze_verify() {
             "the unit sets {key}"
         );
     }
+}
+
+#[test]
+#[cfg_attr(
+    not(have_systemd_analyze),
+    ignore = "systemd-analyze is not installed (Debian package systemd)"
+)]
+fn the_unit_passes_systemd_analyze_verify() {
     // verify checks that ExecStart's binary exists: point it at this
     // build and at the shipped configuration.
-    let unit = unit
+    let unit = unit()
         .replace("/usr/local/bin/motiond", env!("CARGO_BIN_EXE_motiond"))
         .replace(
             "/etc/motion/motiond.toml",
             deploy().join("motiond.toml").to_str().unwrap(),
         );
-    if !have_tool {
-        // CI sets MOTION_REQUIRE_SYSTEMD_ANALYZE=1 (and installs it), so
-        // there a missing tool fails instead of passing unverified.
-        assert!(
-            std::env::var_os("MOTION_REQUIRE_SYSTEMD_ANALYZE").is_none(),
-            "systemd-analyze is required (MOTION_REQUIRE_SYSTEMD_ANALYZE) but not installed"
-        );
-        eprintln!("systemd-analyze is not installed: keys checked, the unit is not verified here");
-        return;
-    }
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("motiond.service");
     std::fs::write(&path, unit).unwrap();
