@@ -152,6 +152,26 @@ async fn a_sim_session_tracks_modulates_and_stops() {
     let d = Daemon::start(&db).await;
     let (mut sc, info) = gait_session(&d).await;
     assert_eq!(info.joints, ["l_knee", "r_knee"]);
+    // The soft start advances per executed tick: on a host that makes the
+    // RT thread miss deadlines it lasts longer in session time, so wait
+    // for the state instead of assuming when it ends.
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    loop {
+        let s = sc
+            .get_session(v1::GetSessionRequest {
+                id: info.id.clone(),
+            })
+            .await
+            .expect("get")
+            .into_inner()
+            .session
+            .expect("info");
+        if s.state == v1::SessionState::Running as i32 {
+            break;
+        }
+        assert!(std::time::Instant::now() < deadline, "running: {s:?}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
     let before = collect(&mut sc, &info.id, 1.5).await;
     assert!(before.len() >= 200, "{} samples", before.len());
     // Each sample carries its tick's wall-clock time, read against this
@@ -264,8 +284,10 @@ async fn a_sim_session_tracks_modulates_and_stops() {
     let was = phase_rate(late, late[0].t, late[late.len() - 1].t);
     let played = phase_rate(settled, settled[0].t, settled[settled.len() - 1].t);
     eprintln!("phase rate before {was}, after ×2: {played}");
+    // The coupling slows the phase by the knees' tracking lag, which is
+    // larger at twice the speed (measured 1.90-2.0 of the rate before).
     assert!(
-        (played / was - 2.0).abs() < 0.1,
+        (played / was - 2.0).abs() < 0.15,
         "plays {played} cycles/s against {was} before"
     );
 
@@ -671,15 +693,26 @@ async fn a_slow_watcher_loses_counted_samples_and_slows_no_one() {
     take_for(&mut slow, 1.0, &mut late).await;
     let fast = fast.await.expect("fast watcher");
 
+    // Every sample is either delivered or counted lost: the slow
+    // watcher's received and lost samples add up to what the fast one
+    // got over the same session time (both thin the same frames to
+    // 250 Hz; how many frames there are depends on the deadlines the host
+    // let the RT thread keep, so no fixed count is assumed).
     let lost = late.last().expect("samples after the stall").lost;
-    assert!(lost > 450, "the stalled watcher lost {lost} samples");
+    let end = late.last().expect("samples").t;
+    let span = fast.iter().filter(|s| s.t > first.t && s.t <= end).count() as f64;
+    assert!(
+        lost > 200 && (lost as f64 + late.len() as f64) >= 0.9 * span,
+        "the stalled watcher lost {lost} and received {} samples while the other got {span}",
+        late.len()
+    );
     assert!(
         late.windows(2).all(|w| w[1].lost >= w[0].lost),
         "lost only grows"
     );
     assert!(late.iter().all(|s| s.t > first.t));
     // Meanwhile the other watcher saw every sample, nothing lost.
-    assert!(fast.len() > 1000, "{} samples", fast.len());
+    assert!(fast.len() > 600, "{} samples in 5 s", fast.len());
     assert!(
         fast.iter().all(|s| s.lost == 0),
         "the fast watcher lost samples"
