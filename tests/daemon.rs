@@ -289,21 +289,13 @@ async fn everything_survives_a_restart_on_the_same_file() {
     })
     .await
     .expect("stop");
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
-    loop {
-        let s = sc
-            .get_session(v1::GetSessionRequest { id: id.clone() })
-            .await
-            .expect("get")
-            .into_inner()
-            .session
-            .expect("info");
-        if s.state == v1::SessionState::Stopped as i32 {
-            break;
-        }
-        assert!(std::time::Instant::now() < deadline, "the session ended");
-        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
-    }
+    wait_state(
+        &mut sc,
+        &id,
+        v1::SessionState::Stopped,
+        std::time::Duration::from_secs(10),
+    )
+    .await;
     let before = read_back(&d, &id).await;
     d.stop().await;
 

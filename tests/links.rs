@@ -8,34 +8,6 @@ use std::time::{Duration, Instant};
 use motion_proto::v1;
 use motion_tests::*;
 
-/// Waits (up to `within`) until the session's state is `want`.
-async fn wait_state(
-    sc: &mut v1::session_service_client::SessionServiceClient<tonic::transport::Channel>,
-    id: &str,
-    want: v1::SessionState,
-    within: Duration,
-) -> Duration {
-    let start = Instant::now();
-    loop {
-        let s = sc
-            .get_session(v1::GetSessionRequest { id: id.into() })
-            .await
-            .unwrap()
-            .into_inner()
-            .session
-            .unwrap();
-        if s.state == want as i32 {
-            return start.elapsed();
-        }
-        assert!(
-            start.elapsed() < within,
-            "session {id} still {:?} after {within:?}, wanted {want:?}",
-            v1::SessionState::try_from(s.state)
-        );
-        tokio::time::sleep(Duration::from_millis(2)).await;
-    }
-}
-
 async fn holding_causes(
     sc: &mut v1::session_service_client::SessionServiceClient<tonic::transport::Channel>,
     id: &str,

@@ -155,23 +155,13 @@ async fn a_sim_session_tracks_modulates_and_stops() {
     // The soft start advances per executed tick: on a host that makes the
     // RT thread miss deadlines it lasts longer in session time, so wait
     // for the state instead of assuming when it ends.
-    let deadline = std::time::Instant::now() + Duration::from_secs(20);
-    loop {
-        let s = sc
-            .get_session(v1::GetSessionRequest {
-                id: info.id.clone(),
-            })
-            .await
-            .expect("get")
-            .into_inner()
-            .session
-            .expect("info");
-        if s.state == v1::SessionState::Running as i32 {
-            break;
-        }
-        assert!(std::time::Instant::now() < deadline, "running: {s:?}");
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
+    wait_state(
+        &mut sc,
+        &info.id,
+        v1::SessionState::Running,
+        Duration::from_secs(20),
+    )
+    .await;
     let before = collect(&mut sc, &info.id, 1.5).await;
     assert!(before.len() >= 200, "{} samples", before.len());
     // Each sample carries its tick's wall-clock time, read against this

@@ -254,21 +254,13 @@ async fn near_a_joint_limit_pushes_blocks_and_both_playing_stops_keep_the_knee_i
         lasted < 2.5,
         "within about a cycle and a deceleration: {lasted} s"
     );
-    let deadline = std::time::Instant::now() + Duration::from_secs(3);
-    loop {
-        let ended = sc
-            .get_session(v1::GetSessionRequest { id: id.clone() })
-            .await
-            .expect("get")
-            .into_inner()
-            .session
-            .expect("info");
-        if ended.state == v1::SessionState::Stopped as i32 {
-            break;
-        }
-        assert!(std::time::Instant::now() < deadline, "{ended:?}");
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
+    wait_state(
+        &mut sc,
+        &id,
+        v1::SessionState::Stopped,
+        Duration::from_secs(3),
+    )
+    .await;
 
     // 2. A decay to the midpoint over 1 s.
     let id = sc

@@ -476,3 +476,31 @@ impl Daemon {
             .unwrap();
     }
 }
+
+/// Waits (up to `within`) until the session's state is `want`.
+pub async fn wait_state(
+    sc: &mut v1::session_service_client::SessionServiceClient<Channel>,
+    id: &str,
+    want: v1::SessionState,
+    within: std::time::Duration,
+) -> std::time::Duration {
+    let start = std::time::Instant::now();
+    loop {
+        let s = sc
+            .get_session(v1::GetSessionRequest { id: id.into() })
+            .await
+            .unwrap()
+            .into_inner()
+            .session
+            .unwrap();
+        if s.state == want as i32 {
+            return start.elapsed();
+        }
+        assert!(
+            start.elapsed() < within,
+            "session {id} still {:?} after {within:?}, wanted {want:?}",
+            v1::SessionState::try_from(s.state)
+        );
+        tokio::time::sleep(std::time::Duration::from_millis(2)).await;
+    }
+}
