@@ -8,6 +8,8 @@
 //! from the `φ` functions of exponential integrators. It reduces to
 //! Simpson's rule when `λh → 0` and stays accurate when `λh` is large.
 
+use crate::fastmath::{PHI_SERIES_MAX, exp_nonpos, phi123};
+
 /// Precomputed exponential-integrator weights for one `(λ, h)`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct EtdWeights {
@@ -24,7 +26,9 @@ pub(crate) struct EtdWeights {
 }
 
 impl EtdWeights {
-    /// Weights for rate `lambda` (1/s) over a tick of `h` seconds.
+    /// Weights for rate `lambda` (1/s, ≥ 0) over a tick of `h` seconds:
+    /// the reference evaluation (a divided series), used once per change
+    /// of `λ`; [`DofWeights::fill`] is the per-DOF fast one.
     pub(crate) fn new(lambda: f64, h: f64) -> Self {
         let x = lambda * h;
         let (p1, p2, p3) = phi_functions(x);
@@ -38,9 +42,144 @@ impl EtdWeights {
     }
 }
 
+/// The per-tick inputs of [`step_shared`].
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct SharedTick {
+    /// `1/Σe²` (the total squared error is > 0 when DOFs share).
+    pub(crate) inv_e2: f64,
+    /// ln of the oscillator's slow-down (≤ 0).
+    pub(crate) ln_slowdown: f64,
+    /// The tempo factor `s`.
+    pub(crate) s: f64,
+    /// `β`, 1/s.
+    pub(crate) beta: f64,
+    /// `α_y`, 1/s.
+    pub(crate) alpha_y: f64,
+    /// Tick length, seconds.
+    pub(crate) h: f64,
+}
+
+/// One member block's DOF update when each DOF takes its own share of the
+/// perturbation slow-down: DOF `j` with error `e_j = ỹ_j − y_j` takes
+/// `s_j = s · slowdown^(1 − e_j²/Σe²)`, `λ_j = s_j β + α_y`, the weights
+/// of [`EtdWeights::new`] for `(λ_j, h)`, and advances `y_j`, `ẏ_j`.
+///
+/// The same result as `EtdWeights::new` per DOF to a few ulp, without a
+/// library call, branch or division per DOF (a branch-free `e^x` and one
+/// polynomial for the `φ` functions, [`crate::fastmath`]), so the loop
+/// runs 4-wide with AVX2. Requires `(s β + α_y) h < 0.5`, which bounds
+/// every `λ_j h` since `s_j ≤ s`; the caller takes [`step_shared_exact`]
+/// otherwise.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub(crate) fn step_shared(
+    y: &mut [f64],
+    ydot: &mut [f64],
+    measured: &[f64],
+    ym: &[f64],
+    f0: &[f64],
+    fm: &[f64],
+    f1: &[f64],
+    p: SharedTick,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::forcing::has_avx2_cached() {
+        // SAFETY: the CPU reported AVX2 (`is_x86_feature_detected!`).
+        #[allow(unsafe_code)]
+        unsafe {
+            step_shared_avx2(y, ydot, measured, ym, f0, fm, f1, p)
+        };
+        return;
+    }
+    step_shared_block(y, ydot, measured, ym, f0, fm, f1, p);
+}
+
+/// The loop of [`step_shared`] over equal-length slices (separate `&mut`
+/// arguments, so the compiler knows they do not overlap and vectorises).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn step_shared_block(
+    y: &mut [f64],
+    ydot: &mut [f64],
+    measured: &[f64],
+    ym: &[f64],
+    f0: &[f64],
+    fm: &[f64],
+    f1: &[f64],
+    p: SharedTick,
+) {
+    let n = y.len();
+    let (ydot, m, ym) = (&mut ydot[..n], &measured[..n], &ym[..n]);
+    let (f0, fm, f1) = (&f0[..n], &fm[..n], &f1[..n]);
+    let h = p.h;
+    for j in 0..n {
+        let e = m[j] - y[j];
+        let share = (e * e * p.inv_e2).min(1.0);
+        let sj = p.s * exp_nonpos(p.ln_slowdown * (1.0 - share));
+        let lj = sj * p.beta + p.alpha_y;
+        let (decay, p1, p2, p3) = phi123(lj * h);
+        let (w0, wm, w1) = (
+            h * (p1 - 3.0 * p2 + 4.0 * p3),
+            h * (4.0 * p2 - 8.0 * p3),
+            h * (-p2 + 4.0 * p3),
+        );
+        let drive = sj * p.beta * ym[j] + p.alpha_y * m[j];
+        let g1 = drive + sj * f1[j];
+        let next = decay * y[j] + w0 * (drive + sj * f0[j]) + wm * (drive + sj * fm[j]) + w1 * g1;
+        y[j] = next;
+        ydot[j] = g1 - lj * next;
+    }
+}
+
+/// [`step_shared_block`] compiled for AVX2 (4-wide lanes, no FMA: the
+/// same bits as the SSE2 build).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+fn step_shared_avx2(
+    y: &mut [f64],
+    ydot: &mut [f64],
+    measured: &[f64],
+    ym: &[f64],
+    f0: &[f64],
+    fm: &[f64],
+    f1: &[f64],
+    p: SharedTick,
+) {
+    step_shared_block(y, ydot, measured, ym, f0, fm, f1, p);
+}
+
+/// [`step_shared`] for any `λ h` (weights by [`EtdWeights::new`] per DOF:
+/// the rare stiff case, `(s β + α_y) h ≥ 0.5`).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn step_shared_exact(
+    y: &mut [f64],
+    ydot: &mut [f64],
+    measured: &[f64],
+    ym: &[f64],
+    f0: &[f64],
+    fm: &[f64],
+    f1: &[f64],
+    p: SharedTick,
+) {
+    for j in 0..y.len() {
+        let e = measured[j] - y[j];
+        let share = (e * e * p.inv_e2).min(1.0);
+        let sj = p.s * (p.ln_slowdown * (1.0 - share)).exp();
+        let lj = sj * p.beta + p.alpha_y;
+        let w = EtdWeights::new(lj, p.h);
+        let drive = sj * p.beta * ym[j] + p.alpha_y * measured[j];
+        let g1 = drive + sj * f1[j];
+        let next =
+            w.decay * y[j] + w.w0 * (drive + sj * f0[j]) + w.wm * (drive + sj * fm[j]) + w.w1 * g1;
+        y[j] = next;
+        ydot[j] = g1 - lj * next;
+    }
+}
+
 /// `φ1, φ2, φ3` of the exponential integrators, evaluated at `−x`.
 fn phi_functions(x: f64) -> (f64, f64, f64) {
-    if x < 0.5 {
+    if x < PHI_SERIES_MAX {
         // Series Σ (−x)^m / (m+k)!, converged to < 1e-17 in 18 terms.
         let mut p = [0.0f64; 3];
         for (k, pk) in p.iter_mut().enumerate() {

@@ -37,6 +37,7 @@ mod config;
 mod demo;
 mod error;
 mod etd;
+mod fastmath;
 mod fit;
 mod forcing;
 mod frequency;

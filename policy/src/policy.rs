@@ -52,7 +52,8 @@ use crate::error::{
     PolicyError, Result, check_finite_slice, check_len, check_non_negative, check_positive,
     check_range, check_scale,
 };
-use crate::etd::EtdWeights;
+use crate::etd::{EtdWeights, SharedTick, step_shared, step_shared_exact};
+use crate::fastmath::PHI_SERIES_MAX;
 use crate::forcing::Forcing;
 use crate::oscillator::{OscillatorParams, OscillatorState, cycle_phase_from_kernel_phase};
 use crate::pattern::Pattern;
@@ -612,6 +613,9 @@ impl Policy {
         let sb = s * self.beta;
         // DOFs that share the slow-down: see `PhaseCoupling::TimeScaling`.
         let shared = self.phase_coupling == PhaseCoupling::TimeScaling && slowdown < 1.0;
+        // `slowdown^(1 − share) = e^{(1 − share) ln slowdown}`: the
+        // logarithm once per tick, a branch-free exponential per DOF.
+        let ln_slowdown = if shared { slowdown.ln() } else { 0.0 };
         let beta = self.beta;
         let pn = self.pattern_dofs;
         for (m, (y, ydot)) in self
@@ -626,43 +630,46 @@ impl Policy {
                 &self.f_mid[f.clone()],
                 &self.f_end[f],
             );
-            let rows = y
-                .iter_mut()
-                .zip(ydot.iter_mut())
-                .zip(&self.ym[m * pn..(m + 1) * pn]);
+            let ym = &self.ym[m * pn..(m + 1) * pn];
             match measured {
                 Some(measured) => {
                     let m = &measured[m * pn..(m + 1) * pn];
-                    for (j, ((y, yd), &ym)) in rows.enumerate() {
+                    if shared {
                         // A DOF's share of the error decides how much of the
                         // oscillator's slow-down its own dynamics take: none for
                         // the DOF(s) carrying the perturbation (eq 8 as printed),
                         // all of it for DOFs that track, so they wait on their
                         // path. With one DOF its share is 1: eq 8 exactly.
-                        let (sj, wj, lj) = if shared {
-                            let ej = m[j] - *y;
-                            let share = (ej * ej / e2).min(1.0);
-                            let sj = s * slowdown.powf(1.0 - share);
-                            if sj == s {
-                                (s, w, lambda)
-                            } else {
-                                let lj = sj * beta + coupled_y;
-                                (sj, EtdWeights::new(lj, h), lj)
-                            }
-                        } else {
-                            (s, w, lambda)
+                        // (`etd::step_shared`: branch-free, 4-wide.)
+                        let tick = SharedTick {
+                            inv_e2: 1.0 / e2,
+                            ln_slowdown,
+                            s,
+                            beta,
+                            alpha_y: coupled_y,
+                            h,
                         };
-                        let drive = sj * beta * ym + coupled_y * m[j];
-                        let g1 = drive + sj * f1[j];
-                        let next = wj.decay * *y
-                            + wj.w0 * (drive + sj * f0[j])
-                            + wj.wm * (drive + sj * fm[j])
-                            + wj.w1 * g1;
-                        *y = next;
-                        *yd = g1 - lj * next;
+                        if lambda * h < PHI_SERIES_MAX {
+                            step_shared(y, ydot, m, ym, f0, fm, f1, tick);
+                        } else {
+                            step_shared_exact(y, ydot, m, ym, f0, fm, f1, tick);
+                        }
+                    } else {
+                        let rows = y.iter_mut().zip(ydot.iter_mut()).zip(ym);
+                        for (j, ((y, yd), &ym)) in rows.enumerate() {
+                            let drive = s * beta * ym + coupled_y * m[j];
+                            let g1 = drive + s * f1[j];
+                            let next = w.decay * *y
+                                + w.w0 * (drive + s * f0[j])
+                                + w.wm * (drive + s * fm[j])
+                                + w.w1 * g1;
+                            *y = next;
+                            *yd = g1 - lambda * next;
+                        }
                     }
                 }
                 None => {
+                    let rows = y.iter_mut().zip(ydot.iter_mut()).zip(ym);
                     for (j, ((y, yd), &ym)) in rows.enumerate() {
                         let drive = sb * ym;
                         let g1 = drive + s * f1[j];

@@ -16,10 +16,13 @@ use oracle::Oracle;
 use support::*;
 
 /// Largest allowed difference to the recording: positions in the DOF's
-/// unit (rad), phases in rad, velocities in unit/s.
-const POSITION_TOLERANCE: f64 = 0.0;
-const VELOCITY_TOLERANCE: f64 = 0.0;
-const PHASE_TOLERANCE: f64 = 0.0;
+/// unit (rad), phases in rad, velocities in unit/s. Issue 10's bound for a
+/// faster tick is 1e-9 rad over 100 periods. (Until the per-DOF weights
+/// became a branch-free polynomial the tick matched the recording bit for
+/// bit; it now differs by a few ulp per tick, ~1e-11 rad at worst.)
+const POSITION_TOLERANCE: f64 = 1e-9;
+const VELOCITY_TOLERANCE: f64 = 1e-7;
+const PHASE_TOLERANCE: f64 = 1e-9;
 
 /// A policy and the oracle, driven with the same inputs.
 struct Pair {
