@@ -4,6 +4,8 @@
 
 #![allow(missing_docs, unreachable_pub, clippy::all)]
 
+pub mod codec;
+
 /// `motion.v1`.
 pub mod v1 {
     tonic::include_proto!("motion.v1");

@@ -62,7 +62,14 @@ impl DemonstrationApi {
                     "the first message must be the header",
                 ));
             }
-            Some(Err(_)) | None => return Err(ServiceError::Cancelled),
+            Some(Err(e)) => return Err(ServiceError::stream(&e)),
+            // As without a completion below: a clean end is answered.
+            None => {
+                return Err(ServiceError::invalid(
+                    "header",
+                    "the upload ended before its header; nothing was stored",
+                ));
+            }
         };
         validate::demo_header(&header, cfg)?;
         let n = header.dof_names.len();
@@ -78,7 +85,7 @@ impl DemonstrationApi {
         let mut complete = None;
         while let Some(msg) = next().await? {
             // A broken stream (client gone) stores nothing.
-            let msg = msg.map_err(|_| ServiceError::Cancelled)?;
+            let msg = msg.map_err(|e| ServiceError::stream(&e))?;
             if complete.is_some() {
                 return Err(ServiceError::invalid(
                     "complete",

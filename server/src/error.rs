@@ -73,6 +73,22 @@ pub enum ServiceError {
 }
 
 impl ServiceError {
+    /// What a failed client stream means, the one rule of every streaming
+    /// handler: a message that did not decode (INVALID_ARGUMENT from
+    /// `motion_proto::codec`) is the client's mistake, a message past the
+    /// size limit (OUT_OF_RANGE from tonic) a limit hit; anything else is
+    /// the client or its connection gone. (Uploads answered CANCELLED to a
+    /// malformed chunk, found by `tests/fuzz_rpc.rs`.)
+    pub fn stream(status: &Status) -> Self {
+        match status.code() {
+            Code::InvalidArgument => Self::invalid("stream", status.message()),
+            Code::OutOfRange | Code::ResourceExhausted => {
+                Self::ResourceExhausted(status.message().to_owned())
+            }
+            _ => Self::Cancelled,
+        }
+    }
+
     /// Shorthand for [`ServiceError::InvalidArgument`].
     pub fn invalid(field: impl Into<String>, reason: impl Into<String>) -> Self {
         Self::InvalidArgument {
@@ -116,47 +132,75 @@ fn sim_code(e: &SimError) -> Code {
     }
 }
 
+/// Longest status message sent, bytes. A message is a header of the
+/// response: one that echoed a 70 kB request field broke the client's
+/// HTTP/2 connection (over its 16 KiB header limit), failing every other
+/// call on it (found by `tests/fuzz_rpc.rs`).
+pub const MAX_STATUS_MESSAGE: usize = 1024;
+
+/// `status` with its message cut to [`MAX_STATUS_MESSAGE`] bytes (at a
+/// character boundary, marked as cut).
+fn bounded(status: Status) -> Status {
+    let m = status.message();
+    if m.len() <= MAX_STATUS_MESSAGE {
+        return status;
+    }
+    let mut end = MAX_STATUS_MESSAGE;
+    while !m.is_char_boundary(end) {
+        end -= 1;
+    }
+    Status::new(
+        status.code(),
+        format!("{}... ({} bytes, cut)", &m[..end], m.len()),
+    )
+}
+
 impl From<ServiceError> for Status {
     fn from(e: ServiceError) -> Self {
-        match &e {
-            ServiceError::InvalidArgument { .. } => Status::invalid_argument(e.to_string()),
-            ServiceError::NotFound { .. } => Status::not_found(e.to_string()),
-            ServiceError::AlreadyExists { .. } => Status::already_exists(e.to_string()),
-            ServiceError::ResourceExhausted(_) => Status::resource_exhausted(e.to_string()),
-            ServiceError::FailedPrecondition(_) => Status::failed_precondition(e.to_string()),
-            ServiceError::Policy(p) => Status::new(policy_code(p), p.to_string()),
-            ServiceError::Engine(en) => match engine_code(en) {
-                Code::Internal => {
-                    tracing::error!(error = %en, "engine refused a session configuration");
-                    Status::internal("internal error (see the server log)")
-                }
-                code => Status::new(code, e.to_string()),
-            },
-            ServiceError::Sim(sim) => match sim_code(sim) {
-                Code::Internal => {
-                    tracing::error!(error = %sim, "simulator options");
-                    Status::internal("internal error (see the server log)")
-                }
-                code => Status::new(code, e.to_string()),
-            },
-            ServiceError::Unauthenticated(_) => Status::unauthenticated(e.to_string()),
-            ServiceError::PermissionDenied(_) => Status::permission_denied(e.to_string()),
-            ServiceError::Cancelled => Status::cancelled("cancelled"),
-            ServiceError::IdleTimeout(_) => Status::deadline_exceeded(e.to_string()),
-            ServiceError::Storage(s) if s.is_full() => {
-                tracing::warn!(error = %s, "database full: a write was refused");
-                Status::resource_exhausted(
-                    "the database is full (its --database-max-mb limit or the disk): nothing was stored; delete demonstrations or patterns, or give it more room",
-                )
-            }
-            ServiceError::Storage(s) => {
-                tracing::error!(error = %s, "storage failure");
-                Status::internal("storage failure (see the server log)")
-            }
-            ServiceError::Internal(detail) => {
-                tracing::error!(%detail, "internal error");
+        bounded(status_of(e))
+    }
+}
+
+/// The one mapping (its messages bounded by [`bounded`]).
+fn status_of(e: ServiceError) -> Status {
+    match &e {
+        ServiceError::InvalidArgument { .. } => Status::invalid_argument(e.to_string()),
+        ServiceError::NotFound { .. } => Status::not_found(e.to_string()),
+        ServiceError::AlreadyExists { .. } => Status::already_exists(e.to_string()),
+        ServiceError::ResourceExhausted(_) => Status::resource_exhausted(e.to_string()),
+        ServiceError::FailedPrecondition(_) => Status::failed_precondition(e.to_string()),
+        ServiceError::Policy(p) => Status::new(policy_code(p), p.to_string()),
+        ServiceError::Engine(en) => match engine_code(en) {
+            Code::Internal => {
+                tracing::error!(error = %en, "engine refused a session configuration");
                 Status::internal("internal error (see the server log)")
             }
+            code => Status::new(code, e.to_string()),
+        },
+        ServiceError::Sim(sim) => match sim_code(sim) {
+            Code::Internal => {
+                tracing::error!(error = %sim, "simulator options");
+                Status::internal("internal error (see the server log)")
+            }
+            code => Status::new(code, e.to_string()),
+        },
+        ServiceError::Unauthenticated(_) => Status::unauthenticated(e.to_string()),
+        ServiceError::PermissionDenied(_) => Status::permission_denied(e.to_string()),
+        ServiceError::Cancelled => Status::cancelled("cancelled"),
+        ServiceError::IdleTimeout(_) => Status::deadline_exceeded(e.to_string()),
+        ServiceError::Storage(s) if s.is_full() => {
+            tracing::warn!(error = %s, "database full: a write was refused");
+            Status::resource_exhausted(
+                "the database is full (its --database-max-mb limit or the disk): nothing was stored; delete demonstrations or patterns, or give it more room",
+            )
+        }
+        ServiceError::Storage(s) => {
+            tracing::error!(error = %s, "storage failure");
+            Status::internal("storage failure (see the server log)")
+        }
+        ServiceError::Internal(detail) => {
+            tracing::error!(%detail, "internal error");
+            Status::internal("internal error (see the server log)")
         }
     }
 }

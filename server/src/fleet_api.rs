@@ -7,10 +7,10 @@ use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status};
 
 use crate::auth::caller;
-use crate::error::ServiceError;
 use crate::fleet;
 use crate::state::AppState;
 use crate::storage::unix_ms;
+use crate::validate;
 
 /// Fastest fleet watch, snapshots per second.
 pub const MAX_FLEET_HZ: f64 = 10.0;
@@ -51,17 +51,7 @@ impl FleetService for FleetApi {
         request: Request<v1::WatchFleetRequest>,
     ) -> Result<Response<FleetStream>, Status> {
         let caller = caller(&request)?;
-        let rate = match request.get_ref().rate_hz {
-            0.0 => 1.0,
-            r => r,
-        };
-        if !(rate > 0.0 && rate <= MAX_FLEET_HZ) {
-            return Err(ServiceError::invalid(
-                "rate_hz",
-                format!("{rate} must lie in (0, {MAX_FLEET_HZ}] snapshots per second"),
-            )
-            .into());
-        }
+        let rate = validate::rate_hz("rate_hz", request.get_ref().rate_hz, 1.0, MAX_FLEET_HZ)?;
         let (tx, rx) = tokio::sync::mpsc::channel(2);
         let state = self.state.clone();
         tokio::spawn(async move {

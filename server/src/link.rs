@@ -52,7 +52,7 @@ pub async fn accept(
     let first = tokio::time::timeout(HELLO_TIMEOUT, inbound.message())
         .await
         .map_err(|_| ServiceError::invalid("hello", "no hello within 5 s"))?
-        .map_err(|e| ServiceError::invalid("hello", e.message().to_owned()))?;
+        .map_err(|e| ServiceError::stream(&e))?;
     let Some(v1::LinkRequest {
         msg: Some(v1::link_request::Msg::Hello(hello)),
     }) = first
@@ -207,7 +207,16 @@ pub async fn run(
                     break 'link "protocol error";
                 }
                 Wake::Inbound(Ok(None)) => break 'link "robot closed the link",
-                Wake::Inbound(Err(_)) => break 'link "link broken",
+                Wake::Inbound(Err(e)) => {
+                    // A malformed message is answered; a broken stream
+                    // has nobody to answer.
+                    let e = ServiceError::stream(&e);
+                    if !matches!(e, ServiceError::Cancelled) {
+                        slot.note_fault(format!("link ended: {e}"));
+                        let _ = out.send(Err(e.into())).await;
+                    }
+                    break 'link "link broken";
+                }
                 Wake::Setpoints => {
                     if let Some(s) = &signal {
                         s.drain();

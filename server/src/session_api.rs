@@ -50,7 +50,7 @@ impl SessionApi {
         let first = inbound
             .message()
             .await
-            .map_err(|e| ServiceError::invalid("stream", e.message().to_owned()))?
+            .map_err(|e| ServiceError::stream(&e))?
             .ok_or_else(|| ServiceError::invalid("id", "empty stream"))?;
         let session = self.controlled(caller, &first.id).await?;
         let mut feed = session.open_feed(&first.joints)?;
@@ -63,7 +63,7 @@ impl SessionApi {
             message = inbound
                 .message()
                 .await
-                .map_err(|e| ServiceError::invalid("stream", e.message().to_owned()))?;
+                .map_err(|e| ServiceError::stream(&e))?;
             if message
                 .as_ref()
                 .is_some_and(|m| !m.id.is_empty() || !m.joints.is_empty())
@@ -182,16 +182,7 @@ impl SessionService for SessionApi {
     ) -> Result<Response<WatchStream>, Status> {
         let caller = caller(&request)?;
         let req = request.into_inner();
-        let rate = if req.rate_hz == 0.0 {
-            50.0
-        } else {
-            req.rate_hz
-        };
-        if !(rate > 0.0 && rate <= FRAME_HZ) {
-            return Err(
-                ServiceError::invalid("rate_hz", format!("must lie in (0, {FRAME_HZ}]")).into(),
-            );
-        }
+        let rate = validate::rate_hz("rate_hz", req.rate_hz, 50.0, FRAME_HZ)?;
         let session = self.state.sessions.live(&req.id).await?;
         require_robots(&caller, session.robot())?;
         let rx = session.watch(rate)?;
@@ -263,7 +254,7 @@ impl SessionService for SessionApi {
         let first = inbound
             .message()
             .await
-            .map_err(|e| ServiceError::invalid("stream", e.message().to_owned()))?
+            .map_err(|e| ServiceError::stream(&e))?
             .ok_or_else(|| ServiceError::invalid("id", "empty stream"))?;
         let session = self.controlled(&caller, &first.id).await?;
         let state = session.beat()?;

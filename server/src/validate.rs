@@ -9,6 +9,23 @@ use crate::config::Config;
 use crate::error::{ServiceError, ServiceResult};
 use crate::storage::StoredJoint;
 
+/// A client's value as an error message shows it: at most 64 characters,
+/// control characters escaped, and its length when cut (an error that
+/// echoed a 70 kB name broke the client's connection; see
+/// `error::MAX_STATUS_MESSAGE`).
+pub fn shown(value: &str) -> String {
+    const MAX_CHARS: usize = 64;
+    let mut out: String = value
+        .chars()
+        .take(MAX_CHARS)
+        .flat_map(char::escape_debug)
+        .collect();
+    if value.chars().nth(MAX_CHARS).is_some() {
+        out.push_str(&format!("... ({} bytes)", value.len()));
+    }
+    out
+}
+
 /// Names of demonstrations and library entries: 1–128 characters of
 /// `[A-Za-z0-9._-]`, not starting with `.` or `-`.
 pub fn name(field: &str, value: &str) -> ServiceResult<()> {
@@ -24,7 +41,8 @@ pub fn name(field: &str, value: &str) -> ServiceResult<()> {
         Err(ServiceError::invalid(
             field,
             format!(
-                "`{value}` is not a valid name (1-128 characters of A-Z a-z 0-9 . _ -, not starting with . or -)"
+                "`{}` is not a valid name (1-128 characters of A-Z a-z 0-9 . _ -, not starting with . or -)",
+                shown(value)
             ),
         ))
     }
@@ -35,7 +53,10 @@ pub fn label(field: &str, value: &str) -> ServiceResult<()> {
     if value.is_empty() || value.len() > 64 || value.chars().any(|c| c.is_control() || c == ',') {
         return Err(ServiceError::invalid(
             field,
-            format!("`{value}` must be 1-64 printable characters without commas"),
+            format!(
+                "`{}` must be 1-64 printable characters without commas",
+                shown(value)
+            ),
         ));
     }
     Ok(())
@@ -82,6 +103,20 @@ pub fn tick_hz(v: f64) -> ServiceResult<f64> {
     in_range("tick_hz", v, 100.0, 2000.0, "Hz")
 }
 
+/// Slowest rate a stream may ask for, Hz (one message every 1000 s):
+/// below it the period is no timer (4.9e-324 Hz made `1/rate` infinite
+/// and panicked the fleet watch's timer; found by `tests/fuzz_rpc.rs`).
+pub const MIN_RATE_HZ: f64 = 0.001;
+
+/// A stream's rate: 0 means `default`; otherwise in [[`MIN_RATE_HZ`],
+/// `max`] Hz (NaN fails).
+pub fn rate_hz(field: &str, v: f64, default: f64, max: f64) -> ServiceResult<f64> {
+    if v == 0.0 {
+        return Ok(default);
+    }
+    in_range(field, v, MIN_RATE_HZ, max, "Hz")
+}
+
 /// Largest push accepted, N per component.
 pub const MAX_PUSH_N: f64 = 10_000.0;
 
@@ -114,7 +149,7 @@ pub fn joints(joints: &[v1::Joint]) -> ServiceResult<Vec<StoredJoint>> {
         if out.iter().any(|o| o.name == j.name) {
             return Err(ServiceError::invalid(
                 format!("{field}.name"),
-                format!("`{}` repeats", j.name),
+                format!("`{}` repeats", shown(&j.name)),
             ));
         }
         if !(j.lower.is_finite() && j.upper.is_finite() && j.lower < j.upper) {
@@ -217,7 +252,7 @@ pub fn demo_header(h: &v1::DemonstrationHeader, cfg: &Config) -> ServiceResult<(
         if h.dof_names[..i].contains(d) {
             return Err(ServiceError::invalid(
                 "header.dof_names",
-                format!("`{d}` appears twice"),
+                format!("`{}` appears twice", shown(d)),
             ));
         }
     }
@@ -287,6 +322,10 @@ mod tests {
             "{e}"
         );
         assert!(tick_hz(f64::NAN).is_err());
+        assert_eq!(rate_hz("r", 0.0, 50.0, 250.0).expect("default"), 50.0);
+        for bad in [4.9e-324, -1.0, f64::NAN, 251.0, f64::INFINITY] {
+            assert!(rate_hz("r", bad, 50.0, 250.0).is_err(), "{bad}");
+        }
         assert!(in_range("x", f64::NAN, 0.0, 1.0, "s").is_err());
         assert!(force(&[0.0, 0.0, f64::INFINITY]).is_err());
         assert!(force(&[0.0, 0.0]).is_err());
