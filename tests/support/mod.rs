@@ -15,6 +15,8 @@ use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
 use tonic::transport::Channel;
 
+pub mod fuzz;
+
 /// A running daemon.
 pub struct Daemon {
     pub url: String,
