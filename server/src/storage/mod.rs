@@ -65,12 +65,14 @@ type Result<T> = std::result::Result<T, StorageError>;
 
 mod access;
 mod demos;
+mod nodes;
 mod patterns;
 mod robots;
 mod sessions;
 
 pub use access::{AuditRecord, NewToken, TokenRecord};
 pub use demos::DemoInfo;
+pub use nodes::{DaemonRecord, LeaseRecord, LeaseTaken};
 pub use patterns::PatternRecord;
 pub use robots::{RobotBackend, RobotRecord, StoredJoint};
 pub use sessions::{EventRecord, NewSessionRow, SessionRow};
