@@ -108,6 +108,21 @@ pub struct Config {
     /// view; default: the listen address).
     #[arg(long, env = "MOTION_ADVERTISE")]
     pub advertise: Option<String>,
+    /// This daemon's id in the fleet (several daemons on one database):
+    /// 1-128 of A-Z a-z 0-9 . _ -, unique among the running daemons
+    /// (default: generated at each start, `d-` and 12 hex digits, and
+    /// logged).
+    #[arg(long, env = "MOTION_DAEMON_ID")]
+    pub daemon_id: Option<String>,
+    /// Time between this daemon's heartbeats in the database, seconds
+    /// (each renews the leases of the robots it serves).
+    #[arg(long, env = "MOTION_HEARTBEAT_S", default_value_t = 1.0)]
+    pub heartbeat_s: f64,
+    /// A daemon without a heartbeat for this long is shown as down, and a
+    /// robot lease not renewed for this long expires (a killed daemon's
+    /// robots are free again after it), seconds; at least 2 heartbeats.
+    #[arg(long, env = "MOTION_DAEMON_TIMEOUT_S", default_value_t = 5.0)]
+    pub daemon_timeout_s: f64,
     /// Whether calls need an API token (`authorization: Bearer <token>`).
     /// Default: `off` when listening on a loopback address only (gRPC and
     /// the web view), `required` otherwise.
@@ -313,6 +328,30 @@ impl Config {
                 "rt_load_limit",
                 format!("= {} must lie in (0, 1]", self.rt_load_limit),
             );
+        }
+        if !(self.heartbeat_s.is_finite() && (0.01..=60.0).contains(&self.heartbeat_s)) {
+            return invalid(
+                "heartbeat_s",
+                format!("= {} must lie in [0.01, 60] s", self.heartbeat_s),
+            );
+        }
+        if !(self.daemon_timeout_s.is_finite()
+            && self.daemon_timeout_s >= 2.0 * self.heartbeat_s
+            && self.daemon_timeout_s <= 3600.0)
+        {
+            return invalid(
+                "daemon_timeout_s",
+                format!(
+                    "= {} must lie in [2 x heartbeat_s = {}, 3600] s",
+                    self.daemon_timeout_s,
+                    2.0 * self.heartbeat_s
+                ),
+            );
+        }
+        if let Some(id) = &self.daemon_id
+            && let Err(e) = crate::validate::name("daemon_id", id)
+        {
+            return invalid("daemon_id", e.to_string());
         }
         if self.max_concurrent_fits == 0 {
             return invalid("max_concurrent_fits", "= 0; at least 1".into());

@@ -39,6 +39,21 @@ pub enum ServiceError {
     /// modulation that would drive a joint past its limits).
     #[error("{0}")]
     FailedPrecondition(String),
+    /// Another daemon of the fleet serves the robot or session: the
+    /// client should ask it (its address also goes in the
+    /// `motion-served-by` trailer).
+    #[error("{what} is served by daemon `{daemon}` at {address}{note}; send the request there")]
+    ServedElsewhere {
+        /// What was asked for (`robot `arm``, `session `s3``).
+        what: String,
+        /// The serving daemon's id.
+        daemon: String,
+        /// Its gRPC address.
+        address: String,
+        /// More to say (e.g. that groups stay within one daemon), with
+        /// its leading separator; empty for nothing.
+        note: &'static str,
+    },
     /// A configured limit was hit.
     #[error("limit exceeded: {0}")]
     ResourceExhausted(String),
@@ -124,6 +139,20 @@ impl From<ServiceError> for Status {
             ServiceError::AlreadyExists { .. } => Status::already_exists(e.to_string()),
             ServiceError::ResourceExhausted(_) => Status::resource_exhausted(e.to_string()),
             ServiceError::FailedPrecondition(_) => Status::failed_precondition(e.to_string()),
+            ServiceError::ServedElsewhere {
+                daemon, address, ..
+            } => {
+                let mut status = Status::failed_precondition(e.to_string());
+                for (key, value) in [
+                    (crate::nodes::SERVED_BY_KEY, address),
+                    (crate::nodes::SERVED_BY_ID_KEY, daemon),
+                ] {
+                    if let Ok(v) = value.parse() {
+                        status.metadata_mut().insert(key, v);
+                    }
+                }
+                status
+            }
             ServiceError::Policy(p) => Status::new(policy_code(p), p.to_string()),
             ServiceError::Engine(en) => match engine_code(en) {
                 Code::Internal => {

@@ -1,8 +1,17 @@
-//! The fleet at a glance: every robot the caller may see, with its link
-//! quality, the sessions on it and its last fault.
+//! The fleet at a glance: every robot the caller may see, with the daemon
+//! serving it, its link quality, the sessions on it and its last fault;
+//! and every daemon on the database ([`daemons`]).
+//!
+//! With several daemons on one database, a remote robot is served by the
+//! daemon holding its lease (`crate::nodes`): this daemon shows its own
+//! link and sessions, and for a robot another daemon serves, that daemon
+//! (ask it for the link and sessions). Each up daemon's built-in
+//! simulated robot is listed with that daemon; stored simulated robots
+//! run on every daemon, so they are shown as served by this one.
 
 use crate::auth::Caller;
 use crate::error::ServiceResult;
+pub use crate::nodes::DaemonStatus;
 use crate::robots::{LinkQuality, RobotKind};
 use crate::sessions::SessionView;
 use crate::state::AppState;
@@ -16,8 +25,11 @@ pub struct RobotStatus {
     pub simulated: bool,
     /// A link is open (remote robots).
     pub connected: bool,
-    /// gRPC address of the daemon serving it.
+    /// gRPC address of the daemon serving it ('' for a remote robot no
+    /// daemon serves).
     pub daemon: String,
+    /// Id of that daemon ('' for none).
+    pub daemon_id: String,
     /// Link quality (remote robots).
     pub link: Option<LinkQuality>,
     /// The sessions on it (at most one for a remote robot).
@@ -27,12 +39,30 @@ pub struct RobotStatus {
 }
 
 /// A snapshot of every robot `caller` may see, in the order of ListRobots.
+/// Then the built-in simulated robots of the other daemons that are up.
 pub async fn snapshot(state: &AppState, caller: &Caller) -> ServiceResult<Vec<RobotStatus>> {
     let robots = state.robots.list(&state.storage).await?;
     let live = state.sessions.all_live();
-    let daemon = state.config.advertised();
+    let node = &state.node;
+    let leases = node.leases().await?;
+    let daemons = node.daemons().await?;
+    let address_of = |id: &str| {
+        daemons
+            .iter()
+            .find(|d| d.record.id == id)
+            .map(|d| d.record.address.clone())
+            .unwrap_or_default()
+    };
     let mut out = Vec::with_capacity(robots.len());
     for r in robots.iter().filter(|r| caller.in_scope(&r.name)) {
+        let holder = leases.iter().find(|l| l.robot == r.name);
+        let (daemon, daemon_id) = match (&r.kind, holder) {
+            (RobotKind::Remote(_), Some(l)) if l.daemon_id != node.id() => {
+                (address_of(&l.daemon_id), l.daemon_id.clone())
+            }
+            (RobotKind::Remote(slot), None) if !slot.connected() => (String::new(), String::new()),
+            _ => (node.address().to_owned(), node.id().to_owned()),
+        };
         let (simulated, link) = match &r.kind {
             RobotKind::Simulated(_) => (true, None),
             RobotKind::Remote(slot) => (false, Some(slot.quality())),
@@ -50,7 +80,8 @@ pub async fn snapshot(state: &AppState, caller: &Caller) -> ServiceResult<Vec<Ro
             name: r.name.clone(),
             simulated,
             connected: link.is_some_and(|l| l.connected),
-            daemon: daemon.clone(),
+            daemon,
+            daemon_id,
             link,
             sessions: live
                 .iter()
@@ -60,5 +91,26 @@ pub async fn snapshot(state: &AppState, caller: &Caller) -> ServiceResult<Vec<Ro
             last_fault,
         });
     }
+    for d in daemons.iter().filter(|d| d.up && !d.this) {
+        let name = &d.record.sim_robot;
+        if name.is_empty() || !caller.in_scope(name) {
+            continue;
+        }
+        out.push(RobotStatus {
+            name: name.clone(),
+            simulated: true,
+            connected: false,
+            daemon: d.record.address.clone(),
+            daemon_id: d.record.id.clone(),
+            link: None,
+            sessions: Vec::new(),
+            last_fault: None,
+        });
+    }
     Ok(out)
+}
+
+/// Every daemon registered on the database, by id, up or down.
+pub async fn daemons(state: &AppState) -> ServiceResult<Vec<DaemonStatus>> {
+    state.node.daemons().await
 }

@@ -38,9 +38,11 @@ impl FleetService for FleetApi {
     ) -> Result<Response<v1::GetFleetResponse>, Status> {
         let caller = caller(&request)?;
         let robots = fleet::snapshot(&self.state, &caller).await?;
+        let daemons = fleet::daemons(&self.state).await?;
         Ok(Response::new(v1::GetFleetResponse {
             robots: robots.iter().map(Into::into).collect(),
             unix_ms: unix_ms(),
+            daemons: daemons.iter().map(Into::into).collect(),
         }))
     }
 
@@ -72,13 +74,17 @@ impl FleetService for FleetApi {
                     _ = tick.tick() => {}
                     () = tx.closed() => return,
                 }
-                let msg = fleet::snapshot(&state, &caller)
-                    .await
-                    .map(|robots| v1::WatchFleetResponse {
+                let msg = match (
+                    fleet::snapshot(&state, &caller).await,
+                    fleet::daemons(&state).await,
+                ) {
+                    (Ok(robots), Ok(daemons)) => Ok(v1::WatchFleetResponse {
                         robots: robots.iter().map(Into::into).collect(),
                         unix_ms: unix_ms(),
-                    })
-                    .map_err(Status::from);
+                        daemons: daemons.iter().map(Into::into).collect(),
+                    }),
+                    (Err(e), _) | (_, Err(e)) => Err(Status::from(e)),
+                };
                 // A watcher that does not read skips snapshots, never
                 // blocks this task for long.
                 match tx.try_send(msg) {

@@ -23,6 +23,7 @@ pub mod httpd;
 pub mod library;
 pub mod link;
 pub mod metrics;
+pub mod nodes;
 pub mod notify;
 pub mod paging;
 pub mod pattern_api;
@@ -82,6 +83,10 @@ pub enum ServeError {
         /// What is wrong.
         reason: String,
     },
+    /// This daemon cannot join the fleet (its id is in use by a running
+    /// daemon on the same database).
+    #[error("joining the fleet: {0}")]
+    Register(error::ServiceError),
     /// A configuration value is out of range.
     #[error(transparent)]
     Config(#[from] config::ConfigError),
@@ -236,14 +241,29 @@ pub async fn serve_with_listeners(
             path: config.database.display().to_string(),
             cause,
         })?;
-    match storage.abort_unfinished_sessions().await {
+    let daemon_id = config.daemon_id.clone().unwrap_or_else(nodes::generated_id);
+    let node = nodes::Node::register(
+        storage.clone(),
+        nodes::NodeSettings {
+            id: daemon_id.clone(),
+            address: config.advertised(),
+            sim_robot: config.sim_robot.clone(),
+            heartbeat: std::time::Duration::from_secs_f64(config.heartbeat_s),
+            timeout: std::time::Duration::from_secs_f64(config.daemon_timeout_s),
+        },
+    )
+    .await
+    .map_err(ServeError::Register)?;
+    tracing::info!(daemon_id = %daemon_id, address = %node.address(), "registered in the fleet");
+    match node.abort_orphaned_sessions(true).await {
         Ok(0) => {}
         Ok(n) => tracing::warn!(
             sessions = n,
-            "sessions of a previous run had no end: marked aborted"
+            "sessions of a previous run or of a daemon that is down had no end: marked aborted"
         ),
         Err(e) => tracing::warn!(error = %e, "cannot mark unfinished sessions"),
     }
+    let heartbeat = node.spawn_heartbeat();
     let shutting_down = Arc::new(AtomicBool::new(false));
     let state = AppState {
         storage: storage.clone(),
@@ -267,8 +287,10 @@ pub async fn serve_with_listeners(
                     config.rt_cpus.len()
                 },
             },
+            node.clone(),
         )),
         robots: Arc::new(robots::Robots::new(builtin)),
+        node: node.clone(),
     };
     let auth = Arc::new(auth::Auth {
         mode: config.auth_mode(),
@@ -456,6 +478,8 @@ pub async fn serve_with_listeners(
     for task in http_tasks {
         task.abort();
     }
+    drop(heartbeat);
+    node.stop().await;
     storage.close().await;
     tracing::info!("database closed");
     result.map_err(Into::into)

@@ -18,6 +18,7 @@ use tonic::{Status, Streaming};
 use crate::auth::{Caller, Role};
 use crate::convert::setpoint_to_wire;
 use crate::error::{ServiceError, ServiceResult};
+use crate::nodes::{LeaseGuard, Node};
 use crate::robots::{RemoteSlot, RobotKind, Robots};
 use crate::storage::Storage;
 use crate::validate;
@@ -39,13 +40,18 @@ pub struct Accepted {
     pub slot: Arc<RemoteSlot>,
     /// Joint names, in the robot's order.
     pub joints: Vec<String>,
+    /// This daemon's hold on the robot's lease while the link is open.
+    pub lease: LeaseGuard,
 }
 
 /// Reads and checks the hello: the robot must be a stored remote robot,
-/// the hello must name its joints in order, and no other link may be open.
+/// the hello must name its joints in order, no other daemon may serve it
+/// (its lease: [`ServiceError::ServedElsewhere`] names that daemon) and no
+/// other link may be open.
 pub async fn accept(
     robots: &Robots,
     storage: &Storage,
+    node: &Arc<Node>,
     caller: &Caller,
     inbound: &mut Streaming<v1::LinkRequest>,
 ) -> ServiceResult<Accepted> {
@@ -93,6 +99,7 @@ pub async fn accept(
             ),
         ));
     }
+    let lease = node.hold(&def.name).await?;
     if !slot.open_link() {
         return Err(ServiceError::FailedPrecondition(format!(
             "robot `{}` already has a link open",
@@ -103,6 +110,7 @@ pub async fn accept(
         robot: def.name,
         slot: slot.clone(),
         joints: expected,
+        lease,
     })
 }
 
@@ -155,6 +163,7 @@ pub async fn run(
         robot,
         slot,
         joints,
+        lease,
     } = link;
     let joints = joints.len();
     let mut drivers = slot.drivers();
@@ -222,6 +231,9 @@ pub async fn run(
         }
     };
     slot.close_link();
+    // The lease goes with the link, unless a session here still drives
+    // the robot (it holds the lease too, and the robot may come back).
+    drop(lease);
     let q = slot.quality();
     tracing::info!(%robot, reason, dropped_setpoints = q.setpoints_dropped, "robot link closed");
 }

@@ -103,6 +103,7 @@ impl RobotService for RobotApi {
         let accepted = link::accept(
             &self.state.robots,
             &self.state.storage,
+            &self.state.node,
             &caller,
             &mut inbound,
         )

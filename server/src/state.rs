@@ -7,6 +7,7 @@ use std::sync::atomic::AtomicBool;
 use tokio::sync::Semaphore;
 
 use crate::config::Config;
+use crate::nodes::Node;
 use crate::robots::Robots;
 use crate::sessions::Sessions;
 use crate::storage::Storage;
@@ -28,4 +29,6 @@ pub struct AppState {
     pub sessions: Arc<Sessions>,
     /// The built-in and stored robots and their links.
     pub robots: Arc<Robots>,
+    /// This daemon in the fleet: registration, heartbeat, robot leases.
+    pub node: Arc<Node>,
 }

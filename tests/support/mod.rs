@@ -184,6 +184,80 @@ impl Drop for BlockingDaemon {
     }
 }
 
+/// A daemon on its own runtime thread that can be killed: [`KillableDaemon::kill`]
+/// drops the serving future and tears its runtime down without the
+/// graceful path (no session stopped, no lease released, no heartbeat
+/// after, the database never closed; every connection and task of it
+/// gone), which is what a SIGKILL leaves as far as the database and the
+/// network see (session RT threads, plain OS threads, keep ticking into
+/// the void until the test process ends).
+pub struct KillableDaemon {
+    pub url: String,
+    kill: Option<oneshot::Sender<()>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl KillableDaemon {
+    /// Starts motiond with `config` on 127.0.0.1:0.
+    pub fn start_with(config: Config) -> Self {
+        let (tx, rx) = oneshot::channel::<()>();
+        let (addr_tx, addr_rx) = std::sync::mpsc::channel();
+        let thread = std::thread::spawn(move || {
+            let rt = tokio::runtime::Runtime::new().expect("runtime");
+            rt.block_on(async move {
+                let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+                    .await
+                    .expect("bind");
+                addr_tx
+                    .send(listener.local_addr().expect("addr"))
+                    .expect("send addr");
+                tokio::select! {
+                    r = motion_server::serve(config, listener, std::future::pending()) => {
+                        r.expect("motiond failed");
+                    }
+                    _ = rx => {}
+                }
+            });
+            rt.shutdown_background();
+        });
+        let addr = addr_rx.recv().expect("daemon started");
+        Self {
+            url: format!("http://{addr}"),
+            kill: Some(tx),
+            thread: Some(thread),
+        }
+    }
+
+    pub async fn channel(&self) -> Channel {
+        connect(&self.url).await
+    }
+
+    /// Kills the daemon (see the type's docs) and waits for its thread.
+    pub fn kill(mut self) {
+        if let Some(k) = self.kill.take() {
+            let _ = k.send(());
+        }
+        if let Some(t) = self.thread.take() {
+            t.join().expect("the daemon thread panicked");
+        }
+    }
+}
+
+/// A channel to `url`, retried for up to 2 s while the daemon starts.
+pub async fn connect(url: &str) -> Channel {
+    for _ in 0..100 {
+        if let Ok(c) = Channel::from_shared(url.to_owned())
+            .unwrap()
+            .connect()
+            .await
+        {
+            return c;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    }
+    panic!("daemon at {url} did not accept connections");
+}
+
 /// Creates a token directly in the database at `db` (as `motiond token
 /// create` does); returns the token string.
 pub async fn create_token(db: &Path, name: &str, role: &str, robots: &[&str]) -> String {
@@ -277,6 +351,21 @@ impl FakeRobot {
         start: Vec<f64>,
         period: std::time::Duration,
     ) -> Self {
+        Self::try_link(channel, None, robot, joints, start, period)
+            .await
+            .expect("link accepted")
+    }
+
+    /// [`FakeRobot::link`] with a bearer `token` (auth on), answering the
+    /// daemon's refusal instead of panicking.
+    pub async fn try_link(
+        channel: Channel,
+        token: Option<&str>,
+        robot: &str,
+        joints: &[&str],
+        start: Vec<f64>,
+        period: std::time::Duration,
+    ) -> Result<Self, tonic::Status> {
         use std::sync::atomic::Ordering;
         let mut client = v1::robot_service_client::RobotServiceClient::new(channel);
         let (tx, rx) = tokio::sync::mpsc::channel(64);
@@ -288,12 +377,17 @@ impl FakeRobot {
         })
         .await
         .unwrap();
-        let mut inbound = client
-            .link(tokio_stream::wrappers::ReceiverStream::new(rx))
-            .await
-            .expect("link accepted")
-            .into_inner();
-        let first = inbound.message().await.unwrap().unwrap();
+        let mut request = tonic::Request::new(tokio_stream::wrappers::ReceiverStream::new(rx));
+        if let Some(t) = token {
+            request
+                .metadata_mut()
+                .insert("authorization", format!("Bearer {t}").parse().unwrap());
+        }
+        let mut inbound = client.link(request).await?.into_inner();
+        let first = inbound
+            .message()
+            .await?
+            .ok_or_else(|| tonic::Status::unavailable("the link ended before its answer"))?;
         assert!(matches!(
             first.msg,
             Some(v1::link_response::Msg::Accepted(_))
@@ -337,12 +431,12 @@ impl FakeRobot {
                 }
             }
         });
-        Self {
+        Ok(Self {
             pause,
             task: Some(task),
             setpoints,
             states,
-        }
+        })
     }
 
     /// Stops (or resumes) the robot's reports; its link stays open.

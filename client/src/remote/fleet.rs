@@ -168,6 +168,7 @@ impl View for v1::RobotStatus {
             "kind": kind_name(self.kind),
             "connected": self.connected,
             "daemon": self.daemon,
+            "daemon_id": self.daemon_id,
             "link": link,
             "session": self.sessions.first().map(session_json),
             "sessions": self.sessions.iter().map(session_json).collect::<Vec<_>>(),
@@ -216,6 +217,46 @@ fn snapshot_lines(json: bool, robots: &[v1::RobotStatus], unix_ms: i64) -> Vec<S
     lines
 }
 
+/// The daemons section of the table: when more than one daemon is up
+/// (several daemons on one database), a blank line, a header and one row
+/// per daemon that is up or went down without stopping (killed: its
+/// robots stay leased until their leases expire); nothing otherwise, so a
+/// single daemon's table is as it always was. Daemons that stopped
+/// cleanly are left out (they are in `GetFleet`'s answer).
+pub(crate) fn daemon_lines(daemons: &[v1::DaemonStatus]) -> Vec<String> {
+    if daemons.iter().filter(|d| d.up).count() < 2 {
+        return Vec::new();
+    }
+    let mut lines = vec![
+        String::new(),
+        format!(
+            "{:<20} {:<26} {:<5} {:>8} {:<10} {:<14} {}",
+            "DAEMON ID", "ADDRESS", "UP", "BEAT s", "VERSION", "SIM ROBOT", "STARTED"
+        ),
+    ];
+    for d in daemons {
+        if !d.up && d.heartbeat_age_s > 3600.0 {
+            continue;
+        }
+        lines.push(format!(
+            "{:<20} {:<26} {:<5} {:>8.1} {:<10} {:<14} {}{}",
+            d.id,
+            d.address,
+            if d.up { "up" } else { "down" },
+            d.heartbeat_age_s,
+            d.version,
+            if d.sim_robot.is_empty() {
+                "-"
+            } else {
+                &d.sim_robot
+            },
+            local_time(d.started_unix_ms),
+            if d.answering { "  (answering)" } else { "" }
+        ));
+    }
+    lines
+}
+
 /// Distinct sessions over the robots (a group's session drives several).
 fn sessions_in(robots: &[v1::RobotStatus]) -> usize {
     robots
@@ -246,6 +287,11 @@ pub(crate) async fn run(ctx: &Ctx, a: &FleetArgs) -> Result<()> {
     let f = ctx.call(c.get_fleet(v1::GetFleetRequest {})).await?;
     for line in snapshot_lines(ctx.json, &f.robots, f.unix_ms) {
         out!("{line}");
+    }
+    if !ctx.json {
+        for line in daemon_lines(&f.daemons) {
+            out!("{line}");
+        }
     }
     Ok(())
 }
@@ -287,7 +333,10 @@ async fn watch(ctx: &Ctx, rate: f64) -> Result<()> {
             bail!("the daemon ended the fleet watch");
         };
         let snap = msg.map_err(|s| ctx.status(s))?;
-        let lines = snapshot_lines(ctx.json, &snap.robots, snap.unix_ms);
+        let mut lines = snapshot_lines(ctx.json, &snap.robots, snap.unix_ms);
+        if !ctx.json {
+            lines.extend(daemon_lines(&snap.daemons));
+        }
         let title = format!(
             "fleet at {}: {} robot(s), {} session(s){}",
             local_time(snap.unix_ms),
@@ -343,7 +392,33 @@ mod tests {
             }],
             last_fault: String::new(),
             last_fault_unix_ms: 0,
+            daemon_id: "d-a".into(),
         }
+    }
+
+    #[test]
+    fn daemons_are_listed_only_when_several_are_up() {
+        let d = |id: &str, up: bool, age: f64| v1::DaemonStatus {
+            id: id.into(),
+            address: format!("http://{id}:50051"),
+            version: "0.1.0".into(),
+            up,
+            heartbeat_age_s: age,
+            started_unix_ms: 1_750_000_000_000,
+            answering: id == "a",
+            sim_robot: String::new(),
+        };
+        assert!(daemon_lines(&[d("a", true, 0.2), d("old", false, 9000.0)]).is_empty());
+        let lines = daemon_lines(&[d("a", true, 0.2), d("b", true, 0.5), d("k", false, 7.0)]);
+        assert_eq!(lines.len(), 5, "{lines:?}");
+        assert!(lines[0].is_empty() && lines[1].starts_with("DAEMON ID"));
+        assert!(lines[2].contains("http://a:50051") && lines[2].contains("(answering)"));
+        assert!(
+            lines[4].starts_with("k ") && lines[4].contains("down"),
+            "{}",
+            lines[4]
+        );
+        assert_eq!(arm().json()["daemon_id"], "d-a");
     }
 
     #[test]

@@ -5,7 +5,7 @@ use motion_proto::v1;
 
 use super::session::state_to_wire;
 use crate::error::{ServiceError, ServiceResult};
-use crate::fleet::RobotStatus;
+use crate::fleet::{DaemonStatus, RobotStatus};
 use crate::robots::{NewRobot, RobotDef, RobotKind};
 use crate::storage::RobotBackend;
 use crate::validate::{self};
@@ -79,6 +79,21 @@ pub fn setpoint_to_wire(session_id: &str, s: &Setpoint) -> v1::LinkResponse {
     }
 }
 
+impl From<&DaemonStatus> for v1::DaemonStatus {
+    fn from(d: &DaemonStatus) -> Self {
+        Self {
+            id: d.record.id.clone(),
+            address: d.record.address.clone(),
+            version: d.record.version.clone(),
+            up: d.up,
+            heartbeat_age_s: d.heartbeat_age_s,
+            started_unix_ms: d.record.started_ms,
+            answering: d.this,
+            sim_robot: d.record.sim_robot.clone(),
+        }
+    }
+}
+
 impl From<&RobotStatus> for v1::RobotStatus {
     fn from(r: &RobotStatus) -> Self {
         Self {
@@ -90,6 +105,7 @@ impl From<&RobotStatus> for v1::RobotStatus {
             } as i32,
             connected: r.connected,
             daemon: r.daemon.clone(),
+            daemon_id: r.daemon_id.clone(),
             link: r.link.map(|l| v1::LinkStatus {
                 states_per_s: l.states_per_s,
                 last_state_age_s: l.last_state_age_s,

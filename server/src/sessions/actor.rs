@@ -71,6 +71,9 @@ pub(super) struct Actor {
     pub(super) storage: Storage,
     /// The remote robots' slots, freed when the session ends.
     pub(super) remotes: Vec<Arc<RemoteSlot>>,
+    /// The leases of its remote robots (this daemon serves them while
+    /// the session runs), released when the actor ends.
+    pub(super) _leases: Vec<crate::nodes::LeaseGuard>,
     /// Its CPU share, given back when the actor ends.
     pub(super) _load: super::start::Load,
     /// CPU requested for the RT thread.

@@ -40,6 +40,7 @@ pub use start::{MAX_MEMBERS, MAX_TICK_SHARE, MemberSpec, StartSpec, map_dofs};
 pub use watch::{WATCH_BUFFER, WatchSample};
 
 use crate::error::{ServiceError, ServiceResult};
+use crate::nodes::Node;
 use crate::paging::Page;
 use crate::storage::{EventRecord, SessionRow, Storage};
 use crate::sync::Locked;
@@ -113,6 +114,8 @@ pub struct Sessions {
     next_cpu: AtomicUsize,
     /// CPU share reserved by the live sessions (sum of tick cost / period).
     load: Arc<Mutex<f64>>,
+    /// This daemon in the fleet (its id on session rows, robot leases).
+    node: Arc<Node>,
 }
 
 /// The row id of a session id `s<id>`.
@@ -122,7 +125,7 @@ pub fn row_id(id: &str) -> Option<i64> {
 
 impl Sessions {
     /// No sessions yet.
-    pub fn new(storage: Storage, settings: SessionSettings) -> Self {
+    pub fn new(storage: Storage, settings: SessionSettings, node: Arc<Node>) -> Self {
         Self {
             live: Arc::default(),
             faults: Arc::default(),
@@ -131,6 +134,7 @@ impl Sessions {
             settings,
             next_cpu: AtomicUsize::new(0),
             load: Arc::default(),
+            node,
         }
     }
 
@@ -152,6 +156,7 @@ impl Sessions {
         if let Some(s) = self.live.locked().get(id).cloned() {
             return Ok(s);
         }
+        self.refuse_elsewhere(id).await?;
         match self.history(id).await? {
             Some(v) => Err(ServiceError::FailedPrecondition(format!(
                 "session `{id}` has ended ({})",
@@ -163,6 +168,29 @@ impl Sessions {
             ))),
             None => Err(Self::not_found(id)),
         }
+    }
+
+    /// [`ServiceError::ServedElsewhere`] when session `id` is not live here
+    /// but its row has no end and names another daemon that is up: it runs
+    /// there (a session is never driven from two places).
+    async fn refuse_elsewhere(&self, id: &str) -> ServiceResult<()> {
+        let Some(row) = row_id(id) else {
+            return Ok(());
+        };
+        let Some(r) = self.storage.get_session(row).await? else {
+            return Ok(());
+        };
+        if r.ended_ms.is_none()
+            && !r.daemon.is_empty()
+            && r.daemon != self.node.id()
+            && self.node.is_up(&r.daemon).await?
+        {
+            return Err(self
+                .node
+                .served_by(format!("session `{id}`"), &r.daemon)
+                .await);
+        }
+        Ok(())
     }
 
     /// An ended session read back from SQLite.
@@ -182,6 +210,7 @@ impl Sessions {
         if let Some(s) = self.live.locked().get(id).cloned() {
             return Ok(s.view());
         }
+        self.refuse_elsewhere(id).await?;
         self.history(id).await?.ok_or_else(|| Self::not_found(id))
     }
 
@@ -357,6 +386,7 @@ mod tests {
             joints: vec!["l_knee".into()],
             owner: "alice".into(),
             group: String::new(),
+            daemon: "a".into(),
         };
         let v = view_of_row(&row);
         assert_eq!((v.id.as_str(), v.state), ("s7", ViewState::Aborted));

@@ -305,6 +305,31 @@ impl Sessions {
             });
         }
         let group = spec.group.is_some();
+        // Remote robots are served by one daemon at a time: take (or share
+        // this daemon's) lease on each; another daemon's is a refusal that
+        // names it. Groups stay within one daemon.
+        let mut leases = Vec::new();
+        for m in &members {
+            if let RobotKind::Remote(_) = m.def.kind {
+                match self.node.hold(&m.def.name).await {
+                    Ok(g) => leases.push(g),
+                    Err(ServiceError::ServedElsewhere {
+                        what,
+                        daemon,
+                        address,
+                        ..
+                    }) if group => {
+                        return Err(ServiceError::ServedElsewhere {
+                            what,
+                            daemon,
+                            address,
+                            note: " (groups stay within one daemon: every member must be served by the daemon that starts the group)",
+                        });
+                    }
+                    Err(e) => return Err(e),
+                }
+            }
+        }
         // The session's joints: every member's, in member order.
         let mut limits = Vec::new();
         let mut mapping = Vec::new();
@@ -397,6 +422,7 @@ impl Sessions {
                 joints: &joints,
                 owner: &spec.owner,
                 group: spec.group.as_deref().unwrap_or(""),
+                daemon: self.node.id(),
             })
             .await?;
         let id = format!("s{db_id}");
@@ -543,6 +569,7 @@ impl Sessions {
             events,
             storage: self.storage.clone(),
             remotes: attached,
+            _leases: leases,
             _load: load,
             pinned_to,
             registry: self.live.clone(),

@@ -10,7 +10,7 @@ macro_rules! select_sessions {
     ($tail:literal) => {
         concat!(
             "SELECT id, robot, library, version, tick_hz, started_ms, ended_ms,
-                    final_state, stats_json, dof_names, joints, owner, group_name FROM sessions ",
+                    final_state, stats_json, dof_names, joints, owner, group_name, daemon_id FROM sessions ",
             $tail
         )
     };
@@ -35,6 +35,8 @@ pub struct NewSessionRow<'a> {
     pub owner: &'a str,
     /// Group it plays for ('' for none).
     pub group: &'a str,
+    /// Id of the daemon that runs it.
+    pub daemon: &'a str,
 }
 
 /// A stored session.
@@ -66,6 +68,8 @@ pub struct SessionRow {
     pub owner: String,
     /// Group it played for ('' for none).
     pub group: String,
+    /// Id of the daemon that ran it ('' for sessions before daemon ids).
+    pub daemon: String,
 }
 
 fn session_row(r: &sqlx::sqlite::SqliteRow) -> Result<SessionRow> {
@@ -84,6 +88,7 @@ fn session_row(r: &sqlx::sqlite::SqliteRow) -> Result<SessionRow> {
         joints: json_list(r.try_get("joints")?).unwrap_or_default(),
         owner: r.try_get("owner")?,
         group: r.try_get("group_name")?,
+        daemon: r.try_get("daemon_id")?,
     })
 }
 
@@ -102,8 +107,8 @@ impl Storage {
     /// Records a session start; returns its numeric id.
     pub async fn insert_session(&self, row: &NewSessionRow<'_>) -> Result<i64> {
         let r = sqlx::query(
-            "INSERT INTO sessions (robot, library, version, tick_hz, started_ms, dof_names, joints, owner, group_name)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            "INSERT INTO sessions (robot, library, version, tick_hz, started_ms, dof_names, joints, owner, group_name, daemon_id)
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
         )
         .bind(row.robot)
         .bind(row.library)
@@ -114,6 +119,7 @@ impl Storage {
         .bind(to_json(row.joints))
         .bind(row.owner)
         .bind(row.group)
+        .bind(row.daemon)
         .execute(self.pool())
         .await?;
         Ok(r.last_insert_rowid())

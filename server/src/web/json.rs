@@ -48,8 +48,10 @@ pub(super) struct Robot<'a> {
     kind: &'static str,
     /// A link is open (remote robots).
     connected: bool,
-    /// gRPC address of the daemon serving it.
+    /// gRPC address of the daemon serving it ('' for none).
     daemon: &'a str,
+    /// Id of the daemon serving it ('' for none).
+    daemon_id: &'a str,
     /// Link quality (remote robots), `null` for simulated ones.
     link: Option<&'a LinkQuality>,
     /// Its live sessions.
@@ -191,6 +193,7 @@ impl<'a> From<&'a RobotStatus> for Robot<'a> {
             kind: if r.simulated { "simulated" } else { "remote" },
             connected: r.connected,
             daemon: &r.daemon,
+            daemon_id: &r.daemon_id,
             link: r.link.as_ref(),
             sessions: r.sessions.iter().map(Into::into).collect(),
             last_fault: r.last_fault.as_ref().map(|(unix_ms, what)| Fault {

@@ -1,0 +1,321 @@
+//! Several daemons on one database: this daemon's registration and
+//! heartbeat, and the robot leases that keep a remote robot served by one
+//! daemon at a time (see `ARCHITECTURE.md`, "Several daemons").
+//!
+//! A [`Node`] is this daemon as the others see it: a row in `daemons`
+//! refreshed every heartbeat, and a lease row per remote robot it serves.
+//! Whatever serves a robot here (its link, a session driving it) holds a
+//! [`LeaseGuard`]; the first guard takes the lease in the database (one
+//! statement: free, expired or already ours), the heartbeat renews every
+//! lease this daemon holds, and the last guard to drop releases it. A
+//! daemon that is killed renews nothing: its leases expire after the
+//! daemons' timeout, and not before.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::time::Duration;
+
+use crate::error::{ServiceError, ServiceResult};
+use crate::storage::{DaemonRecord, LeaseRecord, LeaseTaken, Storage, unix_ms};
+
+/// The metadata key (response trailer) naming the gRPC address of the
+/// daemon that serves a robot or session, on refusals that say another
+/// daemon serves it; clients redirect there.
+pub const SERVED_BY_KEY: &str = "motion-served-by";
+/// The metadata key with that daemon's id.
+pub const SERVED_BY_ID_KEY: &str = "motion-served-by-id";
+
+/// How this daemon takes part in the fleet.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NodeSettings {
+    /// This daemon's id.
+    pub id: String,
+    /// The gRPC address clients use for it.
+    pub address: String,
+    /// Its built-in simulated robot ('' for none).
+    pub sim_robot: String,
+    /// Time between heartbeats.
+    pub heartbeat: Duration,
+    /// A daemon without a heartbeat for this long is down; a lease not
+    /// renewed for this long expires.
+    pub timeout: Duration,
+}
+
+/// This daemon in the fleet (cheap to share: `Arc<Node>`).
+#[derive(Debug)]
+pub struct Node {
+    settings: NodeSettings,
+    storage: Storage,
+    /// Robot → local holders (links and sessions). The async mutex is held
+    /// across the database call that takes or releases a lease, so a take
+    /// and a release of the same robot never interleave.
+    held: tokio::sync::Mutex<HashMap<String, usize>>,
+}
+
+/// A daemon as the fleet view shows it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DaemonStatus {
+    /// Its registration.
+    pub record: DaemonRecord,
+    /// Up: not stopped, heartbeat within the timeout.
+    pub up: bool,
+    /// Age of its newest heartbeat, s (this daemon's clock).
+    pub heartbeat_age_s: f64,
+    /// It is the daemon answering.
+    pub this: bool,
+}
+
+impl Node {
+    /// Registers this daemon (see [`Storage::register_daemon`]); refused
+    /// with FAILED_PRECONDITION when a daemon with the same id is up.
+    pub async fn register(storage: Storage, settings: NodeSettings) -> ServiceResult<Arc<Self>> {
+        let now = unix_ms();
+        let record = DaemonRecord {
+            id: settings.id.clone(),
+            address: settings.address.clone(),
+            version: env!("CARGO_PKG_VERSION").to_owned(),
+            sim_robot: settings.sim_robot.clone(),
+            started_ms: now,
+            heartbeat_ms: now,
+            stopped_ms: None,
+        };
+        let timeout_ms = settings.timeout.as_millis() as i64;
+        if let Some(other) = storage.register_daemon(&record, timeout_ms).await? {
+            return Err(ServiceError::FailedPrecondition(format!(
+                "daemon id `{}` is in use by a running daemon at {} (heartbeat {} ms ago); give this one another --daemon-id, or wait {} s after that one died",
+                other.id,
+                other.address,
+                now - other.heartbeat_ms,
+                settings.timeout.as_secs_f64()
+            )));
+        }
+        Ok(Arc::new(Self {
+            settings,
+            storage,
+            held: tokio::sync::Mutex::default(),
+        }))
+    }
+
+    /// This daemon's id.
+    pub fn id(&self) -> &str {
+        &self.settings.id
+    }
+
+    /// The address clients use for this daemon.
+    pub fn address(&self) -> &str {
+        &self.settings.address
+    }
+
+    fn timeout_ms(&self) -> i64 {
+        self.settings.timeout.as_millis() as i64
+    }
+
+    /// Serves `robot` here: takes its lease unless this daemon holds it
+    /// already. [`ServiceError::ServedElsewhere`] when another daemon
+    /// holds it and it has not expired.
+    pub async fn hold(self: &Arc<Self>, robot: &str) -> ServiceResult<LeaseGuard> {
+        let mut held = self.held.lock().await;
+        let count = held.get(robot).copied().unwrap_or(0);
+        if count == 0 {
+            let now = unix_ms();
+            match self
+                .storage
+                .acquire_lease(robot, self.id(), now, now + self.timeout_ms())
+                .await?
+            {
+                LeaseTaken::Held(epoch) => {
+                    tracing::info!(%robot, epoch, "robot lease taken");
+                }
+                LeaseTaken::Elsewhere(lease) => {
+                    drop(held);
+                    return Err(self.elsewhere(format!("robot `{robot}`"), &lease).await);
+                }
+            }
+        }
+        held.insert(robot.to_owned(), count + 1);
+        Ok(LeaseGuard {
+            node: self.clone(),
+            robot: robot.to_owned(),
+        })
+    }
+
+    /// The refusal for `what`, served by the holder of `lease`.
+    async fn elsewhere(&self, what: String, lease: &LeaseRecord) -> ServiceError {
+        self.served_by(what, &lease.daemon_id).await
+    }
+
+    /// The refusal for `what`, served by daemon `daemon_id` (its address
+    /// read from the registry).
+    pub async fn served_by(&self, what: String, daemon_id: &str) -> ServiceError {
+        let address = match self.storage.get_daemon(daemon_id).await {
+            Ok(Some(d)) => d.address,
+            Ok(None) => String::new(),
+            Err(e) => {
+                tracing::warn!(error = %e, "cannot read the daemon registry");
+                String::new()
+            }
+        };
+        ServiceError::ServedElsewhere {
+            what,
+            daemon: daemon_id.to_owned(),
+            address,
+            note: "",
+        }
+    }
+
+    /// Whether daemon `id` is up now (another daemon's sessions left
+    /// without an end are live only while it is).
+    pub async fn is_up(&self, id: &str) -> ServiceResult<bool> {
+        Ok(self
+            .storage
+            .get_daemon(id)
+            .await?
+            .is_some_and(|d| d.is_up(unix_ms(), self.timeout_ms())))
+    }
+
+    /// Every lease held now, by any daemon.
+    pub async fn leases(&self) -> ServiceResult<Vec<LeaseRecord>> {
+        let now = unix_ms();
+        Ok(self
+            .storage
+            .list_leases()
+            .await?
+            .into_iter()
+            .filter(|l| l.is_held(now))
+            .collect())
+    }
+
+    /// Every registered daemon, with whether it is up.
+    pub async fn daemons(&self) -> ServiceResult<Vec<DaemonStatus>> {
+        let now = unix_ms();
+        Ok(self
+            .storage
+            .list_daemons()
+            .await?
+            .into_iter()
+            .map(|d| DaemonStatus {
+                up: d.is_up(now, self.timeout_ms()),
+                heartbeat_age_s: (now - d.heartbeat_ms).max(0) as f64 / 1000.0,
+                this: d.id == self.settings.id,
+                record: d,
+            })
+            .collect())
+    }
+
+    /// Marks the sessions of down daemons `aborted`; `at_start`, also the
+    /// ones an earlier run of this daemon's id left without an end (never
+    /// later: those are this run's own).
+    pub async fn abort_orphaned_sessions(&self, at_start: bool) -> ServiceResult<u64> {
+        // '' names no daemon beyond the pre-0006 rows, which go anyway.
+        let earlier_run = if at_start { self.id() } else { "" };
+        Ok(self
+            .storage
+            .abort_orphaned_sessions(earlier_run, unix_ms(), self.timeout_ms())
+            .await?)
+    }
+
+    /// One heartbeat: this daemon's row and its leases renewed; a lease
+    /// this daemon holds that the database no longer gives it (the
+    /// heartbeat came later than the timeout and another daemon took the
+    /// robot) is logged as an error.
+    pub async fn beat(&self) -> ServiceResult<()> {
+        let now = unix_ms();
+        let renewed = self
+            .storage
+            .heartbeat(self.id(), now, now + self.timeout_ms())
+            .await?;
+        let held = self.held.lock().await;
+        for robot in held.keys().filter(|r| !renewed.contains(r)) {
+            tracing::error!(%robot, "robot lease lost: another daemon took it after a late heartbeat");
+        }
+        Ok(())
+    }
+
+    /// Beats every heartbeat period until the task is aborted; also sweeps
+    /// the sessions of daemons that went down.
+    pub fn spawn_heartbeat(self: &Arc<Self>) -> AbortOnDrop {
+        let node = self.clone();
+        AbortOnDrop(tokio::spawn(async move {
+            let mut every = tokio::time::interval(node.settings.heartbeat);
+            every.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            loop {
+                every.tick().await;
+                if let Err(e) = node.beat().await {
+                    tracing::warn!(error = %e, "heartbeat failed");
+                }
+                match node.abort_orphaned_sessions(false).await {
+                    Ok(0) => {}
+                    Ok(n) => tracing::warn!(
+                        sessions = n,
+                        "sessions of a daemon that went down: marked aborted"
+                    ),
+                    Err(e) => tracing::warn!(error = %e, "cannot mark orphaned sessions"),
+                }
+            }
+        }))
+    }
+
+    /// A graceful stop: this daemon marked stopped, its leases released.
+    pub async fn stop(&self) {
+        if let Err(e) = self.storage.stop_daemon(self.id(), unix_ms()).await {
+            tracing::warn!(error = %e, "cannot mark this daemon stopped");
+        }
+    }
+
+    async fn release(&self, robot: String) {
+        let mut held = self.held.lock().await;
+        let count = held.get(&robot).copied().unwrap_or(0);
+        if count > 1 {
+            held.insert(robot, count - 1);
+            return;
+        }
+        held.remove(&robot);
+        match self.storage.release_lease(&robot, self.id()).await {
+            Ok(_) => tracing::info!(%robot, "robot lease released"),
+            Err(e) => {
+                tracing::warn!(%robot, error = %e, "cannot release a robot lease (it expires)")
+            }
+        }
+    }
+}
+
+/// A local hold on a robot's lease; the last one dropped releases it (in a
+/// task; without a runtime, as when the daemon is torn down, the lease
+/// simply expires).
+#[derive(Debug)]
+pub struct LeaseGuard {
+    node: Arc<Node>,
+    robot: String,
+}
+
+impl Drop for LeaseGuard {
+    fn drop(&mut self) {
+        if let Ok(rt) = tokio::runtime::Handle::try_current() {
+            let (node, robot) = (self.node.clone(), std::mem::take(&mut self.robot));
+            rt.spawn(async move { node.release(robot).await });
+        }
+    }
+}
+
+/// A task aborted when this drops (the heartbeat stops with `serve`,
+/// however it ends).
+#[derive(Debug)]
+pub struct AbortOnDrop(tokio::task::JoinHandle<()>);
+
+impl Drop for AbortOnDrop {
+    fn drop(&mut self) {
+        self.0.abort();
+    }
+}
+
+/// A generated daemon id: `d-` and 12 hex digits from the OS's random
+/// source.
+pub fn generated_id() -> String {
+    let mut bytes = [0u8; 6];
+    if getrandom::fill(&mut bytes).is_err() {
+        let t = unix_ms().to_le_bytes();
+        bytes.copy_from_slice(&t[..6]);
+    }
+    let hex: String = bytes.iter().map(|b| format!("{b:02x}")).collect();
+    format!("d-{hex}")
+}
