@@ -240,6 +240,12 @@ async fn two_daemons_share_the_library_tokens_and_fleet_and_never_serve_one_robo
         .await
         .unwrap_err();
     served_by_a(&e, &a.url, "watch");
+    // Nor remove it under A's feet.
+    let e = v1::robot_service_client::RobotServiceClient::new(cb.clone())
+        .remove_robot(auth(v1::RemoveRobotRequest { name: "arm".into() }, &admin))
+        .await
+        .unwrap_err();
+    served_by_a(&e, &a.url, "remove");
     // Groups stay within one daemon.
     let e = v1::group_service_client::GroupServiceClient::new(cb.clone())
         .start_group(auth(

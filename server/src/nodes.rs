@@ -163,6 +163,18 @@ impl Node {
         }
     }
 
+    /// [`ServiceError::ServedElsewhere`] when another daemon holds
+    /// `robot`'s lease (for what must not happen under another daemon's
+    /// feet, such as removing the robot).
+    pub async fn refuse_if_elsewhere(&self, robot: &str) -> ServiceResult<()> {
+        match self.storage.get_lease(robot).await? {
+            Some(l) if l.is_held(unix_ms()) && l.daemon_id != self.id() => {
+                Err(self.elsewhere(format!("robot `{robot}`"), &l).await)
+            }
+            _ => Ok(()),
+        }
+    }
+
     /// Whether daemon `id` is up now (another daemon's sessions left
     /// without an end are live only while it is).
     pub async fn is_up(&self, id: &str) -> ServiceResult<bool> {

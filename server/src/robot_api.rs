@@ -82,6 +82,7 @@ impl RobotService for RobotApi {
         let name = &request.get_ref().name;
         validate::name("name", name)?;
         caller.note(format!("robot {name}"), name);
+        self.state.node.refuse_if_elsewhere(name).await?;
         let in_use = self.state.sessions.running_on(name);
         self.state
             .robots

@@ -173,18 +173,6 @@ impl Storage {
         Ok(())
     }
 
-    /// Marks sessions left without an end by a previous run (a crash or a
-    /// kill) as `aborted`; returns how many.
-    pub async fn abort_unfinished_sessions(&self) -> Result<u64> {
-        let r = sqlx::query(
-            "UPDATE sessions SET ended_ms = ?, final_state = 'aborted' WHERE ended_ms IS NULL",
-        )
-        .bind(now_ms())
-        .execute(self.pool())
-        .await?;
-        Ok(r.rows_affected())
-    }
-
     /// Whether a session row exists.
     pub async fn session_exists(&self, id: i64) -> Result<bool> {
         let row = sqlx::query("SELECT 1 FROM sessions WHERE id = ?")
