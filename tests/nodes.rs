@@ -322,6 +322,25 @@ async fn two_daemons_share_the_library_tokens_and_fleet_and_never_serve_one_robo
         );
     }
 
+    // B lists every daemon's sessions, each with the daemon running it.
+    let listed = sessions(&cb)
+        .list_sessions(auth(v1::ListSessionsRequest::default(), &op))
+        .await
+        .unwrap()
+        .into_inner()
+        .sessions;
+    let rows: Vec<(&str, &str, i32)> = listed
+        .iter()
+        .map(|s| (s.id.as_str(), s.daemon_id.as_str(), s.state))
+        .collect();
+    assert_eq!(
+        rows,
+        [
+            (on_a.id.as_str(), "a", v1::SessionState::Running as i32),
+            (on_b.id.as_str(), "b", v1::SessionState::Stopped as i32),
+        ]
+    );
+
     // A dies. Its lease on `arm` holds until the expiry A last wrote.
     let storage = Storage::open(&db).await.unwrap();
     let a_url = a.url.clone();

@@ -292,6 +292,7 @@ impl From<&SessionView> for v1::SessionInfo {
             owner: v.owner.clone(),
             group: v.group.clone(),
             keepalive_s: v.keepalive_s.unwrap_or(0.0),
+            daemon_id: v.daemon.clone(),
         }
     }
 }

@@ -202,7 +202,7 @@ impl Sessions {
             .storage
             .get_session(row)
             .await?
-            .map(|r| view_of_row(&r)))
+            .map(|r| view_of_row(&r, self.node.id())))
     }
 
     /// A session, live or ended.
@@ -233,7 +233,7 @@ impl Sessions {
                 let id = format!("s{}", r.db_id);
                 let v = match live.get(&id) {
                     Some(s) => s.view(),
-                    None => view_of_row(r),
+                    None => view_of_row(r, self.node.id()),
                 };
                 (r.db_id, v)
             })
@@ -320,9 +320,16 @@ impl Sessions {
     }
 }
 
-/// An ended (or, after a crash, aborted) session as stored.
-fn view_of_row(r: &SessionRow) -> SessionView {
+/// An ended (or, after a crash, aborted) session as stored; `here` is
+/// this daemon's id. A row without an end that another daemon runs is
+/// shown as running (what the database knows: ask that daemon, the
+/// view's `daemon`, for its live state; a dead daemon's rows are marked
+/// aborted within a heartbeat after its timeout).
+fn view_of_row(r: &SessionRow, here: &str) -> SessionView {
     let state = match r.final_state.as_deref() {
+        None if !r.daemon.is_empty() && r.daemon != here => {
+            ViewState::Engine(SessionState::Running)
+        }
         Some("aborted") => ViewState::Aborted,
         Some("faulted") => ViewState::Engine(SessionState::Faulted),
         Some(_) => ViewState::Engine(SessionState::Stopped),
@@ -353,6 +360,7 @@ fn view_of_row(r: &SessionRow) -> SessionView {
         keepalive_s: None,
         members: Vec::new(),
         tick: 0,
+        daemon: r.daemon.clone(),
     }
 }
 
@@ -388,7 +396,7 @@ mod tests {
             group: String::new(),
             daemon: "a".into(),
         };
-        let v = view_of_row(&row);
+        let v = view_of_row(&row, "a");
         assert_eq!((v.id.as_str(), v.state), ("s7", ViewState::Aborted));
         assert_eq!((v.stats.ticks, v.stats.missed), (42, 1));
         assert_eq!(v.stats.tracking_error_max_rad, 0.25);
@@ -397,7 +405,7 @@ mod tests {
             final_state: Some("stopped".into()),
             ..row
         };
-        let v = view_of_row(&unreadable);
+        let v = view_of_row(&unreadable, "a");
         assert_eq!(
             v.stats,
             StatsView::default(),

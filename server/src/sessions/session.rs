@@ -86,6 +86,8 @@ pub struct SessionView {
     pub members: Vec<MemberView>,
     /// Tick at which the member phases were taken.
     pub tick: u64,
+    /// Id of the daemon that runs it ('' for sessions before daemon ids).
+    pub daemon: String,
 }
 
 /// One robot of a session, as shown.
@@ -173,6 +175,8 @@ pub(super) struct Snapshot {
 #[derive(Debug)]
 pub struct Session {
     pub(super) id: String,
+    /// Id of the daemon running it (this one).
+    pub(super) daemon: String,
     pub(super) db_id: i64,
     pub(super) robot: String,
     pub(super) library: String,
@@ -327,6 +331,7 @@ impl Session {
                 })
                 .collect(),
             tick: snap.tick,
+            daemon: self.daemon.clone(),
         }
     }
 

@@ -503,6 +503,7 @@ impl Sessions {
         let watchers = Arc::new(Mutex::new(Some(samples)));
         let session = Arc::new(Session {
             id: id.clone(),
+            daemon: self.node.id().to_owned(),
             db_id,
             robot: robot_label.clone(),
             library: record.library.clone(),
