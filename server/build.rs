@@ -6,7 +6,8 @@
 //! systemd-analyze). With `MOTION_REQUIRE_K8S_VALIDATE=1` (CI) a missing
 //! hadolint, kubernetes-validate or PyYAML fails the build with the
 //! command that installs it, and `MOTION_REQUIRE_SYSTEMD_ANALYZE` a
-//! missing systemd-analyze.
+//! missing systemd-analyze. Likewise PostgreSQL for the storage tests
+//! that run on both engines (`MOTION_REQUIRE_POSTGRES`).
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -33,7 +34,9 @@ fn runs(name: &str) -> bool {
 }
 
 fn main() {
-    println!("cargo:rerun-if-changed=../migrations");
+    println!("cargo:rerun-if-changed=../migrations/sqlite");
+    println!("cargo:rerun-if-changed=../migrations/postgres");
+    postgres();
     println!("cargo:rerun-if-env-changed=MOTION_REQUIRE_K8S_VALIDATE");
     println!("cargo:rerun-if-env-changed=PATH");
     let required = std::env::var("MOTION_REQUIRE_K8S_VALIDATE").as_deref() == Ok("1");
@@ -85,5 +88,37 @@ fn main() {
         .is_ok_and(|o| o.status.success());
     if kubectl {
         println!("cargo:rustc-cfg=have_kubectl");
+    }
+}
+
+/// PostgreSQL's server binaries (what `motion_testkit::postgres::bin_dir`
+/// looks for: `MOTION_PG_BIN`, `/usr/lib/postgresql/*/bin`, `PATH`), so
+/// the tests against a real PostgreSQL show as ignored without it (cfg
+/// `have_postgres`); `MOTION_REQUIRE_POSTGRES=1` (CI) makes its absence
+/// an error.
+fn postgres() {
+    println!("cargo:rustc-check-cfg=cfg(have_postgres)");
+    println!("cargo:rerun-if-env-changed=MOTION_REQUIRE_POSTGRES");
+    println!("cargo:rerun-if-env-changed=MOTION_PG_BIN");
+    println!("cargo:rerun-if-changed=/usr/lib/postgresql");
+    let initdb = |d: &std::path::Path| d.join("initdb").is_file();
+    let have = match std::env::var_os("MOTION_PG_BIN") {
+        Some(d) => initdb(std::path::Path::new(&d)),
+        None => {
+            std::fs::read_dir("/usr/lib/postgresql")
+                .into_iter()
+                .flatten()
+                .flatten()
+                .any(|e| initdb(&e.path().join("bin")))
+                || std::env::var_os("PATH")
+                    .is_some_and(|p| std::env::split_paths(&p).any(|d| initdb(&d)))
+        }
+    };
+    if have {
+        println!("cargo:rustc-cfg=have_postgres");
+    } else if std::env::var("MOTION_REQUIRE_POSTGRES").as_deref() == Ok("1") {
+        panic!(
+            "MOTION_REQUIRE_POSTGRES=1 but PostgreSQL's initdb is not installed (looked in MOTION_PG_BIN, /usr/lib/postgresql/*/bin, PATH): apt-get install postgresql"
+        );
     }
 }

@@ -7,9 +7,13 @@
 //! Likewise for the web view's browser test: Chromium and Python's
 //! `websockets` (cfg `have_chromium`; `MOTION_REQUIRE_CHROMIUM=1`, set by
 //! CI, makes their absence an error).
+//!
+//! And PostgreSQL for `tests/engines.rs` (cfg `have_postgres`;
+//! `MOTION_REQUIRE_POSTGRES=1`).
 
 fn main() {
     python_client();
+    postgres();
     browser();
 }
 
@@ -55,6 +59,38 @@ fn browser() {
             } else {
                 "`chromium --version` does not run"
             }
+        );
+    }
+}
+
+/// PostgreSQL's server binaries (what `motion_testkit::postgres::bin_dir`
+/// looks for: `MOTION_PG_BIN`, `/usr/lib/postgresql/*/bin`, `PATH`), so
+/// the tests against a real PostgreSQL show as ignored without it (cfg
+/// `have_postgres`); `MOTION_REQUIRE_POSTGRES=1` (CI) makes its absence
+/// an error.
+fn postgres() {
+    println!("cargo:rustc-check-cfg=cfg(have_postgres)");
+    println!("cargo:rerun-if-env-changed=MOTION_REQUIRE_POSTGRES");
+    println!("cargo:rerun-if-env-changed=MOTION_PG_BIN");
+    println!("cargo:rerun-if-changed=/usr/lib/postgresql");
+    let initdb = |d: &std::path::Path| d.join("initdb").is_file();
+    let have = match std::env::var_os("MOTION_PG_BIN") {
+        Some(d) => initdb(std::path::Path::new(&d)),
+        None => {
+            std::fs::read_dir("/usr/lib/postgresql")
+                .into_iter()
+                .flatten()
+                .flatten()
+                .any(|e| initdb(&e.path().join("bin")))
+                || std::env::var_os("PATH")
+                    .is_some_and(|p| std::env::split_paths(&p).any(|d| initdb(&d)))
+        }
+    };
+    if have {
+        println!("cargo:rustc-cfg=have_postgres");
+    } else if std::env::var("MOTION_REQUIRE_POSTGRES").as_deref() == Ok("1") {
+        panic!(
+            "MOTION_REQUIRE_POSTGRES=1 but PostgreSQL's initdb is not installed (looked in MOTION_PG_BIN, /usr/lib/postgresql/*/bin, PATH): apt-get install postgresql"
         );
     }
 }

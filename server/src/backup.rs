@@ -2,13 +2,13 @@
 //! daemon serves (`VACUUM INTO` a temporary file beside the database),
 //! opened and unlinked at once, so nothing is left behind whatever happens
 //! to the stream (or the daemon) afterwards; the caller streams the open
-//! file.
+//! file. SQLite only: a PostgreSQL database is backed up with `pg_dump`.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use crate::error::{ServiceError, ServiceResult};
-use crate::storage::Storage;
+use crate::storage::{Database, NO_PG_BACKUP, Storage, StorageError};
 
 /// A finished copy, open and already unlinked.
 #[derive(Debug)]
@@ -43,8 +43,13 @@ fn temp_path(database: &Path) -> PathBuf {
 }
 
 /// Copies the database at `database` (served by `storage`) and returns
-/// the open copy.
-pub async fn snapshot(storage: &Storage, database: &Path) -> ServiceResult<Snapshot> {
+/// the open copy. A PostgreSQL database is refused
+/// ([`crate::storage::StorageError::Unsupported`]: FAILED_PRECONDITION,
+/// saying to use `pg_dump`).
+pub async fn snapshot(storage: &Storage, database: &Database) -> ServiceResult<Snapshot> {
+    let Some(database) = database.sqlite_path() else {
+        return Err(StorageError::Unsupported(NO_PG_BACKUP).into());
+    };
     let path = temp_path(database);
     let io = |what: &str, e: std::io::Error| {
         ServiceError::Internal(format!("backup {what} {}: {e}", path.display()))

@@ -11,6 +11,7 @@ use clap::{CommandFactory, FromArgMatches, Parser, ValueEnum};
 use serde::{Deserialize, Serialize};
 
 pub use crate::auth::AuthMode;
+pub use crate::storage::Database;
 
 /// Log output format.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
@@ -41,19 +42,23 @@ pub struct Config {
     /// Address to listen on.
     #[arg(long, env = "MOTION_LISTEN", default_value = "127.0.0.1:50051")]
     pub listen: SocketAddr,
-    /// SQLite database file (created if missing).
+    /// Database: a SQLite file (created if missing), or a PostgreSQL
+    /// server as a `postgres://USER:PASSWORD@HOST:PORT/DATABASE` URL
+    /// (`postgresql://` too; several daemons may share one). A URL that
+    /// names PostgreSQL but cannot be parsed is refused at start.
     #[arg(
         long,
         env = "MOTION_DATABASE",
         default_value = "motiond.db",
         global = true
     )]
-    pub database: PathBuf,
+    pub database: Database,
     /// Largest size the database may grow to, MiB (unset: the disk's free
     /// space). A write that would pass it fails with RESOURCE_EXHAUSTED
     /// ("the database is full") and leaves nothing partial, exactly as a
     /// full disk does; deleting demonstrations or patterns frees room.
-    /// At least 1; the schema alone takes about 0.2 MiB.
+    /// At least 1; the schema alone takes about 0.2 MiB. SQLite only
+    /// (PostgreSQL is capped by its own disk and quotas).
     #[arg(long, env = "MOTION_DATABASE_MAX_MB")]
     pub database_max_mb: Option<u64>,
     /// Log format.
@@ -291,10 +296,11 @@ impl Config {
         Ok(config)
     }
 
-    /// The defaults with a given database path (for tests and embedding).
-    pub fn with_database(database: PathBuf) -> Self {
+    /// The defaults with a given database: a SQLite path or a
+    /// [`Database`] (for tests and embedding).
+    pub fn with_database(database: impl Into<Database>) -> Self {
         let mut c = Self::parse_from(["motiond"]);
-        c.database = database;
+        c.database = database.into();
         c
     }
 
@@ -319,6 +325,15 @@ impl Config {
         }
         if self.database_max_mb == Some(0) {
             return invalid("database_max_mb", "= 0; at least 1".into());
+        }
+        if let (Some(mb), true) = (self.database_max_mb, self.database.is_postgres()) {
+            return invalid(
+                "database_max_mb",
+                format!(
+                    "= {mb} caps a SQLite file; `database` is a PostgreSQL server ({}): cap it with the server's disk or quotas instead",
+                    self.database
+                ),
+            );
         }
         if self.max_concurrent_uploads == 0 {
             return invalid("max_concurrent_uploads", "= 0; at least 1".into());
@@ -519,7 +534,7 @@ mod tests {
 
     #[test]
     fn auth_is_off_on_loopback_only_and_off_elsewhere_needs_insecure() {
-        let mut c = Config::with_database("x.db".into());
+        let mut c = Config::with_database(PathBuf::from("x.db"));
         assert_eq!(
             c.auth_mode(),
             AuthMode::Off,
@@ -563,12 +578,12 @@ mod tests {
 
     #[test]
     fn out_of_range_values_are_named() {
-        let mut c = Config::with_database("x.db".into());
+        let mut c = Config::with_database(PathBuf::from("x.db"));
         assert!(c.check().is_ok());
         c.link_watchdog_s = f64::NAN;
         let e = c.check().unwrap_err().to_string();
         assert!(e.contains("link_watchdog_s"), "{e}");
-        let mut c = Config::with_database("x.db".into());
+        let mut c = Config::with_database(PathBuf::from("x.db"));
         c.max_concurrent_fits = 0;
         assert!(
             c.check()
@@ -576,23 +591,23 @@ mod tests {
                 .to_string()
                 .contains("max_concurrent_fits")
         );
-        let mut c = Config::with_database("x.db".into());
+        let mut c = Config::with_database(PathBuf::from("x.db"));
         c.max_concurrent_uploads = 0;
         let e = c.check().unwrap_err().to_string();
         assert!(e.contains("max_concurrent_uploads"), "{e}");
-        let mut c = Config::with_database("x.db".into());
+        let mut c = Config::with_database(PathBuf::from("x.db"));
         c.database_max_mb = Some(0);
         let e = c.check().unwrap_err().to_string();
         assert!(e.contains("database_max_mb"), "{e}");
         c.database_max_mb = Some(1);
         c.check().expect("1 MiB is a valid limit");
         for bad in [0.0, -1.0, f64::INFINITY, f64::NAN, 1e6] {
-            let mut c = Config::with_database("x.db".into());
+            let mut c = Config::with_database(PathBuf::from("x.db"));
             c.upload_idle_timeout_s = bad;
             let e = c.check().unwrap_err().to_string();
             assert!(e.contains("upload_idle_timeout_s"), "{bad}: {e}");
         }
-        let mut c = Config::with_database("x.db".into());
+        let mut c = Config::with_database(PathBuf::from("x.db"));
         assert_eq!(c.metrics_listen, None, "metrics are off by default");
         c.metrics_listen = Some(c.listen);
         assert!(
@@ -611,7 +626,7 @@ mod tests {
 
     #[test]
     fn the_web_listener_is_off_by_default_and_comes_from_flag_env_or_file() {
-        let c = Config::with_database("x.db".into());
+        let c = Config::with_database(PathBuf::from("x.db"));
         assert_eq!(c.http_listen, None, "the web view is off by default");
         let want = Some("127.0.0.1:8080".parse().expect("addr"));
         let c = Config::load(["motiond", "--http-listen", "127.0.0.1:8080"]).expect("parses");
@@ -630,7 +645,7 @@ mod tests {
         let c = Config::load(["motiond", "--config", path.to_str().expect("utf8")]).expect("loads");
         assert_eq!(c.http_listen, want, "the file key");
         // Its own port: not the gRPC one, not the metrics one.
-        let mut c = Config::with_database("x.db".into());
+        let mut c = Config::with_database(PathBuf::from("x.db"));
         c.http_listen = Some(c.listen);
         let e = c.check().unwrap_err().to_string();
         assert!(e.contains("http_listen") && e.contains("gRPC"), "{e}");
@@ -642,7 +657,7 @@ mod tests {
         assert!(c.check().is_ok());
         // The web listener counts for the auth default: off only when
         // everything with access control is on loopback.
-        let mut c = Config::with_database("x.db".into());
+        let mut c = Config::with_database(PathBuf::from("x.db"));
         c.http_listen = Some("0.0.0.0:8080".parse().expect("addr"));
         assert_eq!(c.auth_mode(), AuthMode::Required);
         assert!(c.check().is_ok());

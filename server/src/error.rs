@@ -149,6 +149,9 @@ impl From<ServiceError> for Status {
                     "the database is full (its --database-max-mb limit or the disk): nothing was stored; delete demonstrations or patterns, or give it more room",
                 )
             }
+            ServiceError::Storage(s @ StorageError::Unsupported(_)) => {
+                Status::failed_precondition(s.to_string())
+            }
             ServiceError::Storage(s) => {
                 tracing::error!(error = %s, "storage failure");
                 Status::internal("storage failure (see the server log)")

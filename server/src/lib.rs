@@ -65,7 +65,7 @@ pub enum ServeError {
     /// The database could not be opened or migrated.
     #[error("database {path}: {cause}")]
     Storage {
-        /// Database path.
+        /// Database path, or PostgreSQL URL without its password.
         path: String,
         /// Cause (said in the message, so not also a `source`: `motiond`
         /// prints the chain and would say it twice).
@@ -220,20 +220,20 @@ pub async fn serve_with_listeners(
     config.check()?;
     let tls = tls_config(&config)?;
     let builtin = builtin_robot(&config)?;
-    let storage = Storage::open_limited(
+    let storage = Storage::connect(
         &config.database,
         config.database_max_mb.map(|mb| mb.saturating_mul(1 << 20)),
     )
     .await
     .map_err(|cause| ServeError::Storage {
-        path: config.database.display().to_string(),
+        path: config.database.to_string(),
         cause,
     })?;
     storage
         .check_writable()
         .await
         .map_err(|cause| ServeError::Storage {
-            path: config.database.display().to_string(),
+            path: config.database.to_string(),
             cause,
         })?;
     match storage.abort_unfinished_sessions().await {
@@ -372,7 +372,7 @@ pub async fn serve_with_listeners(
         }
     }
     if let Ok(addr) = listener.local_addr() {
-        tracing::info!(%addr, database = %config.database.display(), "motiond listening");
+        tracing::info!(%addr, database = %config.database, "motiond listening");
     }
     // Accepted sockets get TCP_NODELAY: without it, responses larger than
     // a segment wait ~40 ms for the peer's delayed ACK (measured: list and

@@ -66,16 +66,12 @@ async fn offline(config: &Config, command: &DaemonCommand) -> anyhow::Result<()>
             .map_err(|e| anyhow::anyhow!("--expires `{d}`: {e}"))?,
     };
     let spec = motion_server::convert::token_spec(name, Some(role_parsed), robots, expires_in_s)?;
-    let storage = motion_server::storage::Storage::open(&config.database)
+    let storage = motion_server::storage::Storage::connect(&config.database, None)
         .await
-        .map_err(|e| anyhow::anyhow!("database {}: {e}", config.database.display()))?;
+        .map_err(|e| anyhow::anyhow!("database {}: {e}", config.database))?;
     for r in &spec.robots {
         let known = r == &config.sim_robot || storage.get_robot(r).await?.is_some();
-        anyhow::ensure!(
-            known,
-            "robot `{r}` not found in {}",
-            config.database.display()
-        );
+        anyhow::ensure!(known, "robot `{r}` not found in {}", config.database);
     }
     let tokens = motion_server::auth::Tokens::new(storage.clone());
     let created = tokens

@@ -25,12 +25,16 @@
 //!
 //! [`Rng`] is the fuzz harnesses' random source: SplitMix64, small and the
 //! same sequence on every platform, so a seed reproduces a run.
+//!
+//! [`postgres::PgCluster`] is a throwaway PostgreSQL server for the tests
+//! that run against both storage engines.
 #![allow(unsafe_code)] // a GlobalAlloc impl is unsafe by definition
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
 
+pub mod postgres;
 mod rng;
 pub use rng::Rng;
 

@@ -1,15 +1,25 @@
-//! SQLite storage (sqlx). All SQL of the daemon lives in this module; it
-//! takes and returns domain types, never rows.
+//! Storage on SQLite (the embedded default) or PostgreSQL (sqlx). All SQL
+//! of the daemon lives in this module; it takes and returns domain types,
+//! never rows.
+//!
+//! One set of queries serves both engines: they are written once with
+//! `$N` placeholders (which sqlx's SQLite driver reads as `?N`) in SQL both
+//! engines speak, and [`with_pool!`] runs the same code on whichever pool
+//! is open. Where the engines differ (an aggregate, a string search, the
+//! version lock of a pattern insert, PRAGMAs, backups, the write check)
+//! the code branches on [`Engine`] in one place each.
 //!
 //! Samples are stored compactly: one little-endian `f64` blob per column
-//! (time, then each DOF). Every write is a single transaction, so a failed
-//! or interrupted upload, fit or delete leaves nothing behind.
+//! (time, then each DOF; `BLOB` on SQLite, `bytea` on PostgreSQL). Every
+//! write is a single transaction, so a failed or interrupted upload, fit
+//! or delete leaves nothing behind.
 
 use std::path::Path;
 use std::str::FromStr;
 use std::time::{SystemTime, UNIX_EPOCH};
 
 use sqlx::SqlitePool;
+use sqlx::postgres::{PgConnectOptions, PgPool, PgPoolOptions};
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use thiserror::Error;
 
@@ -39,23 +49,42 @@ pub enum StorageError {
     #[error("corrupt row: {0}")]
     Corrupt(String),
     /// The database opens but cannot be written: another process holds
-    /// its write lock (another `motiond` on the same file?) or the file or
-    /// its directory is read-only.
+    /// its write lock (another `motiond` on the same file?), the file or
+    /// its directory is read-only, or the PostgreSQL server is a read-only
+    /// standby.
     #[error("cannot write to it: {0}")]
     Unwritable(String),
+    /// What was asked is done another way on this engine (e.g. an online
+    /// backup of a PostgreSQL database: `pg_dump`).
+    #[error("{0}")]
+    Unsupported(&'static str),
 }
+
+/// Why `AdminService.Backup` refuses a PostgreSQL database.
+pub(crate) const NO_PG_BACKUP: &str = "online backups through motiond are for SQLite databases; this daemon stores its data in PostgreSQL: back it up with the server's tools (pg_dump -Fc, or continuous archiving), which copy every daemon's shared data at once";
+
+/// SQLSTATE `53100` (`disk_full`): PostgreSQL could not extend a file.
+const PG_DISK_FULL: &str = "53100";
 
 impl StorageError {
     /// The write failed because the database reached its size limit
     /// (`--database-max-mb`) or the disk is full (SQLite's `SQLITE_FULL`,
-    /// result code 13): the transaction was rolled back whole.
+    /// result code 13; PostgreSQL's SQLSTATE 53100 `disk_full`): the
+    /// transaction was rolled back whole.
     pub fn is_full(&self) -> bool {
         const SQLITE_FULL: i32 = 13;
         match self {
-            StorageError::Database(sqlx::Error::Database(e)) => e
-                .code()
-                .and_then(|c| c.parse::<i32>().ok())
-                .is_some_and(|c| c & 0xff == SQLITE_FULL),
+            StorageError::Database(sqlx::Error::Database(e)) => {
+                let code = e.code();
+                let code = code.as_deref();
+                if e.try_downcast_ref::<sqlx::postgres::PgDatabaseError>()
+                    .is_some()
+                {
+                    return code == Some(PG_DISK_FULL);
+                }
+                code.and_then(|c| c.parse::<i32>().ok())
+                    .is_some_and(|c| c & 0xff == SQLITE_FULL)
+            }
             _ => false,
         }
     }
@@ -65,20 +94,72 @@ type Result<T> = std::result::Result<T, StorageError>;
 
 mod access;
 mod demos;
+#[cfg(test)]
+mod engine_tests;
+mod location;
 mod patterns;
 mod robots;
 mod sessions;
 
 pub use access::{AuditRecord, NewToken, TokenRecord};
 pub use demos::DemoInfo;
+pub use location::{BadDatabaseUrl, Database};
 pub use patterns::PatternRecord;
 pub use robots::{RobotBackend, RobotRecord, StoredJoint};
 pub use sessions::{EventRecord, NewSessionRow, SessionRow};
 
+/// The engine behind a [`Storage`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Engine {
+    /// SQLite, embedded (one machine).
+    Sqlite,
+    /// A PostgreSQL server (shared by several daemons).
+    Postgres,
+}
+
+impl Engine {
+    /// The SQL for this engine: `sqlite` or `postgres` (for the few
+    /// statements the engines spell differently).
+    pub(crate) fn pick(self, sqlite: &'static str, postgres: &'static str) -> &'static str {
+        match self {
+            Engine::Sqlite => sqlite,
+            Engine::Postgres => postgres,
+        }
+    }
+}
+
+/// The open pool, one per engine.
+#[derive(Debug, Clone)]
+enum Pool {
+    Sqlite(SqlitePool),
+    Postgres(PgPool),
+}
+
+/// Runs `$body` with `$pool` bound to whichever pool `$storage` holds
+/// (`&SqlitePool` or `&PgPool`): the same code, compiled once per engine,
+/// so each query is written once. The body must give the same type on
+/// both (convert query results inside it).
+macro_rules! with_pool {
+    ($storage:expr, $pool:ident => $body:expr) => {
+        match $storage.pool() {
+            $crate::storage::PoolRef::Sqlite($pool) => $body,
+            $crate::storage::PoolRef::Postgres($pool) => $body,
+        }
+    };
+}
+pub(crate) use with_pool;
+
+/// A borrowed pool, for [`with_pool!`].
+#[doc(hidden)]
+pub(crate) enum PoolRef<'a> {
+    Sqlite(&'a SqlitePool),
+    Postgres(&'a PgPool),
+}
+
 /// The daemon's database.
 #[derive(Debug, Clone)]
 pub struct Storage {
-    pool: SqlitePool,
+    pool: Pool,
 }
 
 pub(crate) fn now_ms() -> i64 {
@@ -115,9 +196,31 @@ pub(crate) fn to_json(v: &[String]) -> String {
     serde_json::to_string(v).unwrap_or_else(|_| "[]".into())
 }
 
+/// The SQLite migrations (`migrations/sqlite/`), embedded.
+pub(crate) fn sqlite_migrator() -> sqlx::migrate::Migrator {
+    sqlx::migrate!("../migrations/sqlite")
+}
+
+/// The PostgreSQL migrations (`migrations/postgres/`), embedded: the same
+/// versions and schema as SQLite's, in PostgreSQL's types.
+pub(crate) fn postgres_migrator() -> sqlx::migrate::Migrator {
+    sqlx::migrate!("../migrations/postgres")
+}
+
 impl Storage {
-    /// Opens (creating if missing) the database at `path`, in WAL mode, and
-    /// applies the migrations; no size limit.
+    /// Opens `database` and applies the migrations: a SQLite file
+    /// (created if missing, capped at `max_bytes` if given) or a
+    /// PostgreSQL server (`max_bytes` must be `None`: PostgreSQL is
+    /// capped by its own quotas and disk).
+    pub async fn connect(database: &Database, max_bytes: Option<u64>) -> Result<Self> {
+        match database {
+            Database::Sqlite(path) => Self::open_limited(path, max_bytes).await,
+            Database::Postgres(url) => Self::open_postgres(url).await,
+        }
+    }
+
+    /// Opens (creating if missing) the SQLite database at `path`, in WAL
+    /// mode, and applies the migrations; no size limit.
     pub async fn open(path: &Path) -> Result<Self> {
         Self::open_limited(path, None).await
     }
@@ -154,40 +257,110 @@ impl Storage {
             })
             .connect_with(options)
             .await?;
-        let migrator = sqlx::migrate!("../migrations");
-        if let Err(e) = refuse_newer_schema(&pool, &migrator).await {
-            pool.close().await;
-            return Err(e);
+        let storage = Self {
+            pool: Pool::Sqlite(pool),
+        };
+        storage.migrate(&sqlite_migrator()).await?;
+        Ok(storage)
+    }
+
+    /// Connects to the PostgreSQL server at `url` (8 connections: several
+    /// daemons share the server, and its default allows 100) and applies
+    /// the migrations (sqlx holds an advisory lock while it does, so
+    /// daemons starting together migrate one after the other).
+    pub async fn open_postgres(url: &str) -> Result<Self> {
+        let options = PgConnectOptions::from_str(url)?.application_name("motiond");
+        let pool = PgPoolOptions::new()
+            .max_connections(8)
+            .acquire_timeout(std::time::Duration::from_secs(10))
+            .connect_with(options)
+            .await?;
+        let storage = Self {
+            pool: Pool::Postgres(pool),
+        };
+        storage.migrate(&postgres_migrator()).await?;
+        Ok(storage)
+    }
+
+    /// Refuses a newer schema, then applies `migrator`; closes the pool on
+    /// failure.
+    async fn migrate(&self, migrator: &sqlx::migrate::Migrator) -> Result<()> {
+        let result = async {
+            self.refuse_newer_schema(migrator).await?;
+            match &self.pool {
+                Pool::Sqlite(p) => migrator.run(p).await?,
+                Pool::Postgres(p) => migrator.run(p).await?,
+            }
+            Ok(())
         }
-        migrator.run(&pool).await?;
-        Ok(Self { pool })
+        .await;
+        if result.is_err() {
+            self.close().await;
+        }
+        result
     }
 
-    /// Closes every connection (checkpoints the WAL).
+    /// The engine this storage runs on.
+    pub fn engine(&self) -> Engine {
+        match &self.pool {
+            Pool::Sqlite(_) => Engine::Sqlite,
+            Pool::Postgres(_) => Engine::Postgres,
+        }
+    }
+
+    /// Closes every connection (on SQLite, checkpoints the WAL).
     pub async fn close(&self) {
-        self.pool.close().await;
+        match &self.pool {
+            Pool::Sqlite(p) => p.close().await,
+            Pool::Postgres(p) => p.close().await,
+        }
     }
 
-    /// Writes a consistent copy of the whole database to `path` (which
-    /// must not exist) with `VACUUM INTO`, while other connections keep
-    /// reading and writing: the copy is one read transaction's view, and
-    /// compacted.
+    /// Writes a consistent copy of the whole SQLite database to `path`
+    /// (which must not exist) with `VACUUM INTO`, while other connections
+    /// keep reading and writing: the copy is one read transaction's view,
+    /// and compacted. On PostgreSQL: [`StorageError::Unsupported`] (a
+    /// server-side copy is `pg_dump`'s job, and the file would land on the
+    /// database server, not beside the daemon).
     pub async fn vacuum_into(&self, path: &Path) -> Result<()> {
+        let pool = match &self.pool {
+            Pool::Sqlite(p) => p,
+            Pool::Postgres(_) => {
+                return Err(StorageError::Unsupported(NO_PG_BACKUP));
+            }
+        };
         let target = path.to_str().ok_or_else(|| {
             StorageError::Corrupt(format!("backup path {} is not UTF-8", path.display()))
         })?;
         sqlx::query("VACUUM INTO ?")
             .bind(target)
-            .execute(&self.pool)
+            .execute(pool)
             .await?;
         Ok(())
     }
 
-    /// Takes the write lock once and releases it, so a daemon finds out at
-    /// start (after waiting 2 s for a lock held elsewhere) that it could
-    /// not store anything, instead of failing every write later.
+    /// Finds out at start whether the daemon could store anything, instead
+    /// of failing every write later. SQLite: takes the write lock once and
+    /// releases it (after waiting 2 s for a lock held elsewhere).
+    /// PostgreSQL: refuses a read-only server (a hot standby, or
+    /// `default_transaction_read_only`); several daemons writing to one
+    /// server at once is the point, so nothing is locked.
     pub async fn check_writable(&self) -> Result<()> {
-        let mut conn = self.pool.acquire().await?;
+        let pool = match &self.pool {
+            Pool::Sqlite(p) => p,
+            Pool::Postgres(p) => {
+                let read_only: String = sqlx::query_scalar("SHOW transaction_read_only")
+                    .fetch_one(p)
+                    .await?;
+                if read_only == "on" {
+                    return Err(StorageError::Unwritable(
+                        "the PostgreSQL server only accepts read-only transactions (a standby, or default_transaction_read_only = on): point --database at the primary".into(),
+                    ));
+                }
+                return Ok(());
+            }
+        };
+        let mut conn = pool.acquire().await?;
         sqlx::query("PRAGMA busy_timeout = 2000")
             .execute(&mut *conn)
             .await?;
@@ -218,59 +391,79 @@ impl Storage {
         Ok(())
     }
 
-    /// SQLite's `PRAGMA integrity_check`: `"ok"`, or what it found.
+    /// SQLite's `PRAGMA integrity_check`: `"ok"`, or what it found. On
+    /// PostgreSQL (which checksums and recovers its own pages) `"ok"` once
+    /// a query answers.
     pub async fn integrity_check(&self) -> Result<String> {
-        let rows: Vec<String> = sqlx::query_scalar("PRAGMA integrity_check")
-            .fetch_all(&self.pool)
-            .await?;
-        Ok(rows.join("\n"))
+        match &self.pool {
+            Pool::Sqlite(p) => {
+                let rows: Vec<String> = sqlx::query_scalar("PRAGMA integrity_check")
+                    .fetch_all(p)
+                    .await?;
+                Ok(rows.join("\n"))
+            }
+            Pool::Postgres(p) => {
+                sqlx::query("SELECT 1").execute(p).await?;
+                Ok("ok".into())
+            }
+        }
     }
 
     /// The newest schema migration applied.
     pub async fn schema_version(&self) -> Result<i64> {
-        let v: Option<i64> =
-            sqlx::query_scalar("SELECT MAX(version) FROM _sqlx_migrations WHERE success = 1")
-                .fetch_one(&self.pool)
-                .await?;
+        let v: Option<i64> = with_pool!(self, pool => {
+            sqlx::query_scalar("SELECT MAX(version) FROM _sqlx_migrations WHERE success")
+                .fetch_one(pool)
+                .await?
+        });
         Ok(v.unwrap_or(0))
     }
 
-    /// The connection pool (for the storage submodules).
-    pub(crate) fn pool(&self) -> &SqlitePool {
-        &self.pool
+    /// The pool, for [`with_pool!`] in the storage submodules.
+    pub(crate) fn pool(&self) -> PoolRef<'_> {
+        match &self.pool {
+            Pool::Sqlite(p) => PoolRef::Sqlite(p),
+            Pool::Postgres(p) => PoolRef::Postgres(p),
+        }
     }
-}
 
-/// Fails with [`StorageError::NewerSchema`] when the database records
-/// applied migrations that `migrator` does not have (migrations are
-/// forward-only: a database is only ever opened by its version or a
-/// newer one). A new database, without `_sqlx_migrations`, passes.
-async fn refuse_newer_schema(pool: &SqlitePool, migrator: &sqlx::migrate::Migrator) -> Result<()> {
-    let has_table: Option<String> = sqlx::query_scalar(
-        "SELECT name FROM sqlite_master WHERE type = 'table' AND name = '_sqlx_migrations'",
-    )
-    .fetch_optional(pool)
-    .await?;
-    if has_table.is_none() {
-        return Ok(());
+    /// Fails with [`StorageError::NewerSchema`] when the database records
+    /// applied migrations that `migrator` does not have (migrations are
+    /// forward-only: a database is only ever opened by its version or a
+    /// newer one). A new database, without `_sqlx_migrations`, passes.
+    async fn refuse_newer_schema(&self, migrator: &sqlx::migrate::Migrator) -> Result<()> {
+        let has_table: Option<String> = with_pool!(self, pool => {
+            sqlx::query_scalar(self.engine().pick(
+                "SELECT name FROM sqlite_master WHERE type = 'table' AND name = '_sqlx_migrations'",
+                "SELECT to_regclass('_sqlx_migrations')::text",
+            ))
+            .fetch_optional(pool)
+            .await?
+            .flatten()
+        });
+        if has_table.is_none() {
+            return Ok(());
+        }
+        let applied: Vec<(i64, String)> = with_pool!(self, pool => {
+            sqlx::query_as(
+                "SELECT version, description FROM _sqlx_migrations WHERE success ORDER BY version",
+            )
+            .fetch_all(pool)
+            .await?
+        });
+        let known: Vec<i64> = migrator.iter().map(|m| m.version).collect();
+        let unknown: Vec<(i64, String)> = applied
+            .into_iter()
+            .filter(|(v, _)| !known.contains(v))
+            .collect();
+        if unknown.is_empty() {
+            return Ok(());
+        }
+        Err(StorageError::NewerSchema {
+            unknown,
+            known_latest: known.iter().copied().max().unwrap_or(0),
+        })
     }
-    let applied: Vec<(i64, String)> = sqlx::query_as(
-        "SELECT version, description FROM _sqlx_migrations WHERE success = 1 ORDER BY version",
-    )
-    .fetch_all(pool)
-    .await?;
-    let known: Vec<i64> = migrator.iter().map(|m| m.version).collect();
-    let unknown: Vec<(i64, String)> = applied
-        .into_iter()
-        .filter(|(v, _)| !known.contains(v))
-        .collect();
-    if unknown.is_empty() {
-        return Ok(());
-    }
-    Err(StorageError::NewerSchema {
-        unknown,
-        known_latest: known.iter().copied().max().unwrap_or(0),
-    })
 }
 
 /// Milliseconds since the Unix epoch, now.
@@ -283,7 +476,7 @@ mod tests {
     use super::*;
 
     /// A pattern as JSON: 1 Hz sine on DOF `y`, fitted from 3 s.
-    fn sine_pattern_json() -> String {
+    pub(super) fn sine_pattern_json() -> String {
         let times: Vec<f64> = (0..3000).map(|i| f64::from(i) * 1e-3).collect();
         let rows = times
             .iter()
@@ -314,7 +507,7 @@ mod tests {
             .await
             .expect("raw open");
         // The first released schema only (0001), as that daemon left it.
-        let all = sqlx::migrate!("../migrations");
+        let all = sqlite_migrator();
         assert!(all.iter().count() >= 4);
         let first = sqlx::migrate::Migrator {
             migrations: std::borrow::Cow::Owned(all.migrations[..1].to_vec()),
@@ -389,7 +582,10 @@ mod tests {
             "INSERT INTO _sqlx_migrations (version, description, installed_on, success, checksum, execution_time) \
              VALUES (9999, 'from the future', CURRENT_TIMESTAMP, 1, X'00', 0)",
         )
-        .execute(storage.pool())
+        .execute(match storage.pool() {
+            PoolRef::Sqlite(p) => p,
+            PoolRef::Postgres(_) => unreachable!("a SQLite file"),
+        })
         .await
         .expect("insert");
         storage.close().await;

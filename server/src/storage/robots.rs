@@ -1,8 +1,6 @@
 //! Stored robots (the built-in simulated robot is configured, not stored).
 
-use sqlx::Row;
-
-use super::{Result, Storage, StorageError, now_ms};
+use super::{Result, Storage, StorageError, now_ms, with_pool};
 
 /// Where a stored robot's setpoints go.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -52,6 +50,16 @@ pub struct RobotRecord {
     pub created_ms: i64,
 }
 
+/// A robot row.
+#[derive(sqlx::FromRow)]
+struct RobotRow {
+    name: String,
+    backend: String,
+    urdf: Option<String>,
+    joints: String,
+    created_ms: i64,
+}
+
 impl Storage {
     /// Stores a validated robot; `None` when the name is taken.
     pub async fn insert_robot(
@@ -64,18 +72,21 @@ impl Storage {
         let created_ms = now_ms();
         let joints_json = serde_json::to_string(joints)
             .map_err(|e| StorageError::Corrupt(format!("robot joints: {e}")))?;
-        let r = sqlx::query(
-            "INSERT INTO robots (name, backend, urdf, joints, created_ms) VALUES (?, ?, ?, ?, ?)
-             ON CONFLICT(name) DO NOTHING",
-        )
-        .bind(name)
-        .bind(backend.as_str())
-        .bind(urdf)
-        .bind(joints_json)
-        .bind(created_ms)
-        .execute(self.pool())
-        .await?;
-        Ok((r.rows_affected() > 0).then(|| RobotRecord {
+        let n = with_pool!(self, pool => {
+            sqlx::query(
+                "INSERT INTO robots (name, backend, urdf, joints, created_ms) VALUES ($1, $2, $3, $4, $5)
+                 ON CONFLICT(name) DO NOTHING",
+            )
+            .bind(name)
+            .bind(backend.as_str())
+            .bind(urdf)
+            .bind(&joints_json)
+            .bind(created_ms)
+            .execute(pool)
+            .await?
+            .rows_affected()
+        });
+        Ok((n > 0).then(|| RobotRecord {
             name: name.into(),
             backend,
             urdf: urdf.map(str::to_owned),
@@ -86,47 +97,50 @@ impl Storage {
 
     /// One robot.
     pub async fn get_robot(&self, name: &str) -> Result<Option<RobotRecord>> {
-        let row = sqlx::query(
-            "SELECT name, backend, urdf, joints, created_ms FROM robots WHERE name = ?",
-        )
-        .bind(name)
-        .fetch_optional(self.pool())
-        .await?;
-        row.as_ref().map(robot_record).transpose()
+        let row: Option<RobotRow> = with_pool!(self, pool => {
+            sqlx::query_as("SELECT name, backend, urdf, joints, created_ms FROM robots WHERE name = $1")
+                .bind(name)
+                .fetch_optional(pool)
+                .await?
+        });
+        row.map(robot_record).transpose()
     }
 
     /// Every stored robot, by name.
     pub async fn list_robots(&self) -> Result<Vec<RobotRecord>> {
-        let rows =
-            sqlx::query("SELECT name, backend, urdf, joints, created_ms FROM robots ORDER BY name")
-                .fetch_all(self.pool())
-                .await?;
-        rows.iter().map(robot_record).collect()
+        let rows: Vec<RobotRow> = with_pool!(self, pool => {
+            sqlx::query_as("SELECT name, backend, urdf, joints, created_ms FROM robots ORDER BY name")
+                .fetch_all(pool)
+                .await?
+        });
+        rows.into_iter().map(robot_record).collect()
     }
 
     /// Deletes a robot; false when it did not exist.
     pub async fn delete_robot(&self, name: &str) -> Result<bool> {
-        let r = sqlx::query("DELETE FROM robots WHERE name = ?")
-            .bind(name)
-            .execute(self.pool())
-            .await?;
-        Ok(r.rows_affected() > 0)
+        let n = with_pool!(self, pool => {
+            sqlx::query("DELETE FROM robots WHERE name = $1")
+                .bind(name)
+                .execute(pool)
+                .await?
+                .rows_affected()
+        });
+        Ok(n > 0)
     }
 }
 
-fn robot_record(r: &sqlx::sqlite::SqliteRow) -> Result<RobotRecord> {
-    let backend = match r.try_get::<String, _>("backend")?.as_str() {
+fn robot_record(r: RobotRow) -> Result<RobotRecord> {
+    let backend = match r.backend.as_str() {
         "simulated" => RobotBackend::Simulated,
         "remote" => RobotBackend::Remote,
         other => return Err(StorageError::Corrupt(format!("robot backend `{other}`"))),
     };
-    let joints: String = r.try_get("joints")?;
     Ok(RobotRecord {
-        name: r.try_get("name")?,
+        name: r.name,
         backend,
-        urdf: r.try_get("urdf")?,
-        joints: serde_json::from_str(&joints)
+        urdf: r.urdf,
+        joints: serde_json::from_str(&r.joints)
             .map_err(|e| StorageError::Corrupt(format!("robot joints: {e}")))?,
-        created_ms: r.try_get("created_ms")?,
+        created_ms: r.created_ms,
     })
 }

@@ -1,8 +1,6 @@
 //! Session rows and their events.
 
-use sqlx::Row;
-
-use super::{Result, Storage, json_list, now_ms, to_json};
+use super::{Result, Storage, json_list, now_ms, to_json, with_pool};
 
 /// `SELECT` of every session column, then `$tail` (a literal, so the SQL
 /// stays static).
@@ -68,23 +66,49 @@ pub struct SessionRow {
     pub group: String,
 }
 
-fn session_row(r: &sqlx::sqlite::SqliteRow) -> Result<SessionRow> {
-    Ok(SessionRow {
-        db_id: r.try_get("id")?,
-        robot: r.try_get("robot")?,
-        library: r.try_get("library")?,
-        version: r.try_get::<i64, _>("version")? as u32,
-        tick_hz: r.try_get("tick_hz")?,
-        started_ms: r.try_get("started_ms")?,
-        ended_ms: r.try_get("ended_ms")?,
-        final_state: r.try_get("final_state")?,
-        stats_json: r.try_get("stats_json")?,
+/// A session row as stored.
+#[derive(sqlx::FromRow)]
+struct StoredSession {
+    id: i64,
+    robot: String,
+    library: String,
+    version: i64,
+    tick_hz: f64,
+    started_ms: i64,
+    ended_ms: Option<i64>,
+    final_state: Option<String>,
+    stats_json: Option<String>,
+    dof_names: String,
+    joints: String,
+    owner: String,
+    group_name: String,
+}
+
+fn session_row(r: StoredSession) -> SessionRow {
+    SessionRow {
+        db_id: r.id,
+        robot: r.robot,
+        library: r.library,
+        version: r.version as u32,
+        tick_hz: r.tick_hz,
+        started_ms: r.started_ms,
+        ended_ms: r.ended_ms,
+        final_state: r.final_state,
+        stats_json: r.stats_json,
         // One unreadable list never breaks a listing.
-        dof_names: json_list(r.try_get("dof_names")?).unwrap_or_default(),
-        joints: json_list(r.try_get("joints")?).unwrap_or_default(),
-        owner: r.try_get("owner")?,
-        group: r.try_get("group_name")?,
-    })
+        dof_names: json_list(&r.dof_names).unwrap_or_default(),
+        joints: json_list(&r.joints).unwrap_or_default(),
+        owner: r.owner,
+        group: r.group_name,
+    }
+}
+
+/// A stored event.
+#[derive(sqlx::FromRow)]
+struct StoredEvent {
+    unix_ms: i64,
+    kind: String,
+    detail_json: String,
 }
 
 /// One recorded session event.
@@ -101,36 +125,40 @@ pub struct EventRecord {
 impl Storage {
     /// Records a session start; returns its numeric id.
     pub async fn insert_session(&self, row: &NewSessionRow<'_>) -> Result<i64> {
-        let r = sqlx::query(
-            "INSERT INTO sessions (robot, library, version, tick_hz, started_ms, dof_names, joints, owner, group_name)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-        )
-        .bind(row.robot)
-        .bind(row.library)
-        .bind(i64::from(row.version))
-        .bind(row.tick_hz)
-        .bind(now_ms())
-        .bind(to_json(row.dof_names))
-        .bind(to_json(row.joints))
-        .bind(row.owner)
-        .bind(row.group)
-        .execute(self.pool())
-        .await?;
-        Ok(r.last_insert_rowid())
+        Ok(with_pool!(self, pool => {
+            sqlx::query_scalar(
+                "INSERT INTO sessions (robot, library, version, tick_hz, started_ms, dof_names, joints, owner, group_name)
+                 VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9) RETURNING id",
+            )
+            .bind(row.robot)
+            .bind(row.library)
+            .bind(i64::from(row.version))
+            .bind(row.tick_hz)
+            .bind(now_ms())
+            .bind(to_json(row.dof_names))
+            .bind(to_json(row.joints))
+            .bind(row.owner)
+            .bind(row.group)
+            .fetch_one(pool)
+            .await?
+        }))
     }
 
     /// One session row.
     pub async fn get_session(&self, id: i64) -> Result<Option<SessionRow>> {
-        let row = sqlx::query(select_sessions!("WHERE id = ?"))
-            .bind(id)
-            .fetch_optional(self.pool())
-            .await?;
-        row.as_ref().map(session_row).transpose()
+        let row: Option<StoredSession> = with_pool!(self, pool => {
+            sqlx::query_as(select_sessions!("WHERE id = $1"))
+                .bind(id)
+                .fetch_optional(pool)
+                .await?
+        });
+        Ok(row.map(session_row))
     }
 
     /// Session rows newest first, before row `before` (a page token), at
-    /// most `limit`; only unfinished ones with `live_only`; only on `robot`
-    /// unless it is empty.
+    /// most `limit`; only unfinished ones with `live_only`; only those
+    /// whose robot list (`a,b` for a group) names `robot` unless it is
+    /// empty.
     pub async fn list_sessions(
         &self,
         before: Option<i64>,
@@ -138,90 +166,108 @@ impl Storage {
         live_only: bool,
         robot: &str,
     ) -> Result<Vec<SessionRow>> {
-        let rows = sqlx::query(select_sessions!(
-            "WHERE id < ? AND (? = 0 OR ended_ms IS NULL)
-               AND (? = '' OR instr(',' || robot || ',', ',' || ? || ',') > 0)
-             ORDER BY id DESC LIMIT ?"
-        ))
-        .bind(before.unwrap_or(i64::MAX))
-        .bind(i64::from(live_only))
-        .bind(robot)
-        .bind(robot)
-        .bind(i64::from(limit))
-        .fetch_all(self.pool())
-        .await?;
-        rows.iter().map(session_row).collect()
+        let sql = self.engine().pick(
+            select_sessions!(
+                "WHERE id < $1 AND ($2 = 0 OR ended_ms IS NULL)
+                   AND ($3 = '' OR instr(',' || robot || ',', ',' || $3 || ',') > 0)
+                 ORDER BY id DESC LIMIT $4"
+            ),
+            select_sessions!(
+                "WHERE id < $1 AND ($2 = 0 OR ended_ms IS NULL)
+                   AND ($3 = '' OR strpos(',' || robot || ',', ',' || $3 || ',') > 0)
+                 ORDER BY id DESC LIMIT $4"
+            ),
+        );
+        let rows: Vec<StoredSession> = with_pool!(self, pool => {
+            sqlx::query_as(sql)
+                .bind(before.unwrap_or(i64::MAX))
+                .bind(i64::from(live_only))
+                .bind(robot)
+                .bind(i64::from(limit))
+                .fetch_all(pool)
+                .await?
+        });
+        Ok(rows.into_iter().map(session_row).collect())
     }
 
     /// Records how a session ended.
     pub async fn end_session(&self, id: i64, final_state: &str, stats_json: &str) -> Result<()> {
-        sqlx::query(
-            "UPDATE sessions SET ended_ms = ?, final_state = ?, stats_json = ? WHERE id = ?",
-        )
-        .bind(now_ms())
-        .bind(final_state)
-        .bind(stats_json)
-        .bind(id)
-        .execute(self.pool())
-        .await?;
+        with_pool!(self, pool => {
+            sqlx::query(
+                "UPDATE sessions SET ended_ms = $1, final_state = $2, stats_json = $3 WHERE id = $4",
+            )
+            .bind(now_ms())
+            .bind(final_state)
+            .bind(stats_json)
+            .bind(id)
+            .execute(pool)
+            .await?;
+        });
         Ok(())
     }
 
     /// Marks sessions left without an end by a previous run (a crash or a
     /// kill) as `aborted`; returns how many.
     pub async fn abort_unfinished_sessions(&self) -> Result<u64> {
-        let r = sqlx::query(
-            "UPDATE sessions SET ended_ms = ?, final_state = 'aborted' WHERE ended_ms IS NULL",
-        )
-        .bind(now_ms())
-        .execute(self.pool())
-        .await?;
-        Ok(r.rows_affected())
+        Ok(with_pool!(self, pool => {
+            sqlx::query(
+                "UPDATE sessions SET ended_ms = $1, final_state = 'aborted' WHERE ended_ms IS NULL",
+            )
+            .bind(now_ms())
+            .execute(pool)
+            .await?
+            .rows_affected()
+        }))
     }
 
     /// Whether a session row exists.
     pub async fn session_exists(&self, id: i64) -> Result<bool> {
-        let row = sqlx::query("SELECT 1 FROM sessions WHERE id = ?")
-            .bind(id)
-            .fetch_optional(self.pool())
-            .await?;
-        Ok(row.is_some())
+        let found: Option<i64> = with_pool!(self, pool => {
+            sqlx::query_scalar("SELECT id FROM sessions WHERE id = $1")
+                .bind(id)
+                .fetch_optional(pool)
+                .await?
+        });
+        Ok(found.is_some())
     }
 
     /// Appends events to a session, in one transaction.
     pub async fn insert_events(&self, session: i64, events: &[EventRecord]) -> Result<()> {
-        let mut tx = self.pool().begin().await?;
-        for e in events {
-            sqlx::query(
-                "INSERT INTO session_events (session_id, unix_ms, kind, detail_json) VALUES (?, ?, ?, ?)",
-            )
-            .bind(session)
-            .bind(e.unix_ms)
-            .bind(&e.kind)
-            .bind(&e.detail_json)
-            .execute(&mut *tx)
-            .await?;
-        }
-        tx.commit().await?;
+        with_pool!(self, pool => {
+            let mut tx = pool.begin().await?;
+            for e in events {
+                sqlx::query(
+                    "INSERT INTO session_events (session_id, unix_ms, kind, detail_json) VALUES ($1, $2, $3, $4)",
+                )
+                .bind(session)
+                .bind(e.unix_ms)
+                .bind(&e.kind)
+                .bind(&e.detail_json)
+                .execute(&mut *tx)
+                .await?;
+            }
+            tx.commit().await?;
+        });
         Ok(())
     }
 
     /// A session's events, oldest first.
     pub async fn list_events(&self, session: i64) -> Result<Vec<EventRecord>> {
-        let rows = sqlx::query(
-            "SELECT unix_ms, kind, detail_json FROM session_events WHERE session_id = ? ORDER BY id",
-        )
-        .bind(session)
-        .fetch_all(self.pool())
-        .await?;
-        rows.iter()
-            .map(|r| {
-                Ok(EventRecord {
-                    unix_ms: r.try_get("unix_ms")?,
-                    kind: r.try_get("kind")?,
-                    detail_json: r.try_get("detail_json")?,
-                })
+        let rows: Vec<StoredEvent> = with_pool!(self, pool => {
+            sqlx::query_as(
+                "SELECT unix_ms, kind, detail_json FROM session_events WHERE session_id = $1 ORDER BY id",
+            )
+            .bind(session)
+            .fetch_all(pool)
+            .await?
+        });
+        Ok(rows
+            .into_iter()
+            .map(|r| EventRecord {
+                unix_ms: r.unix_ms,
+                kind: r.kind,
+                detail_json: r.detail_json,
             })
-            .collect()
+            .collect())
     }
 }
