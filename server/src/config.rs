@@ -458,6 +458,44 @@ mod tests {
     }
 
     #[test]
+    fn database_takes_a_path_or_a_postgres_url_from_flag_file_or_env_key() {
+        let c = Config::load(["motiond", "--database", "postgresql://m:pw@db:5432/motion"])
+            .expect("a URL");
+        assert!(c.database.is_postgres());
+        assert_eq!(c.database.to_string(), "postgresql://m:***@db:5432/motion");
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("motiond.toml");
+        std::fs::write(&path, "database = \"postgres://motion@10.0.0.5/motion\"\n").expect("write");
+        let file = path.to_str().expect("utf8");
+        let c = Config::load(["motiond", "--config", file]).expect("from the file");
+        assert_eq!(
+            c.database,
+            Database::Postgres("postgres://motion@10.0.0.5/motion".into())
+        );
+        let c = Config::load(["motiond", "--config", file, "--database", "here.db"])
+            .expect("the flag wins");
+        assert_eq!(c.database, Path::new("here.db"));
+        // A URL that names PostgreSQL but cannot be used fails at parse
+        // time with the reason (clap quotes the value as typed first).
+        let e = Config::load(["motiond", "--database", "postgres://u:pw@db:99999/m"])
+            .expect_err("bad port")
+            .to_string();
+        assert!(
+            e.contains("is not a usable PostgreSQL URL") && e.contains("invalid port"),
+            "{e}"
+        );
+        // The size cap is SQLite's.
+        let mut c = Config::with_database(
+            "postgres://motion@db/motion"
+                .parse::<Database>()
+                .expect("url"),
+        );
+        c.database_max_mb = Some(10);
+        let e = c.check().expect_err("refused").to_string();
+        assert!(e.contains("database_max_mb") && e.contains("SQLite"), "{e}");
+    }
+
+    #[test]
     fn the_shipped_deployment_config_and_unit_load() {
         let deploy = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy");
         let toml = deploy.join("motiond.toml");

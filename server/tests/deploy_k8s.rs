@@ -173,7 +173,7 @@ async fn the_image_health_check_needs_no_token_while_every_other_call_does() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("motiond.db");
     let mut config = container_config();
-    config.database = db.clone();
+    config.database = db.clone().into();
     // The config's own addresses are all-interface fixed ports; the test
     // serves on ephemeral loopback ports instead. Auth stays required:
     // the mode comes from the config (listen 0.0.0.0, auth = required).
@@ -347,7 +347,15 @@ fn the_containerfile_builds_real_targets_and_runs_them_as_the_manifests_expect()
         [r#"["--config", "/etc/motion/motiond.toml"]"#]
     );
     let c = container_config();
-    let db_dir = c.database.parent().unwrap().to_str().unwrap().to_owned();
+    let db_dir = c
+        .database
+        .sqlite_path()
+        .unwrap()
+        .parent()
+        .unwrap()
+        .to_str()
+        .unwrap()
+        .to_owned();
     assert_eq!(all(&ins, "VOLUME"), [format!(r#"["{db_dir}"]"#).as_str()]);
     assert_eq!(all(&ins, "WORKDIR").last(), Some(&db_dir.as_str()));
     let expose: Vec<u16> = all(&ins, "EXPOSE")
@@ -608,7 +616,14 @@ fn the_manifests_agree_with_the_image_and_its_config() {
         .iter()
         .map(|v| (v["mountPath"].as_str().unwrap(), v))
         .collect();
-    let db_dir = c.database.parent().unwrap().to_str().unwrap();
+    let db_dir = c
+        .database
+        .sqlite_path()
+        .unwrap()
+        .parent()
+        .unwrap()
+        .to_str()
+        .unwrap();
     let data = mounts[db_dir];
     let claim = &spec["volumeClaimTemplates"][0];
     assert_eq!(data["name"], claim["metadata"]["name"]);

@@ -5,6 +5,8 @@
 //! stopped cleanly. A daemon that fails or panics fails the test.
 #![allow(missing_docs, clippy::unwrap_used)]
 
+pub mod engines;
+
 use std::path::{Path, PathBuf};
 
 use motion_proto::v1;
