@@ -1,7 +1,12 @@
-//! Storage and API latency through a real daemon on 127.0.0.1:0 with a
-//! temp SQLite file. Prints medians; not a timed test.
+//! Storage and API latency through a real daemon on 127.0.0.1:0, on each
+//! storage engine in the same run: a temp SQLite file, then PostgreSQL
+//! (a throwaway cluster started here with PostgreSQL's durable defaults,
+//! or the server of `MOTION_BENCH_POSTGRES_URL`, whose database must be
+//! empty). Prints medians; not a timed test.
 //!
-//! Run: `cargo bench -p motion-server --bench storage`
+//! Run: `cargo bench -p motion-server --bench storage`; env
+//! `MOTION_BENCH_ENGINES=sqlite` (or `postgres`) for one engine,
+//! `MOTION_BENCH_SAMPLES=200000` for a smaller upload than 1M × 30.
 
 #![allow(missing_docs)]
 
@@ -50,8 +55,41 @@ fn messages(name: &str, samples: usize, dofs: usize) -> Vec<v1::UploadDemonstrat
 
 #[tokio::main]
 async fn main() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let config = motion_server::Config::with_database(dir.path().join("bench.db"));
+    let samples: usize = std::env::var("MOTION_BENCH_SAMPLES")
+        .ok()
+        .map_or(1_000_000, |s| {
+            s.parse().expect("MOTION_BENCH_SAMPLES: a count")
+        });
+    let engines =
+        std::env::var("MOTION_BENCH_ENGINES").unwrap_or_else(|_| "sqlite,postgres".into());
+    if engines.contains("sqlite") {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let config = motion_server::Config::with_database(dir.path().join("bench.db"));
+        run("sqlite", config, samples).await;
+    }
+    if engines.contains("postgres") {
+        // Durable defaults (fsync, synchronous_commit on) unless the URL
+        // names a server tuned otherwise.
+        let (url, _cluster) = match std::env::var("MOTION_BENCH_POSTGRES_URL") {
+            Ok(url) => (url, None),
+            Err(_) => {
+                let pg = motion_testkit::postgres::PgCluster::start_with(&[])
+                    .expect("a throwaway PostgreSQL cluster (or set MOTION_BENCH_POSTGRES_URL)");
+                (pg.create_database("bench").expect("createdb"), Some(pg))
+            }
+        };
+        let database: motion_server::storage::Database = url.parse().expect("URL");
+        run(
+            "postgres",
+            motion_server::Config::with_database(database),
+            samples,
+        )
+        .await;
+    }
+}
+
+/// Every measurement on one daemon over `config`'s database.
+async fn run(engine: &str, config: motion_server::Config, samples: usize) {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
         .await
         .expect("bind");
@@ -75,7 +113,7 @@ async fn main() {
         .max_encoding_message_size(64 << 20);
     let mut patterns = PatternServiceClient::new(channel);
 
-    let (samples, dofs) = (1_000_000, 30);
+    let dofs = 30;
     let mut uploads = Vec::new();
     let mut loads = Vec::new();
     for run in 0..3 {
@@ -106,11 +144,12 @@ async fn main() {
         loads.push(t.elapsed());
     }
     println!(
-        "upload 1M x 30 DOF (240 MB of f64) through gRPC into SQLite: median {:?} over 3",
+        "[{engine}] upload {samples} x 30 DOF ({} MB of f64) through gRPC: median {:?} over 3",
+        samples * 31 * 8 / 1_000_000,
         median(uploads)
     );
     println!(
-        "load   1M x 30 DOF from SQLite, streamed back over gRPC:  median {:?} over 3",
+        "[{engine}] load   {samples} x 30 DOF, streamed back over gRPC: median {:?} over 3",
         median(loads)
     );
 
@@ -168,15 +207,15 @@ async fn main() {
         pattern.push(t.elapsed());
     }
     println!(
-        "list 50 of 103 demonstrations:  median {:?} over 200",
+        "[{engine}] list 50 of 103 demonstrations:  median {:?} over 200",
         median(list)
     );
     println!(
-        "get demonstration metadata:     median {:?} over 200",
+        "[{engine}] get demonstration metadata:     median {:?} over 200",
         median(info)
     );
     println!(
-        "get pattern (latest, with JSON): median {:?} over 200",
+        "[{engine}] get pattern (latest, with JSON): median {:?} over 200",
         median(pattern)
     );
     let _ = stop.send(());
