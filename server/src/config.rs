@@ -11,6 +11,7 @@ use clap::{CommandFactory, FromArgMatches, Parser, ValueEnum};
 use serde::{Deserialize, Serialize};
 
 pub use crate::auth::AuthMode;
+pub use crate::storage::Database;
 
 /// Log output format.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
@@ -41,19 +42,23 @@ pub struct Config {
     /// Address to listen on.
     #[arg(long, env = "MOTION_LISTEN", default_value = "127.0.0.1:50051")]
     pub listen: SocketAddr,
-    /// SQLite database file (created if missing).
+    /// Database: a SQLite file (created if missing), or a PostgreSQL
+    /// server as a `postgres://USER:PASSWORD@HOST:PORT/DATABASE` URL
+    /// (`postgresql://` too; several daemons may share one). A URL that
+    /// names PostgreSQL but cannot be parsed is refused at start.
     #[arg(
         long,
         env = "MOTION_DATABASE",
         default_value = "motiond.db",
         global = true
     )]
-    pub database: PathBuf,
+    pub database: Database,
     /// Largest size the database may grow to, MiB (unset: the disk's free
     /// space). A write that would pass it fails with RESOURCE_EXHAUSTED
     /// ("the database is full") and leaves nothing partial, exactly as a
     /// full disk does; deleting demonstrations or patterns frees room.
-    /// At least 1; the schema alone takes about 0.2 MiB.
+    /// At least 1; the schema alone takes about 0.2 MiB. SQLite only
+    /// (PostgreSQL is capped by its own disk and quotas).
     #[arg(long, env = "MOTION_DATABASE_MAX_MB")]
     pub database_max_mb: Option<u64>,
     /// Log format.
@@ -306,10 +311,11 @@ impl Config {
         Ok(config)
     }
 
-    /// The defaults with a given database path (for tests and embedding).
-    pub fn with_database(database: PathBuf) -> Self {
+    /// The defaults with a given database: a SQLite path or a
+    /// [`Database`] (for tests and embedding).
+    pub fn with_database(database: impl Into<Database>) -> Self {
         let mut c = Self::parse_from(["motiond"]);
-        c.database = database;
+        c.database = database.into();
         c
     }
 
@@ -358,6 +364,15 @@ impl Config {
         }
         if self.database_max_mb == Some(0) {
             return invalid("database_max_mb", "= 0; at least 1".into());
+        }
+        if let (Some(mb), true) = (self.database_max_mb, self.database.is_postgres()) {
+            return invalid(
+                "database_max_mb",
+                format!(
+                    "= {mb} caps a SQLite file; `database` is a PostgreSQL server ({}): cap it with the server's disk or quotas instead",
+                    self.database
+                ),
+            );
         }
         if self.max_concurrent_uploads == 0 {
             return invalid("max_concurrent_uploads", "= 0; at least 1".into());
@@ -482,6 +497,44 @@ mod tests {
     }
 
     #[test]
+    fn database_takes_a_path_or_a_postgres_url_from_flag_file_or_env_key() {
+        let c = Config::load(["motiond", "--database", "postgresql://m:pw@db:5432/motion"])
+            .expect("a URL");
+        assert!(c.database.is_postgres());
+        assert_eq!(c.database.to_string(), "postgresql://m:***@db:5432/motion");
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("motiond.toml");
+        std::fs::write(&path, "database = \"postgres://motion@10.0.0.5/motion\"\n").expect("write");
+        let file = path.to_str().expect("utf8");
+        let c = Config::load(["motiond", "--config", file]).expect("from the file");
+        assert_eq!(
+            c.database,
+            Database::Postgres("postgres://motion@10.0.0.5/motion".into())
+        );
+        let c = Config::load(["motiond", "--config", file, "--database", "here.db"])
+            .expect("the flag wins");
+        assert_eq!(c.database, Path::new("here.db"));
+        // A URL that names PostgreSQL but cannot be used fails at parse
+        // time with the reason (clap quotes the value as typed first).
+        let e = Config::load(["motiond", "--database", "postgres://u:pw@db:99999/m"])
+            .expect_err("bad port")
+            .to_string();
+        assert!(
+            e.contains("is not a usable PostgreSQL URL") && e.contains("invalid port"),
+            "{e}"
+        );
+        // The size cap is SQLite's.
+        let mut c = Config::with_database(
+            "postgres://motion@db/motion"
+                .parse::<Database>()
+                .expect("url"),
+        );
+        c.database_max_mb = Some(10);
+        let e = c.check().expect_err("refused").to_string();
+        assert!(e.contains("database_max_mb") && e.contains("SQLite"), "{e}");
+    }
+
+    #[test]
     fn the_shipped_deployment_config_and_unit_load() {
         let deploy = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy");
         let toml = deploy.join("motiond.toml");
@@ -558,7 +611,7 @@ mod tests {
 
     #[test]
     fn auth_is_off_on_loopback_only_and_off_elsewhere_needs_insecure() {
-        let mut c = Config::with_database("x.db".into());
+        let mut c = Config::with_database(PathBuf::from("x.db"));
         assert_eq!(
             c.auth_mode(),
             AuthMode::Off,
@@ -602,12 +655,12 @@ mod tests {
 
     #[test]
     fn out_of_range_values_are_named() {
-        let mut c = Config::with_database("x.db".into());
+        let mut c = Config::with_database(PathBuf::from("x.db"));
         assert!(c.check().is_ok());
         c.link_watchdog_s = f64::NAN;
         let e = c.check().unwrap_err().to_string();
         assert!(e.contains("link_watchdog_s"), "{e}");
-        let mut c = Config::with_database("x.db".into());
+        let mut c = Config::with_database(PathBuf::from("x.db"));
         c.max_concurrent_fits = 0;
         assert!(
             c.check()
@@ -615,23 +668,23 @@ mod tests {
                 .to_string()
                 .contains("max_concurrent_fits")
         );
-        let mut c = Config::with_database("x.db".into());
+        let mut c = Config::with_database(PathBuf::from("x.db"));
         c.max_concurrent_uploads = 0;
         let e = c.check().unwrap_err().to_string();
         assert!(e.contains("max_concurrent_uploads"), "{e}");
-        let mut c = Config::with_database("x.db".into());
+        let mut c = Config::with_database(PathBuf::from("x.db"));
         c.database_max_mb = Some(0);
         let e = c.check().unwrap_err().to_string();
         assert!(e.contains("database_max_mb"), "{e}");
         c.database_max_mb = Some(1);
         c.check().expect("1 MiB is a valid limit");
         for bad in [0.0, -1.0, f64::INFINITY, f64::NAN, 1e6] {
-            let mut c = Config::with_database("x.db".into());
+            let mut c = Config::with_database(PathBuf::from("x.db"));
             c.upload_idle_timeout_s = bad;
             let e = c.check().unwrap_err().to_string();
             assert!(e.contains("upload_idle_timeout_s"), "{bad}: {e}");
         }
-        let mut c = Config::with_database("x.db".into());
+        let mut c = Config::with_database(PathBuf::from("x.db"));
         assert_eq!(c.metrics_listen, None, "metrics are off by default");
         c.metrics_listen = Some(c.listen);
         assert!(
@@ -650,7 +703,7 @@ mod tests {
 
     #[test]
     fn the_web_listener_is_off_by_default_and_comes_from_flag_env_or_file() {
-        let c = Config::with_database("x.db".into());
+        let c = Config::with_database(PathBuf::from("x.db"));
         assert_eq!(c.http_listen, None, "the web view is off by default");
         let want = Some("127.0.0.1:8080".parse().expect("addr"));
         let c = Config::load(["motiond", "--http-listen", "127.0.0.1:8080"]).expect("parses");
@@ -669,7 +722,7 @@ mod tests {
         let c = Config::load(["motiond", "--config", path.to_str().expect("utf8")]).expect("loads");
         assert_eq!(c.http_listen, want, "the file key");
         // Its own port: not the gRPC one, not the metrics one.
-        let mut c = Config::with_database("x.db".into());
+        let mut c = Config::with_database(PathBuf::from("x.db"));
         c.http_listen = Some(c.listen);
         let e = c.check().unwrap_err().to_string();
         assert!(e.contains("http_listen") && e.contains("gRPC"), "{e}");
@@ -681,7 +734,7 @@ mod tests {
         assert!(c.check().is_ok());
         // The web listener counts for the auth default: off only when
         // everything with access control is on loopback.
-        let mut c = Config::with_database("x.db".into());
+        let mut c = Config::with_database(PathBuf::from("x.db"));
         c.http_listen = Some("0.0.0.0:8080".parse().expect("addr"));
         assert_eq!(c.auth_mode(), AuthMode::Required);
         assert!(c.check().is_ok());

@@ -66,7 +66,7 @@ pub enum ServeError {
     /// The database could not be opened or migrated.
     #[error("database {path}: {cause}")]
     Storage {
-        /// Database path.
+        /// Database path, or PostgreSQL URL without its password.
         path: String,
         /// Cause (said in the message, so not also a `source`: `motiond`
         /// prints the chain and would say it twice).
@@ -225,20 +225,20 @@ pub async fn serve_with_listeners(
     config.check()?;
     let tls = tls_config(&config)?;
     let builtin = builtin_robot(&config)?;
-    let storage = Storage::open_limited(
+    let storage = Storage::connect(
         &config.database,
         config.database_max_mb.map(|mb| mb.saturating_mul(1 << 20)),
     )
     .await
     .map_err(|cause| ServeError::Storage {
-        path: config.database.display().to_string(),
+        path: config.database.to_string(),
         cause,
     })?;
     storage
         .check_writable()
         .await
         .map_err(|cause| ServeError::Storage {
-            path: config.database.display().to_string(),
+            path: config.database.to_string(),
             cause,
         })?;
     let daemon_id = config.daemon_id.clone().unwrap_or_else(nodes::generated_id);
@@ -394,7 +394,7 @@ pub async fn serve_with_listeners(
         }
     }
     if let Ok(addr) = listener.local_addr() {
-        tracing::info!(%addr, database = %config.database.display(), "motiond listening");
+        tracing::info!(%addr, database = %config.database, "motiond listening");
     }
     // Accepted sockets get TCP_NODELAY: without it, responses larger than
     // a segment wait ~40 ms for the peer's delayed ACK (measured: list and

@@ -6,9 +6,7 @@
 //! same statements run on SQLite and PostgreSQL. Every time is ms since
 //! the Unix epoch in the clock of the daemon that writes it.
 
-use sqlx::Row;
-
-use super::{Result, Storage};
+use super::{Result, Storage, with_pool};
 
 /// A daemon as registered.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -68,31 +66,76 @@ pub enum LeaseTaken {
     Elsewhere(LeaseRecord),
 }
 
-const SELECT_DAEMONS: &str =
-    "SELECT id, address, version, sim_robot, started_ms, heartbeat_ms, stopped_ms FROM daemons";
-const SELECT_LEASES: &str =
-    "SELECT robot, daemon_id, epoch, acquired_ms, expires_ms FROM robot_leases";
+/// `SELECT` of every daemon column, then `$tail` (a literal, so the SQL
+/// stays static).
+macro_rules! select_daemons {
+    ($tail:literal) => {
+        concat!(
+            "SELECT id, address, version, sim_robot, started_ms, heartbeat_ms, stopped_ms FROM daemons ",
+            $tail
+        )
+    };
+}
+/// `SELECT` of every lease column, then `$tail`.
+macro_rules! select_leases {
+    ($tail:literal) => {
+        concat!(
+            "SELECT robot, daemon_id, epoch, acquired_ms, expires_ms FROM robot_leases ",
+            $tail
+        )
+    };
+}
+const SELECT_DAEMON_BY_ID: &str = select_daemons!("WHERE id = $1");
+const SELECT_DAEMONS_BY_ID_ORDER: &str = select_daemons!("ORDER BY id");
+const SELECT_LEASE_BY_ROBOT: &str = select_leases!("WHERE robot = $1");
+const SELECT_LEASES_BY_ROBOT_ORDER: &str = select_leases!("ORDER BY robot");
 
-fn daemon_record(r: &sqlx::sqlite::SqliteRow) -> Result<DaemonRecord> {
-    Ok(DaemonRecord {
-        id: r.try_get("id")?,
-        address: r.try_get("address")?,
-        version: r.try_get("version")?,
-        sim_robot: r.try_get("sim_robot")?,
-        started_ms: r.try_get("started_ms")?,
-        heartbeat_ms: r.try_get("heartbeat_ms")?,
-        stopped_ms: r.try_get("stopped_ms")?,
-    })
+/// A daemon row as stored.
+#[derive(sqlx::FromRow)]
+struct DaemonRow {
+    id: String,
+    address: String,
+    version: String,
+    sim_robot: String,
+    started_ms: i64,
+    heartbeat_ms: i64,
+    stopped_ms: Option<i64>,
 }
 
-fn lease_record(r: &sqlx::sqlite::SqliteRow) -> Result<LeaseRecord> {
-    Ok(LeaseRecord {
-        robot: r.try_get("robot")?,
-        daemon_id: r.try_get("daemon_id")?,
-        epoch: r.try_get("epoch")?,
-        acquired_ms: r.try_get("acquired_ms")?,
-        expires_ms: r.try_get("expires_ms")?,
-    })
+impl From<DaemonRow> for DaemonRecord {
+    fn from(r: DaemonRow) -> Self {
+        Self {
+            id: r.id,
+            address: r.address,
+            version: r.version,
+            sim_robot: r.sim_robot,
+            started_ms: r.started_ms,
+            heartbeat_ms: r.heartbeat_ms,
+            stopped_ms: r.stopped_ms,
+        }
+    }
+}
+
+/// A lease row as stored.
+#[derive(sqlx::FromRow)]
+struct LeaseRow {
+    robot: String,
+    daemon_id: String,
+    epoch: i64,
+    acquired_ms: i64,
+    expires_ms: i64,
+}
+
+impl From<LeaseRow> for LeaseRecord {
+    fn from(r: LeaseRow) -> Self {
+        Self {
+            robot: r.robot,
+            daemon_id: r.daemon_id,
+            epoch: r.epoch,
+            acquired_ms: r.acquired_ms,
+            expires_ms: r.expires_ms,
+        }
+    }
 }
 
 impl Storage {
@@ -106,40 +149,40 @@ impl Storage {
         d: &DaemonRecord,
         timeout_ms: i64,
     ) -> Result<Option<DaemonRecord>> {
-        let mut tx = self.pool().begin().await?;
-        let r = sqlx::query(
-            "INSERT INTO daemons (id, address, version, sim_robot, started_ms, heartbeat_ms, stopped_ms)
-             VALUES ($1, $2, $3, $4, $5, $5, NULL)
-             ON CONFLICT (id) DO UPDATE SET
-                address = excluded.address, version = excluded.version,
-                sim_robot = excluded.sim_robot, started_ms = excluded.started_ms,
-                heartbeat_ms = excluded.heartbeat_ms, stopped_ms = NULL
-             WHERE daemons.stopped_ms IS NOT NULL OR daemons.heartbeat_ms < $6",
-        )
-        .bind(&d.id)
-        .bind(&d.address)
-        .bind(&d.version)
-        .bind(&d.sim_robot)
-        .bind(d.started_ms)
-        .bind(d.started_ms - timeout_ms)
-        .execute(&mut *tx)
-        .await?;
-        if r.rows_affected() == 0 {
-            let row = sqlx::query(sqlx::AssertSqlSafe(format!(
-                "{SELECT_DAEMONS} WHERE id = $1"
-            )))
+        with_pool!(self, pool => {
+            let mut tx = pool.begin().await?;
+            let r = sqlx::query(
+                "INSERT INTO daemons (id, address, version, sim_robot, started_ms, heartbeat_ms, stopped_ms)
+                 VALUES ($1, $2, $3, $4, $5, $5, NULL)
+                 ON CONFLICT (id) DO UPDATE SET
+                    address = excluded.address, version = excluded.version,
+                    sim_robot = excluded.sim_robot, started_ms = excluded.started_ms,
+                    heartbeat_ms = excluded.heartbeat_ms, stopped_ms = NULL
+                 WHERE daemons.stopped_ms IS NOT NULL OR daemons.heartbeat_ms < $6",
+            )
             .bind(&d.id)
-            .fetch_optional(&mut *tx)
-            .await?;
-            tx.rollback().await?;
-            return row.as_ref().map(daemon_record).transpose();
-        }
-        sqlx::query("UPDATE robot_leases SET daemon_id = '', expires_ms = 0 WHERE daemon_id = $1")
-            .bind(&d.id)
+            .bind(&d.address)
+            .bind(&d.version)
+            .bind(&d.sim_robot)
+            .bind(d.started_ms)
+            .bind(d.started_ms - timeout_ms)
             .execute(&mut *tx)
             .await?;
-        tx.commit().await?;
-        Ok(None)
+            if r.rows_affected() == 0 {
+                let row: Option<DaemonRow> = sqlx::query_as(SELECT_DAEMON_BY_ID)
+                    .bind(&d.id)
+                    .fetch_optional(&mut *tx)
+                    .await?;
+                tx.rollback().await?;
+                return Ok(row.map(DaemonRecord::from));
+            }
+            sqlx::query("UPDATE robot_leases SET daemon_id = '', expires_ms = 0 WHERE daemon_id = $1")
+                .bind(&d.id)
+                .execute(&mut *tx)
+                .await?;
+            tx.commit().await?;
+            Ok(None)
+        })
     }
 
     /// One heartbeat of daemon `id` at `now_ms`: its row's heartbeat, and
@@ -151,57 +194,63 @@ impl Storage {
         now_ms: i64,
         lease_until_ms: i64,
     ) -> Result<Vec<String>> {
-        let mut tx = self.pool().begin().await?;
-        sqlx::query("UPDATE daemons SET heartbeat_ms = $1 WHERE id = $2")
-            .bind(now_ms)
+        with_pool!(self, pool => {
+            let mut tx = pool.begin().await?;
+            sqlx::query("UPDATE daemons SET heartbeat_ms = $1 WHERE id = $2")
+                .bind(now_ms)
+                .bind(id)
+                .execute(&mut *tx)
+                .await?;
+            let robots: Vec<String> = sqlx::query_scalar(
+                "UPDATE robot_leases SET expires_ms = $1 WHERE daemon_id = $2 RETURNING robot",
+            )
+            .bind(lease_until_ms)
             .bind(id)
-            .execute(&mut *tx)
+            .fetch_all(&mut *tx)
             .await?;
-        let robots: Vec<String> = sqlx::query_scalar(
-            "UPDATE robot_leases SET expires_ms = $1 WHERE daemon_id = $2 RETURNING robot",
-        )
-        .bind(lease_until_ms)
-        .bind(id)
-        .fetch_all(&mut *tx)
-        .await?;
-        tx.commit().await?;
-        Ok(robots)
+            tx.commit().await?;
+            Ok(robots)
+        })
     }
 
     /// Marks daemon `id` stopped at `now_ms` and releases its leases (a
     /// graceful stop), in one transaction.
     pub async fn stop_daemon(&self, id: &str, now_ms: i64) -> Result<()> {
-        let mut tx = self.pool().begin().await?;
-        sqlx::query("UPDATE daemons SET stopped_ms = $1 WHERE id = $2")
-            .bind(now_ms)
+        with_pool!(self, pool => {
+            let mut tx = pool.begin().await?;
+            sqlx::query("UPDATE daemons SET stopped_ms = $1 WHERE id = $2")
+                .bind(now_ms)
+                .bind(id)
+                .execute(&mut *tx)
+                .await?;
+            sqlx::query(
+                "UPDATE robot_leases SET daemon_id = '', expires_ms = 0 WHERE daemon_id = $1",
+            )
             .bind(id)
             .execute(&mut *tx)
             .await?;
-        sqlx::query("UPDATE robot_leases SET daemon_id = '', expires_ms = 0 WHERE daemon_id = $1")
-            .bind(id)
-            .execute(&mut *tx)
-            .await?;
-        tx.commit().await?;
-        Ok(())
+            tx.commit().await?;
+            Ok(())
+        })
     }
 
     /// Every registered daemon, by id.
     pub async fn list_daemons(&self) -> Result<Vec<DaemonRecord>> {
-        let rows = sqlx::query(sqlx::AssertSqlSafe(format!("{SELECT_DAEMONS} ORDER BY id")))
-            .fetch_all(self.pool())
-            .await?;
-        rows.iter().map(daemon_record).collect()
+        let rows: Vec<DaemonRow> = with_pool!(self, pool => {
+            sqlx::query_as(SELECT_DAEMONS_BY_ID_ORDER).fetch_all(pool).await?
+        });
+        Ok(rows.into_iter().map(DaemonRecord::from).collect())
     }
 
     /// One daemon.
     pub async fn get_daemon(&self, id: &str) -> Result<Option<DaemonRecord>> {
-        let row = sqlx::query(sqlx::AssertSqlSafe(format!(
-            "{SELECT_DAEMONS} WHERE id = $1"
-        )))
-        .bind(id)
-        .fetch_optional(self.pool())
-        .await?;
-        row.as_ref().map(daemon_record).transpose()
+        let row: Option<DaemonRow> = with_pool!(self, pool => {
+            sqlx::query_as(SELECT_DAEMON_BY_ID)
+                .bind(id)
+                .fetch_optional(pool)
+                .await?
+        });
+        Ok(row.map(DaemonRecord::from))
     }
 
     /// Takes `robot`'s lease for daemon `id` until `expires_ms`, in one
@@ -218,27 +267,29 @@ impl Storage {
         // A lease released between the refused upsert and the read is
         // tried again (twice at most: a third race is a busy robot).
         for _ in 0..3 {
-            let epoch: Option<i64> = sqlx::query_scalar(
-                "INSERT INTO robot_leases (robot, daemon_id, epoch, acquired_ms, expires_ms)
-                 VALUES ($1, $2, 1, $3, $4)
-                 ON CONFLICT (robot) DO UPDATE SET
-                    epoch = CASE WHEN robot_leases.daemon_id = excluded.daemon_id
-                                 THEN robot_leases.epoch ELSE robot_leases.epoch + 1 END,
-                    acquired_ms = CASE WHEN robot_leases.daemon_id = excluded.daemon_id
-                                 THEN robot_leases.acquired_ms ELSE excluded.acquired_ms END,
-                    daemon_id = excluded.daemon_id,
-                    expires_ms = excluded.expires_ms
-                 WHERE robot_leases.daemon_id = excluded.daemon_id
-                    OR robot_leases.daemon_id = ''
-                    OR robot_leases.expires_ms < excluded.acquired_ms
-                 RETURNING epoch",
-            )
-            .bind(robot)
-            .bind(id)
-            .bind(now_ms)
-            .bind(expires_ms)
-            .fetch_optional(self.pool())
-            .await?;
+            let epoch: Option<i64> = with_pool!(self, pool => {
+                sqlx::query_scalar(
+                    "INSERT INTO robot_leases (robot, daemon_id, epoch, acquired_ms, expires_ms)
+                     VALUES ($1, $2, 1, $3, $4)
+                     ON CONFLICT (robot) DO UPDATE SET
+                        epoch = CASE WHEN robot_leases.daemon_id = excluded.daemon_id
+                                     THEN robot_leases.epoch ELSE robot_leases.epoch + 1 END,
+                        acquired_ms = CASE WHEN robot_leases.daemon_id = excluded.daemon_id
+                                     THEN robot_leases.acquired_ms ELSE excluded.acquired_ms END,
+                        daemon_id = excluded.daemon_id,
+                        expires_ms = excluded.expires_ms
+                     WHERE robot_leases.daemon_id = excluded.daemon_id
+                        OR robot_leases.daemon_id = ''
+                        OR robot_leases.expires_ms < excluded.acquired_ms
+                     RETURNING epoch",
+                )
+                .bind(robot)
+                .bind(id)
+                .bind(now_ms)
+                .bind(expires_ms)
+                .fetch_optional(pool)
+                .await?
+            });
             if let Some(epoch) = epoch {
                 return Ok(LeaseTaken::Held(epoch));
             }
@@ -257,35 +308,36 @@ impl Storage {
     /// Releases `robot`'s lease if daemon `id` holds it (the epoch stays,
     /// so the next holder's is higher).
     pub async fn release_lease(&self, robot: &str, id: &str) -> Result<bool> {
-        let r = sqlx::query(
-            "UPDATE robot_leases SET daemon_id = '', expires_ms = 0 WHERE robot = $1 AND daemon_id = $2",
-        )
-        .bind(robot)
-        .bind(id)
-        .execute(self.pool())
-        .await?;
-        Ok(r.rows_affected() > 0)
+        let n = with_pool!(self, pool => {
+            sqlx::query(
+                "UPDATE robot_leases SET daemon_id = '', expires_ms = 0 WHERE robot = $1 AND daemon_id = $2",
+            )
+            .bind(robot)
+            .bind(id)
+            .execute(pool)
+            .await?
+            .rows_affected()
+        });
+        Ok(n > 0)
     }
 
     /// One robot's lease row.
     pub async fn get_lease(&self, robot: &str) -> Result<Option<LeaseRecord>> {
-        let row = sqlx::query(sqlx::AssertSqlSafe(format!(
-            "{SELECT_LEASES} WHERE robot = $1"
-        )))
-        .bind(robot)
-        .fetch_optional(self.pool())
-        .await?;
-        row.as_ref().map(lease_record).transpose()
+        let row: Option<LeaseRow> = with_pool!(self, pool => {
+            sqlx::query_as(SELECT_LEASE_BY_ROBOT)
+                .bind(robot)
+                .fetch_optional(pool)
+                .await?
+        });
+        Ok(row.map(LeaseRecord::from))
     }
 
     /// Every lease row, by robot.
     pub async fn list_leases(&self) -> Result<Vec<LeaseRecord>> {
-        let rows = sqlx::query(sqlx::AssertSqlSafe(format!(
-            "{SELECT_LEASES} ORDER BY robot"
-        )))
-        .fetch_all(self.pool())
-        .await?;
-        rows.iter().map(lease_record).collect()
+        let rows: Vec<LeaseRow> = with_pool!(self, pool => {
+            sqlx::query_as(SELECT_LEASES_BY_ROBOT_ORDER).fetch_all(pool).await?
+        });
+        Ok(rows.into_iter().map(LeaseRecord::from).collect())
     }
 
     /// Marks as `aborted` the sessions left without an end by daemon `id`
@@ -298,23 +350,26 @@ impl Storage {
         now_ms: i64,
         timeout_ms: i64,
     ) -> Result<u64> {
-        let r = sqlx::query(
-            "UPDATE sessions SET ended_ms = $1, final_state = 'aborted'
-             WHERE ended_ms IS NULL AND (daemon_id = $2 OR daemon_id = ''
-                OR daemon_id NOT IN (SELECT id FROM daemons
-                                     WHERE stopped_ms IS NULL AND heartbeat_ms >= $3))",
-        )
-        .bind(now_ms)
-        .bind(id)
-        .bind(now_ms - timeout_ms)
-        .execute(self.pool())
-        .await?;
-        Ok(r.rows_affected())
+        Ok(with_pool!(self, pool => {
+            sqlx::query(
+                "UPDATE sessions SET ended_ms = $1, final_state = 'aborted'
+                 WHERE ended_ms IS NULL AND (daemon_id = $2 OR daemon_id = ''
+                    OR daemon_id NOT IN (SELECT id FROM daemons
+                                         WHERE stopped_ms IS NULL AND heartbeat_ms >= $3))",
+            )
+            .bind(now_ms)
+            .bind(id)
+            .bind(now_ms - timeout_ms)
+            .execute(pool)
+            .await?
+            .rows_affected()
+        }))
     }
 }
 
+/// Scenarios run on both engines by `engine_tests`.
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
 
     fn daemon(id: &str, at: i64) -> DaemonRecord {
@@ -329,10 +384,7 @@ mod tests {
         }
     }
 
-    #[tokio::test]
-    async fn a_lease_is_exclusive_until_it_expires_and_each_new_holder_gets_a_higher_epoch() {
-        let dir = tempfile::tempdir().expect("tempdir");
-        let s = Storage::open(&dir.path().join("m.db")).await.expect("open");
+    pub(in crate::storage) async fn a_lease_is_exclusive_until_it_expires_and_each_new_holder_gets_a_higher_epoch(s: Storage) {
         for id in ["a", "b"] {
             assert_eq!(
                 s.register_daemon(&daemon(id, 1000), 5000)
@@ -377,10 +429,7 @@ mod tests {
         s.close().await;
     }
 
-    #[tokio::test]
-    async fn an_id_in_use_by_a_live_daemon_is_refused_and_a_stopped_one_is_taken_again() {
-        let dir = tempfile::tempdir().expect("tempdir");
-        let s = Storage::open(&dir.path().join("m.db")).await.expect("open");
+    pub(in crate::storage) async fn an_id_in_use_by_a_live_daemon_is_refused_and_a_stopped_one_is_taken_again(s: Storage) {
         assert_eq!(
             s.register_daemon(&daemon("a", 1000), 5000)
                 .await
