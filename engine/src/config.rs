@@ -36,6 +36,13 @@ pub struct SessionConfig {
     /// place it). Whether it worked is in
     /// [`SessionStats::cpu`](crate::SessionStats::cpu).
     pub cpu: Option<usize>,
+    /// Record every tick for deterministic replay ([`RecordChunk`](crate::RecordChunk);
+    /// drained with [`SessionHandle::drain_record`](crate::SessionHandle::drain_record)).
+    pub record: bool,
+    /// Record entries (ticks) buffered for the async side before new ones
+    /// are lost (which makes the recording incomplete); default
+    /// [`RECORD_CAPACITY`](crate::RECORD_CAPACITY).
+    pub record_capacity: usize,
 }
 
 impl Default for SessionConfig {
@@ -52,6 +59,8 @@ impl Default for SessionConfig {
             schedule: Vec::new(),
             realtime: false,
             cpu: None,
+            record: false,
+            record_capacity: crate::record::RECORD_CAPACITY,
         }
     }
 }

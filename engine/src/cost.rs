@@ -85,6 +85,7 @@ pub fn measure_tick_cost<B: Backend>(
         commands: rt_commands,
         garbage: rt_garbage,
         frames: rt_frames,
+        record: None,
     };
     let shared = Arc::new(Shared::default());
     let mut rt = RtLoop::new(

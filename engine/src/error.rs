@@ -19,4 +19,7 @@ pub enum EngineError {
     /// The OS refused to start the thread.
     #[error("cannot start the RT thread: {0}")]
     Spawn(String),
+    /// A recording cannot be read or does not fit the session replayed.
+    #[error("bad recording: {0}")]
+    BadRecord(String),
 }

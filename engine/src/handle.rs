@@ -11,6 +11,7 @@ use rtrb::{Consumer, Producer};
 use crate::command::Command;
 use crate::error::EngineError;
 use crate::frame::{Frame, FrameLayout};
+use crate::record::{RecordChunk, Recorder};
 use crate::state::{Fault, HoldCause, SessionState, SessionStatus, StatusCell};
 use crate::stats::{Histogram, Summary};
 
@@ -48,6 +49,9 @@ pub struct SessionStats {
     pub tracking_max: f64,
     /// Root mean square of that error over the session, rad.
     pub tracking_rms: f64,
+    /// Record entries (ticks) lost because the recording's ring was full
+    /// (the recording is incomplete from the first).
+    pub record_lost: u64,
 }
 
 /// What the RT thread reports and the handle reads.
@@ -64,6 +68,7 @@ pub(crate) struct Shared {
     pub(crate) dropped: AtomicU64,
     pub(crate) stale: AtomicU64,
     pub(crate) implausible: AtomicU64,
+    pub(crate) record_lost: AtomicU64,
     pub(crate) phase: AtomicU64,
     pub(crate) lateness: Histogram,
     pub(crate) compute: Histogram,
@@ -83,6 +88,7 @@ pub struct SessionHandle {
     record: Vec<f64>,
     shared: Arc<Shared>,
     thread: Option<JoinHandle<()>>,
+    recorder: Option<Recorder>,
 }
 
 impl SessionHandle {
@@ -93,6 +99,7 @@ impl SessionHandle {
         layout: FrameLayout,
         shared: Arc<Shared>,
         thread: JoinHandle<()>,
+        recorder: Option<Recorder>,
     ) -> Self {
         Self {
             commands,
@@ -102,6 +109,7 @@ impl SessionHandle {
             record: Vec::with_capacity(layout.len()),
             shared,
             thread: Some(thread),
+            recorder,
         }
     }
 
@@ -111,9 +119,35 @@ impl SessionHandle {
         if self.is_finished() {
             return Err(EngineError::Ended);
         }
+        let copy = self.recorder.as_ref().map(|_| command.clone());
         self.commands
             .push(command)
-            .map_err(|_| EngineError::QueueFull)
+            .map_err(|_| EngineError::QueueFull)?;
+        if let (Some(r), Some(c)) = (&mut self.recorder, copy) {
+            r.sent(&c);
+        }
+        Ok(())
+    }
+
+    /// Moves the ticks recorded so far into `out` (a recorded session;
+    /// nothing otherwise). `out.joints` must be the backend's joint count.
+    pub fn drain_record(&mut self, out: &mut RecordChunk) {
+        if let Some(r) = &mut self.recorder {
+            r.drain(out);
+        }
+    }
+
+    /// The robot's pose read before the first tick, rad per backend joint
+    /// (`None` until drained once, or when not recorded).
+    pub fn record_pose(&self) -> Option<&[f64]> {
+        self.recorder.as_ref().and_then(Recorder::pose)
+    }
+
+    /// An entry of the recording was lost (the ring was full): what was
+    /// drained ends before it.
+    pub fn record_incomplete(&self) -> bool {
+        self.recorder.as_ref().is_some_and(Recorder::incomplete)
+            || self.shared.record_lost.load(Ordering::Relaxed) > 0
     }
 
     /// Moves the frames published so far into `out`.
@@ -161,6 +195,7 @@ impl SessionHandle {
             dropped_frames: s.dropped.load(Ordering::Relaxed),
             stale_ticks: s.stale.load(Ordering::Relaxed),
             implausible: s.implausible.load(Ordering::Relaxed),
+            record_lost: s.record_lost.load(Ordering::Relaxed),
             tracking_max: f(&s.tracking_max),
             tracking_rms: f(&s.tracking_rms),
             lateness: s.lateness.summary(),

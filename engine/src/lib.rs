@@ -18,6 +18,7 @@ mod handle;
 mod mode;
 mod multi;
 mod probe;
+mod record;
 mod remote;
 mod rt;
 mod rt_loop;
@@ -38,6 +39,9 @@ pub use frame::Frame;
 pub use handle::{SessionHandle, SessionStats};
 pub use multi::{GroupMember, MultiBackend};
 pub use probe::{ProbeReport, probe_jitter};
+pub use record::{
+    RECORD_CAPACITY, RecordChunk, Replay, ReplayBackend, ReplayDifference, ReplayReport,
+};
 pub use remote::{
     MEASUREMENT_SLOTS, RemoteBackend, RemoteCounters, RemoteLinkEnds, SETPOINT_SLOTS, Setpoint,
     remote_backend,

@@ -18,6 +18,7 @@ use crate::config::SessionConfig;
 use crate::frame::{FrameLayout, FrameSource};
 use crate::handle::Shared;
 use crate::mode::{Blend, Mode, RESUME_BLEND, STOPPED_SPEED, StopStep, plan_deceleration};
+use crate::record::RtRecorder;
 use crate::safety::{JointLimits, SafetyFilter};
 use crate::state::{Fault, HoldCause, SessionState, SessionStatus};
 
@@ -29,6 +30,8 @@ pub(crate) struct Queues {
     pub(crate) garbage: Producer<Command>,
     /// Frame records to the handle.
     pub(crate) frames: Producer<f64>,
+    /// Record entries to the handle (a recorded session).
+    pub(crate) record: Option<Producer<f64>>,
 }
 
 /// Working buffers, allocated once before the first tick. Per backend
@@ -106,6 +109,8 @@ pub(crate) struct RtLoop<B, C> {
     mode: Mode,
     buf: Buffers,
     layout: FrameLayout,
+    /// The recording's RT side (a recorded session).
+    recorder: Option<RtRecorder>,
     tracking: Tracking,
     /// Session time of the last fresh measurement, seconds.
     last_fresh: f64,
@@ -130,7 +135,7 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
         mut backend: B,
         clock: C,
         mut config: SessionConfig,
-        queues: Queues,
+        mut queues: Queues,
         shared: Arc<Shared>,
     ) -> Self {
         let dt = policy.dt();
@@ -140,6 +145,10 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
         let plausible = limits.iter().map(JointLimits::plausible_range).collect();
         let mut joint_meas = vec![0.0; m];
         backend.read(0.0, &mut joint_meas);
+        let mut recorder = queues.record.take().map(|r| RtRecorder::new(r, m));
+        if let Some(r) = &mut recorder {
+            r.pose(&joint_meas, &shared);
+        }
         let safety = SafetyFilter::new(limits, &joint_meas, dt);
         let last = safety.last().to_vec();
         let layout = FrameLayout::of(&policy);
@@ -173,6 +182,7 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
             mode,
             buf,
             layout,
+            recorder,
             tracking: Tracking::default(),
             last_fresh: 0.0,
             link_up_at: 0.0,
@@ -235,6 +245,9 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
     /// write, publish. Allocation-, lock- and log-free.
     pub(crate) fn tick(&mut self, k: u64) {
         let t = k as f64 * self.dt;
+        if let Some(r) = &mut self.recorder {
+            r.begin();
+        }
         self.take_commands(k, t);
         let input = self.read_measurements(t);
         let after = self.plan(t, input);
@@ -243,6 +256,19 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
             self.enter_deceleration();
         }
         self.publish(t, k);
+        if let Some(r) = &mut self.recorder {
+            r.finish(k, &self.buf.out_pos, &self.shared);
+        }
+    }
+
+    /// The backend (a replay sets its inputs before each tick).
+    pub(crate) fn backend_mut(&mut self) -> &mut B {
+        &mut self.backend
+    }
+
+    /// The filtered setpoints of the last tick, rad per backend joint.
+    pub(crate) fn setpoints(&self) -> &[f64] {
+        &self.buf.out_pos
     }
 
     /// Applies the commands scheduled up to tick `k`, then the queued ones;
@@ -255,6 +281,9 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
             }
         }
         while let Ok(mut c) = self.queues.commands.pop() {
+            if let Some(r) = &mut self.recorder {
+                r.command_taken();
+            }
             self.apply(&mut c, t);
             let _ = self.queues.garbage.push(c);
         }
@@ -300,6 +329,10 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
     fn read_measurements(&mut self, t: f64) -> Input {
         let link_lost = self.check_link(t);
         let fresh = self.backend.read(t, &mut self.buf.joint_meas);
+        if let Some(r) = &mut self.recorder {
+            r.measured(&self.buf.joint_meas, fresh);
+            r.link_lost(link_lost);
+        }
         let fresh = self.screen_measurements() && fresh;
         if fresh {
             self.last_fresh = t;

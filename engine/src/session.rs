@@ -35,6 +35,7 @@ use crate::config::SessionConfig;
 use crate::error::EngineError;
 use crate::frame::FrameLayout;
 use crate::handle::{SessionHandle, Shared};
+use crate::record::{RecordLayout, Recorder};
 use crate::rt;
 use crate::rt_loop::{Queues, RtLoop};
 use crate::state::Fault;
@@ -55,10 +56,19 @@ pub fn spawn<B: Backend, C: Clock>(
     let (rt_garbage, garbage) = RingBuffer::new(COMMANDS + config.schedule.len());
     let (rt_frames, frames) = RingBuffer::new(layout.len() * config.frame_capacity.max(1));
     let shared = Arc::new(Shared::default());
+    let joints = backend.joints().len();
+    let (rt_record, recorder) = if config.record {
+        let layout = RecordLayout::new(joints);
+        let (p, c) = RingBuffer::new(layout.len() * config.record_capacity.max(1));
+        (Some(p), Some(Recorder::new(c, joints)))
+    } else {
+        (None, None)
+    };
     let queues = Queues {
         commands: rt_commands,
         garbage: rt_garbage,
         frames: rt_frames,
+        record: rt_record,
     };
     let rt_shared = shared.clone();
     let thread = std::thread::Builder::new()
@@ -77,7 +87,7 @@ pub fn spawn<B: Backend, C: Clock>(
         })
         .map_err(|e| EngineError::Spawn(e.to_string()))?;
     Ok(SessionHandle::new(
-        commands, garbage, frames, layout, shared, thread,
+        commands, garbage, frames, layout, shared, thread, recorder,
     ))
 }
 

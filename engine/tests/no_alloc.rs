@@ -99,6 +99,8 @@ struct Counted {
     notified: u64,
     stats: SessionStats,
     frames: usize,
+    /// Ticks recorded (and drained) before the record ring first filled.
+    recorded: usize,
 }
 
 fn policy() -> Policy {
@@ -125,6 +127,7 @@ fn policy() -> Policy {
 /// hold and resume (and for a remote robot a link loss and a new link) and
 /// `stop`, counted between ticks `OPEN_AT` and `CLOSE_AT`.
 fn counted_session(robot: Robot, stop: StopMode, inject_at: Option<u64>) -> Counted {
+    let recorded_joints = joints_of(robot);
     let policy = policy();
     let targets = policy
         .resolve(&Modulation {
@@ -175,6 +178,11 @@ fn counted_session(robot: Robot, stop: StopMode, inject_at: Option<u64>) -> Coun
         frame_every: 1,
         frame_capacity: 100,
         max_ticks: Some(4000),
+        // Recorded (issue 11), with a ring that fills at tick 2998 (entry 0
+        // is the pose), so both the record path and the full-ring path run
+        // inside the window.
+        record: true,
+        record_capacity: 3000,
         schedule: vec![
             (1000, Command::SetTargets { targets, ramp: 0.5 }),
             (1200, block),
@@ -193,10 +201,13 @@ fn counted_session(robot: Robot, stop: StopMode, inject_at: Option<u64>) -> Coun
     let (in_windows, windows) = (ALLOC.in_windows(), ALLOC.windows());
     let mut handle = spawn(policy, robot, SimulatedClock::new(), config).expect("spawn");
     // Nobody drains frames: the watcher queue fills and frames are dropped
-    // (counted), which must not allocate either.
+    // (counted), which must not allocate either; nor does the recording,
+    // which is drained only at the end.
     while !handle.is_finished() {
         std::thread::sleep(std::time::Duration::from_millis(2));
     }
+    let mut record = RecordChunk::new(recorded_joints);
+    handle.drain_record(&mut record);
     let stats = handle.stats();
     let mut frames = Vec::new();
     handle.drain_frames(&mut frames);
@@ -209,6 +220,15 @@ fn counted_session(robot: Robot, stop: StopMode, inject_at: Option<u64>) -> Coun
         notified: notified.load(Ordering::Relaxed),
         stats,
         frames: frames.len(),
+        recorded: record.len(),
+    }
+}
+
+/// Backend joints of a counted robot.
+fn joints_of(robot: Robot) -> usize {
+    match robot {
+        Robot::Kinematic | Robot::Remote => 3,
+        Robot::Group => 6,
     }
 }
 
@@ -232,6 +252,8 @@ fn the_rt_loop_allocates_nothing_in_steady_state() {
         assert_eq!(c.frames, 100, "the first frames, then the full queue");
         assert!(c.stats.dropped_frames > 0, "the slow watcher path ran");
         assert!(c.stats.stale_ticks >= 200, "the watchdog hold ran");
+        assert_eq!(c.recorded, 2999, "the record path ran");
+        assert!(c.stats.record_lost > 0, "the full record ring path ran");
         if let Robot::Remote | Robot::Group = robot {
             // Down after tick 2200 until tick 2400 wrote, plus the tick
             // that sees the new link's epoch.
