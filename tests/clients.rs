@@ -70,6 +70,7 @@ async fn stuck_watchers_and_dropped_connections_leave_sessions_and_other_clients
     let mut sc = Sessions::new(d.channel().await);
     let id = sc
         .start_session(v1::StartSessionRequest {
+            record: false,
             robot: "sim".into(),
             pattern: Some(v1::PatternRef {
                 library: "knee".into(),

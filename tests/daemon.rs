@@ -260,6 +260,7 @@ async fn everything_survives_a_restart_on_the_same_file() {
     let mut sc = v1::session_service_client::SessionServiceClient::new(d.channel().await);
     let id = sc
         .start_session(v1::StartSessionRequest {
+            record: false,
             robot: "sim".into(),
             pattern: pref("knee", 0),
             soft_start_s: Some(0.1),

@@ -12,6 +12,7 @@ use tokio_stream::StreamExt;
 
 fn start(robot: &str) -> v1::StartSessionRequest {
     v1::StartSessionRequest {
+        record: false,
         robot: robot.into(),
         pattern: Some(v1::PatternRef {
             library: "knee".into(),

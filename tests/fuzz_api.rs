@@ -261,6 +261,7 @@ async fn the_api_holds_under_mutated_and_edge_case_requests() {
     for _ in 0..iters / 4 {
         r.edge = 0.3;
         let req = v1::StartSessionRequest {
+            record: false,
             robot: "sim".into(),
             pattern: Some(v1::PatternRef {
                 library: "knee".into(),
@@ -314,6 +315,7 @@ async fn the_api_holds_under_mutated_and_edge_case_requests() {
     // 4. Modulations and perturbations of one running session.
     let id = sc
         .start_session(v1::StartSessionRequest {
+            record: false,
             robot: "sim".into(),
             pattern: Some(v1::PatternRef {
                 library: "knee".into(),

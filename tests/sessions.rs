@@ -52,6 +52,7 @@ async fn sessions(d: &Daemon) -> SessionServiceClient<Channel> {
 
 fn start_req(library: &str, m: v1::Modulation) -> v1::StartSessionRequest {
     v1::StartSessionRequest {
+        record: false,
         robot: "sim".into(),
         pattern: Some(v1::PatternRef {
             library: library.into(),

@@ -222,6 +222,7 @@ async fn sim_session(
     let id = sc
         .start_session(with_token(
             v1::StartSessionRequest {
+                record: false,
                 robot: "sim".into(),
                 pattern: Some(v1::PatternRef {
                     library: library.into(),

@@ -163,6 +163,7 @@ fn a_remote_robot_session_holds_on_silence_and_link_loss_and_resumes() {
             .expect("connect")
     });
     let start = v1::StartSessionRequest {
+        record: false,
         robot: "arm".into(),
         pattern: Some(v1::PatternRef {
             library: "swing".into(),

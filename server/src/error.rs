@@ -104,6 +104,8 @@ fn engine_code(e: &EngineError) -> Code {
         EngineError::QueueFull => Code::Unavailable,
         EngineError::Ended => Code::FailedPrecondition,
         EngineError::Spawn(_) => Code::ResourceExhausted,
+        // A stored recording that cannot be read back.
+        EngineError::BadRecord(_) => Code::DataLoss,
     }
 }
 

@@ -87,6 +87,10 @@ fn require_robots(caller: &Caller, label: &str) -> ServiceResult<()> {
 
 type WatchStream = Pin<Box<dyn Stream<Item = Result<v1::WatchSessionResponse, Status>> + Send>>;
 type AliveStream = ReceiverStream<Result<v1::KeepSessionAliveResponse, Status>>;
+type ReplayStream = ReceiverStream<Result<v1::ReplaySessionResponse, Status>>;
+/// Replay messages buffered for a client (each ≤ ~1 s of ticks: 232 KB
+/// for 29 joints, well under gRPC's 4 MB message limit).
+const REPLAY_BUFFER: usize = 4;
 
 #[tonic::async_trait]
 impl SessionService for SessionApi {
@@ -174,6 +178,37 @@ impl SessionService for SessionApi {
     }
 
     type WatchSessionStream = WatchStream;
+    type ReplaySessionStream = ReplayStream;
+
+    #[tracing::instrument(skip_all, fields(id = %request.get_ref().session_id))]
+    async fn replay_session(
+        &self,
+        request: Request<v1::ReplaySessionRequest>,
+    ) -> Result<Response<ReplayStream>, Status> {
+        let caller = caller(&request)?;
+        let req = request.into_inner();
+        validate::label("session_id", &req.session_id)?;
+        let (start, job) = self.state.sessions.replay(&req.session_id).await?;
+        caller.note(format!("session {}", req.session_id), &start.robot);
+        require_robots(&caller, &start.robot)?;
+        let (tx, rx) = tokio::sync::mpsc::channel(REPLAY_BUFFER);
+        let (items, mut results) = tokio::sync::mpsc::channel(REPLAY_BUFFER);
+        tokio::spawn(job.run(req.include_trajectory, items));
+        tokio::spawn(async move {
+            if tx.send(Ok(convert::replay_header(&start))).await.is_err() {
+                return;
+            }
+            while let Some(item) = results.recv().await {
+                let msg = item
+                    .map(|i| convert::replay_item(i, &start))
+                    .map_err(Status::from);
+                if tx.send(msg).await.is_err() {
+                    return;
+                }
+            }
+        });
+        Ok(Response::new(ReceiverStream::new(rx)))
+    }
 
     #[tracing::instrument(skip_all, fields(id = %request.get_ref().id))]
     async fn watch_session(

@@ -67,6 +67,7 @@ const RULES: &[(&str, &str, Rule)] = &[
     ("SessionService", "GetSession", r(Viewer, false)),
     ("SessionService", "ListSessions", r(Viewer, false)),
     ("SessionService", "WatchSession", r(Viewer, false)),
+    ("SessionService", "ReplaySession", r(Operator, false)),
     ("SessionService", "ModulateSession", r(Operator, true)),
     ("SessionService", "PerturbSession", r(Operator, true)),
     ("SessionService", "FeedMeasurements", r(Operator, true)),

@@ -20,5 +20,6 @@ pub use access::{NewTokenSpec, duration_s, new_token, token_spec};
 pub use pattern::{fit_options, method_to_wire, parameters_json, pattern_sel};
 pub use robot::{new_robot, setpoint_to_wire};
 pub use session::{
-    group_spec, modulation, params_to_wire, perturbation, start_spec, state_to_wire, stop_mode,
+    group_spec, modulation, params_to_wire, perturbation, replay_header, replay_item, start_spec,
+    state_to_wire, stop_mode,
 };

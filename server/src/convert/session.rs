@@ -8,7 +8,8 @@ use motion_proto::v1;
 use super::pattern::pattern_sel;
 use crate::error::{ServiceError, ServiceResult};
 use crate::sessions::{
-    MemberSpec, Perturbation, SessionView, StartSpec, StatsView, ViewState, WatchSample,
+    MemberSpec, Perturbation, ReplayItem, ReplayStart, SessionView, StartSpec, StatsView,
+    ViewState, WatchSample,
 };
 use crate::storage::EventRecord;
 use crate::validate::{self, in_range, in_range_opt};
@@ -134,6 +135,7 @@ pub fn group_spec(req: &v1::StartGroupRequest, owner: &str) -> ServiceResult<Sta
         owner: owner.to_owned(),
         take_over: req.take_over,
         keepalive_s: keepalive(req.keepalive_s)?,
+        record: false,
     })
 }
 
@@ -160,6 +162,7 @@ pub fn start_spec(req: &v1::StartSessionRequest, owner: &str) -> ServiceResult<S
         owner: owner.to_owned(),
         take_over: req.take_over,
         keepalive_s: keepalive(req.keepalive_s)?,
+        record: req.record,
     })
 }
 
@@ -389,4 +392,44 @@ mod tests {
             assert!(modulation(&bad).is_err(), "{bad:?}");
         }
     }
+}
+
+/// A replay's first message.
+pub fn replay_header(s: &ReplayStart) -> v1::ReplaySessionResponse {
+    v1::ReplaySessionResponse {
+        item: Some(v1::replay_session_response::Item::Header(
+            v1::ReplayHeader {
+                joints: s.joints.clone(),
+                tick_hz: s.tick_hz,
+                recorded_ticks: s.recorded_ticks,
+            },
+        )),
+    }
+}
+
+/// A replay's trajectory chunk or verdict; `start` names the joints and
+/// gives the tick rate.
+pub fn replay_item(item: ReplayItem, start: &ReplayStart) -> v1::ReplaySessionResponse {
+    use v1::replay_session_response::Item;
+    let item = match item {
+        ReplayItem::Rows { ticks, setpoints } => Item::Trajectory(v1::ReplayTrajectory {
+            ticks,
+            setpoints_rad: setpoints,
+        }),
+        ReplayItem::Done(o) => Item::Result(v1::ReplayResult {
+            identical: o.identical(),
+            ticks_compared: o.report.ticks,
+            recorded_ticks: o.recorded_ticks,
+            incomplete: o.incomplete,
+            lost_ticks: o.lost_ticks,
+            first_difference: o.report.first_difference.map(|d| v1::ReplayDifference {
+                tick: d.tick,
+                time_s: d.tick as f64 / start.tick_hz,
+                joint: start.joints.get(d.joint).cloned().unwrap_or_default(),
+                recorded_rad: d.recorded,
+                replayed_rad: d.replayed,
+            }),
+        }),
+    };
+    v1::ReplaySessionResponse { item: Some(item) }
 }

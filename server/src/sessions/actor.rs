@@ -71,6 +71,8 @@ pub(super) struct Actor {
     pub(super) storage: Storage,
     /// The remote robots' slots, freed when the session ends.
     pub(super) remotes: Vec<Arc<RemoteSlot>>,
+    /// The recording (a recorded session).
+    pub(super) record: Option<super::replay::RecordSink>,
     /// Its CPU share, given back when the actor ends.
     pub(super) _load: super::start::Load,
     /// CPU requested for the RT thread.
@@ -111,6 +113,9 @@ impl Actor {
                 () = tokio::time::sleep(period) => {}
             }
             self.publish(&mut frames);
+            if let Some(r) = &mut self.record {
+                r.drain(&mut self.handle, false);
+            }
             let finished = self.handle.is_finished();
             let state = match (finished, self.handle.state()) {
                 (_, SessionState::Faulted) => SessionState::Faulted,
@@ -287,6 +292,10 @@ impl Actor {
             obj.insert("fault".into(), fault.as_str().into());
         }
         self.events.record(end, detail);
+        // Stored before the end is: a session seen ended can be replayed.
+        if let Some(r) = self.record.take() {
+            r.finish(&mut self.handle).await;
+        }
         if let Err(e) = self
             .storage
             .end_session(self.session.db_id, end, &view.to_json().to_string())

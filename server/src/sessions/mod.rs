@@ -10,6 +10,7 @@
 //! | `envelope.rs` | [`Envelope`], [`check_limits`]: the new limit cycle against the joint limits |
 //! | `events.rs` | [`EventLog`]: events to SQLite and to watchers; [`StatsView`] |
 //! | `watch.rs` | the watch fan-out with per-watcher buffers |
+//! | `replay.rs` | recording a session's ticks to SQLite; [`Sessions::replay`] |
 //!
 //! Live sessions are in memory; a session that ended leaves the registry
 //! (its row, final statistics and events stay in SQLite and stay readable
@@ -19,6 +20,7 @@
 mod actor;
 mod envelope;
 mod events;
+mod replay;
 mod session;
 mod start;
 mod watch;
@@ -32,6 +34,7 @@ use motion_engine::{SessionState, StopMode};
 
 pub use envelope::{Envelope, check_limits};
 pub use events::{EventLog, StatsView};
+pub use replay::{ReplayItem, ReplayJob, ReplayOutcome, ReplayStart};
 pub use session::{
     FIRST_BEAT_S, FRAME_HZ, Feed, MemberView, Perturbation, Session, SessionView, ViewState,
     wrap_half,

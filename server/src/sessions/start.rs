@@ -24,13 +24,14 @@ use tokio::sync::{broadcast, mpsc};
 use crate::error::{ServiceError, ServiceResult};
 use crate::library::{self, PatternSel};
 use crate::robots::{RemoteSlot, RobotDef, RobotKind, Robots};
-use crate::storage::NewSessionRow;
+use crate::storage::{NewSessionRow, RecordHeader};
 use crate::sync::Locked;
 
 use super::Sessions;
 use super::actor::Actor;
 use super::envelope::{Envelope, check_limits};
 use super::events::{EventLog, StatsView};
+use super::replay::RecordSink;
 use super::session::{
     FIRST_BEAT_S, FRAME_HZ, KeepAlive, KeepAliveState, Member, Session, SessionView, Snapshot,
 };
@@ -97,6 +98,9 @@ pub struct StartSpec {
     pub take_over: bool,
     /// Keep-alive window of an attached session, s (validated: [0.05, 10]).
     pub keepalive_s: Option<f64>,
+    /// Record the session for replay (always on when a member is
+    /// simulated).
+    pub record: bool,
 }
 
 /// One member, resolved.
@@ -421,7 +425,12 @@ impl Sessions {
             Box::new(MultiBackend::new(backends)?)
         };
         let (backend, tracker) = tracked(backend, self.settings.watchdog_s);
+        let recorded = spec.record
+            || members
+                .iter()
+                .any(|m| matches!(m.def.kind, RobotKind::Simulated(_)));
         let session_config = SessionConfig {
+            record: recorded,
             name: id.clone(),
             mapping: mapping.clone(),
             soft_start: spec.soft_start_s,
@@ -432,6 +441,22 @@ impl Sessions {
             ..SessionConfig::default()
         };
         let pinned_to = session_config.cpu;
+        let sink = recorded.then(|| {
+            RecordSink::start(
+                self.storage.clone(),
+                db_id,
+                id.clone(),
+                RecordHeader {
+                    offsets: spec.members.iter().map(|m| m.offset_cycles).collect(),
+                    targets: prepared.targets.clone(),
+                    joints: limits.clone(),
+                    mapping: mapping.clone(),
+                    soft_start_s: spec.soft_start_s,
+                    watchdog_s: self.settings.watchdog_s,
+                    pose: Vec::new(),
+                },
+            )
+        });
         let clock = MonotonicClock::new();
         let origin_unix_ns = unix_ns_at(clock.origin());
         let handle = match spawn(prepared.policy, backend, clock, session_config) {
@@ -543,6 +568,7 @@ impl Sessions {
             events,
             storage: self.storage.clone(),
             remotes: attached,
+            record: sink,
             _load: load,
             pinned_to,
             registry: self.live.clone(),

@@ -66,12 +66,14 @@ type Result<T> = std::result::Result<T, StorageError>;
 mod access;
 mod demos;
 mod patterns;
+mod records;
 mod robots;
 mod sessions;
 
 pub use access::{AuditRecord, NewToken, TokenRecord};
 pub use demos::DemoInfo;
 pub use patterns::PatternRecord;
+pub use records::{RecordHeader, RecordInfo};
 pub use robots::{RobotBackend, RobotRecord, StoredJoint};
 pub use sessions::{EventRecord, NewSessionRow, SessionRow};
 

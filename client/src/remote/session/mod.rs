@@ -3,6 +3,7 @@
 //! the foreground of `start --attached` in [`attached`]).
 
 mod attached;
+mod replay;
 mod watch;
 
 use anyhow::{Context, Result, bail};
@@ -152,6 +153,10 @@ pub(crate) enum SessionCmd {
     /// Perturb a simulated robot: block joints for a time window (paper
     /// Fig 3), or push a link with a force.
     Perturb(PerturbArgs),
+    /// Re-run a recorded session in the daemon (simulated time) and check
+    /// that every setpoint is bit-identical to the recorded run; exits 1
+    /// and says where it first differs otherwise.
+    Replay(replay::ReplayArgs),
 }
 
 /// `motionctl session start`.
@@ -193,6 +198,11 @@ pub(crate) struct StartArgs {
         requires = "attached"
     )]
     keepalive: f64,
+    /// Record the session for `session replay` (every tick's measurements,
+    /// commands and setpoints, ~28 MB a minute for 29 joints at 1 kHz;
+    /// sessions on simulated robots are always recorded).
+    #[arg(long)]
+    record: bool,
     #[command(flatten)]
     knobs: Knobs,
 }
@@ -397,6 +407,7 @@ pub(crate) async fn run(ctx: &Ctx, cmd: &SessionCmd) -> Result<()> {
             allow_clamping,
         } => modulate(ctx, id, knobs, *allow_clamping).await,
         SessionCmd::Perturb(a) => perturb(ctx, a).await,
+        SessionCmd::Replay(a) => replay::run(ctx, a).await,
     }
 }
 
@@ -465,6 +476,7 @@ fn start_request(a: &StartArgs) -> Result<v1::StartSessionRequest> {
         modulation: Some(a.knobs.wire(dofs)),
         take_over: a.take_over,
         keepalive_s,
+        record: a.record,
     })
 }
 
