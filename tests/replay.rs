@@ -387,3 +387,85 @@ async fn a_remote_robot_session_is_recorded_only_when_asked() {
     assert_eq!(r.result.ticks_compared, stats.ticks);
     d.stop().await;
 }
+
+/// The figures in ARCHITECTURE.md (not in the default run: the session
+/// plays 10 s in real time): `cargo test -p motion-tests --test replay --
+/// --ignored --nocapture`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "a 10 s measurement; run by hand"]
+async fn measure_the_record_size_and_the_replay_time_of_a_10_s_session() {
+    let (_dir, path) = temp_db();
+    let d = Daemon::start(&path).await;
+    d.import(
+        "swing",
+        sine_pattern_json("l_shoulder_pitch", -0.3, 0.4, 3.0),
+    )
+    .await;
+    let mut sc = SessionServiceClient::new(d.channel().await);
+    let id = sc
+        .start_session(v1::StartSessionRequest {
+            robot: "sim".into(),
+            pattern: Some(v1::PatternRef {
+                library: "swing".into(),
+                version: 0,
+            }),
+            tick_hz: 1000.0,
+            ..Default::default()
+        })
+        .await
+        .expect("start")
+        .into_inner()
+        .session
+        .expect("info")
+        .id;
+    tokio::time::sleep(Duration::from_secs(10)).await;
+    sc.stop_session(v1::StopSessionRequest {
+        id: id.clone(),
+        ..Default::default()
+    })
+    .await
+    .expect("stop");
+    wait_state(
+        &mut sc,
+        &id,
+        v1::SessionState::Stopped,
+        Duration::from_secs(10),
+    )
+    .await;
+    let pool = db(&path).await;
+    let r = sqlx::query(
+        "SELECT SUM(LENGTH(data)) AS bytes, SUM(ticks) AS ticks FROM session_record_chunks",
+    )
+    .fetch_one(&pool)
+    .await
+    .expect("sizes");
+    let (bytes, ticks): (i64, i64) = (r.get("bytes"), r.get("ticks"));
+    for with_rows in [false, true] {
+        let t0 = std::time::Instant::now();
+        let mut stream = sc
+            .replay_session(v1::ReplaySessionRequest {
+                session_id: id.clone(),
+                include_trajectory: with_rows,
+            })
+            .await
+            .expect("replay")
+            .into_inner();
+        let mut identical = false;
+        while let Some(m) = stream.message().await.expect("message") {
+            if let Some(Item::Result(r)) = m.item {
+                identical = r.identical;
+            }
+        }
+        assert!(identical);
+        eprintln!(
+            "replay of {ticks} ticks (trajectory {with_rows}): {:?}",
+            t0.elapsed()
+        );
+    }
+    eprintln!(
+        "record: {bytes} B for {ticks} ticks = {:.1} B/tick = {:.1} MB per minute at 1 kHz",
+        bytes as f64 / ticks as f64,
+        bytes as f64 / ticks as f64 * 60_000.0 / 1e6
+    );
+    d.stop().await;
+}

@@ -358,42 +358,6 @@ impl From<&SessionView> for v1::GroupInfo {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn modulations_are_bounded_and_nan_fails() {
-        let ok = v1::Modulation {
-            amplitude_scale: Some(1.5),
-            alpha_u: Some(800.0),
-            alpha_y: Some(50.0),
-            ..Default::default()
-        };
-        assert!(modulation(&ok).is_ok());
-        for bad in [
-            v1::Modulation {
-                alpha_y: Some(1e9),
-                ..Default::default()
-            },
-            v1::Modulation {
-                amplitude_scale: Some(f64::NAN),
-                ..Default::default()
-            },
-            v1::Modulation {
-                midpoint_offset: vec![100.0],
-                ..Default::default()
-            },
-            v1::Modulation {
-                ramp_s: -1.0,
-                ..Default::default()
-            },
-        ] {
-            assert!(modulation(&bad).is_err(), "{bad:?}");
-        }
-    }
-}
-
 /// A replay's first message.
 pub fn replay_header(s: &ReplayStart) -> v1::ReplaySessionResponse {
     v1::ReplaySessionResponse {
@@ -432,4 +396,40 @@ pub fn replay_item(item: ReplayItem, start: &ReplayStart) -> v1::ReplaySessionRe
         }),
     };
     v1::ReplaySessionResponse { item: Some(item) }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn modulations_are_bounded_and_nan_fails() {
+        let ok = v1::Modulation {
+            amplitude_scale: Some(1.5),
+            alpha_u: Some(800.0),
+            alpha_y: Some(50.0),
+            ..Default::default()
+        };
+        assert!(modulation(&ok).is_ok());
+        for bad in [
+            v1::Modulation {
+                alpha_y: Some(1e9),
+                ..Default::default()
+            },
+            v1::Modulation {
+                amplitude_scale: Some(f64::NAN),
+                ..Default::default()
+            },
+            v1::Modulation {
+                midpoint_offset: vec![100.0],
+                ..Default::default()
+            },
+            v1::Modulation {
+                ramp_s: -1.0,
+                ..Default::default()
+            },
+        ] {
+            assert!(modulation(&bad).is_err(), "{bad:?}");
+        }
+    }
 }
