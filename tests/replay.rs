@@ -243,8 +243,7 @@ async fn a_recorded_fig3_session_on_the_humanoid_replays_bit_identically() {
     assert_eq!(joints, 29, "every humanoid joint");
     assert_eq!(r.setpoints.len(), r.ticks.len() * joints);
     assert!(r.ticks.windows(2).all(|w| w[1] > w[0]));
-    // The block held the joint: the recording saw it (measurements read
-    // from SQLite, within the block's window).
+    // The blocked (and coupled) joint: where the tampering below goes.
     let shoulder = r
         .header
         .joints
