@@ -74,6 +74,8 @@ pub(super) struct Actor {
     /// The leases of its remote robots (this daemon serves them while
     /// the session runs), released when the actor ends.
     pub(super) _leases: Vec<crate::nodes::LeaseGuard>,
+    /// The recording (a recorded session).
+    pub(super) record: Option<super::replay::RecordSink>,
     /// Its CPU share, given back when the actor ends.
     pub(super) _load: super::start::Load,
     /// CPU requested for the RT thread.
@@ -114,6 +116,9 @@ impl Actor {
                 () = tokio::time::sleep(period) => {}
             }
             self.publish(&mut frames);
+            if let Some(r) = &mut self.record {
+                r.drain(&mut self.handle, false);
+            }
             let finished = self.handle.is_finished();
             let state = match (finished, self.handle.state()) {
                 (_, SessionState::Faulted) => SessionState::Faulted,
@@ -290,6 +295,10 @@ impl Actor {
             obj.insert("fault".into(), fault.as_str().into());
         }
         self.events.record(end, detail);
+        // Stored before the end is: a session seen ended can be replayed.
+        if let Some(r) = self.record.take() {
+            r.finish(&mut self.handle).await;
+        }
         if let Err(e) = self
             .storage
             .end_session(self.session.db_id, end, &view.to_json().to_string())

@@ -99,6 +99,7 @@ mod nodes;
 mod engine_tests;
 mod location;
 mod patterns;
+mod records;
 mod robots;
 mod sessions;
 
@@ -107,6 +108,7 @@ pub use demos::DemoInfo;
 pub use nodes::{DaemonRecord, LeaseRecord, LeaseTaken};
 pub use location::{BadDatabaseUrl, Database};
 pub use patterns::PatternRecord;
+pub use records::{RecordHeader, RecordInfo};
 pub use robots::{RobotBackend, RobotRecord, StoredJoint};
 pub use sessions::{EventRecord, NewSessionRow, SessionRow};
 
