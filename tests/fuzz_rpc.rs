@@ -469,6 +469,7 @@ fn seeds(anchor: &str) -> Vec<(&'static str, Vec<Vec<u8>>)> {
                 modulation: Some(modulation.clone()),
                 take_over: false,
                 keepalive_s: 0.0,
+                record: true,
             })],
         ),
         (
@@ -534,6 +535,13 @@ fn seeds(anchor: &str) -> Vec<(&'static str, Vec<Vec<u8>>)> {
         (
             "ListSessionEvents",
             vec![e(&v1::ListSessionEventsRequest { id: id.clone() })],
+        ),
+        (
+            "ReplaySession",
+            vec![e(&v1::ReplaySessionRequest {
+                session_id: id.clone(),
+                include_trajectory: true,
+            })],
         ),
         (
             "KeepSessionAlive",

@@ -467,3 +467,68 @@ async fn a_10_s_session_replays_identically_and_prints_its_record_size() {
     );
     d.stop().await;
 }
+
+/// `--record-max-s` bounds a recording: a session longer than it keeps
+/// its beginning (which still replays bit for bit) and counts the rest as
+/// lost, so its replay says incomplete and never identical.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_recording_keeps_at_most_record_max_s_and_then_says_incomplete() {
+    let (_dir, path) = temp_db();
+    let mut config = motion_server::config::Config::with_database(path.clone());
+    config.record_max_s = 0.5;
+    let d = Daemon::start_with(config).await;
+    d.import(
+        "swing",
+        sine_pattern_json("l_shoulder_pitch", -0.3, 0.4, 3.0),
+    )
+    .await;
+    let mut sc = SessionServiceClient::new(d.channel().await);
+    let id = sc
+        .start_session(v1::StartSessionRequest {
+            robot: "sim".into(),
+            pattern: Some(v1::PatternRef {
+                library: "swing".into(),
+                version: 0,
+            }),
+            tick_hz: 1000.0,
+            ..Default::default()
+        })
+        .await
+        .expect("start")
+        .into_inner()
+        .session
+        .expect("info")
+        .id;
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    sc.stop_session(v1::StopSessionRequest {
+        id: id.clone(),
+        ..Default::default()
+    })
+    .await
+    .expect("stop");
+    wait_state(
+        &mut sc,
+        &id,
+        v1::SessionState::Stopped,
+        Duration::from_secs(10),
+    )
+    .await;
+    let ran = sc
+        .get_session(v1::GetSessionRequest { id: id.clone() })
+        .await
+        .expect("get")
+        .into_inner()
+        .session
+        .expect("session")
+        .stats
+        .expect("stats")
+        .ticks;
+    assert!(ran > 1000, "the session ran {ran} ticks");
+    let r = replay(&mut sc, &id).await.expect("replay").result;
+    assert_eq!(r.recorded_ticks, 500, "{r:?}");
+    assert_eq!(r.ticks_compared, 500, "{r:?}");
+    assert_eq!(r.lost_ticks, ran - 500, "{r:?}");
+    assert!(r.incomplete && !r.identical, "{r:?}");
+    assert!(r.first_difference.is_none(), "the kept part replays: {r:?}");
+    d.stop().await;
+}

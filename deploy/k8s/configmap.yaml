@@ -50,6 +50,10 @@ data:
     sim_robot = "sim"
     link_watchdog_s = 0.1
 
+    # Longest stretch of a session a recording keeps, s (simulated robots are
+    # always recorded: ~28 MB a minute for the 29-joint humanoid at 1 kHz).
+    record_max_s = 600.0
+
     # No rt_cpus: which CPUs a container may use is decided by the runtime
     # (and, in Kubernetes, the CPU manager) at start, so a fixed CPU number
     # could name one outside the container's set, which motiond refuses.

@@ -201,6 +201,20 @@ impl RecordChunk {
         self.ticks.is_empty()
     }
 
+    /// Keeps the first `n` ticks (and the commands those ticks took).
+    pub fn truncate(&mut self, n: usize) {
+        if n >= self.ticks.len() {
+            return;
+        }
+        let last = n.checked_sub(1).map(|i| self.ticks[i]);
+        self.ticks.truncate(n);
+        self.flags.truncate(n);
+        self.measured.truncate(n * self.joints);
+        self.setpoints.truncate(n * self.joints);
+        self.commands
+            .retain(|(tick, _)| last.is_some_and(|l| *tick <= l));
+    }
+
     /// Tick `i`'s setpoints, rad.
     pub fn setpoint(&self, i: usize) -> &[f64] {
         &self.setpoints[i * self.joints..(i + 1) * self.joints]

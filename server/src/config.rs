@@ -99,6 +99,13 @@ pub struct Config {
     /// long, seconds.
     #[arg(long, env = "MOTION_LINK_WATCHDOG_S", default_value_t = 0.1)]
     pub link_watchdog_s: f64,
+    /// Longest stretch of a session its recording keeps, seconds, in
+    /// (0, 86400] (sessions on simulated robots are always recorded; the
+    /// 29-joint humanoid at 1 kHz stores ≈ 28 MB a minute). A longer
+    /// session keeps its first `record_max_s` and its replay says
+    /// incomplete.
+    #[arg(long, env = "MOTION_RECORD_MAX_S", default_value_t = 600.0)]
+    pub record_max_s: f64,
     /// CPUs to pin session RT threads to, round-robin (e.g. `1` to keep
     /// them off CPU 0; empty: not pinned).
     #[arg(long, env = "MOTION_RT_CPUS", value_delimiter = ',')]
@@ -323,6 +330,15 @@ impl Config {
     /// machine's CPUs. `serve` calls it before opening anything.
     pub fn check(&self) -> Result<(), ConfigError> {
         let invalid = |key, reason: String| Err(ConfigError::Invalid { key, reason });
+        if !(self.record_max_s.is_finite()
+            && self.record_max_s > 0.0
+            && self.record_max_s <= 86_400.0)
+        {
+            return invalid(
+                "record_max_s",
+                format!("= {} must lie in (0, 86400] s", self.record_max_s),
+            );
+        }
         if !(self.link_watchdog_s.is_finite() && (0.001..=60.0).contains(&self.link_watchdog_s)) {
             return invalid(
                 "link_watchdog_s",

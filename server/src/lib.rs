@@ -279,6 +279,7 @@ pub async fn serve_with_listeners(
             storage.clone(),
             sessions::SessionSettings {
                 watchdog_s: config.link_watchdog_s,
+                record_max_s: config.record_max_s,
                 rt_cpus: config.rt_cpus.clone(),
                 rt_load_limit: config.rt_load_limit,
                 rt_cpu_count: if config.rt_cpus.is_empty() {

@@ -59,6 +59,9 @@ pub struct SessionSettings {
     pub rt_load_limit: f64,
     /// CPUs the RT threads run on (`rt_cpus`, or every usable CPU).
     pub rt_cpu_count: usize,
+    /// Longest stretch of a session its recording keeps, s (the rest is
+    /// counted as lost: its replay says incomplete).
+    pub record_max_s: f64,
 }
 
 /// Which sessions a listing shows.

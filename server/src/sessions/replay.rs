@@ -53,6 +53,15 @@ pub(super) struct RecordSink {
     /// The header, until the pose is known and it is sent.
     header: Option<RecordHeader>,
     seq: u64,
+    /// Most ticks kept (`--record-max-s` × tick rate): a recording keeps
+    /// the session's beginning and counts the rest as lost, so a replay of
+    /// a longer session says incomplete instead of filling the disk
+    /// (≈ 28 MB a minute for the 29-joint humanoid at 1 kHz).
+    max_ticks: u64,
+    /// Ticks kept so far.
+    kept: u64,
+    /// Ticks drained past `max_ticks` and dropped.
+    cut: u64,
     tx: mpsc::UnboundedSender<Write>,
     writer: JoinHandle<()>,
 }
@@ -60,13 +69,23 @@ pub(super) struct RecordSink {
 impl RecordSink {
     /// Starts the writer task for session row `db_id`; `header.pose` is
     /// filled from the recording.
-    pub(super) fn start(storage: Storage, db_id: i64, id: String, header: RecordHeader) -> Self {
+    /// `max_ticks` bounds what is stored (see [`RecordSink::max_ticks`]).
+    pub(super) fn start(
+        storage: Storage,
+        db_id: i64,
+        id: String,
+        header: RecordHeader,
+        max_ticks: u64,
+    ) -> Self {
         let (tx, rx) = mpsc::unbounded_channel();
         let joints = header.joints.len();
         Self {
             buf: RecordChunk::new(joints),
             header: Some(header),
             seq: 0,
+            max_ticks,
+            kept: 0,
+            cut: 0,
             tx,
             writer: tokio::spawn(write_record(storage, db_id, id, rx)),
         }
@@ -75,7 +94,15 @@ impl RecordSink {
     /// Moves what the RT thread recorded into the current chunk and hands
     /// full chunks (all of it when `all`) to the writer.
     pub(super) fn drain(&mut self, handle: &mut SessionHandle, all: bool) {
+        let before = self.buf.len() as u64;
         handle.drain_record(&mut self.buf);
+        let room = self.max_ticks.saturating_sub(self.kept);
+        let drained = self.buf.len() as u64 - before;
+        if drained > room {
+            self.buf.truncate((before + room) as usize);
+            self.cut += drained - room;
+        }
+        self.kept += drained.min(room);
         if let (Some(pose), Some(mut h)) = (handle.record_pose(), self.header.take()) {
             h.pose = pose.to_vec();
             let _ = self.tx.send(Write::Header(h));
@@ -92,7 +119,7 @@ impl RecordSink {
     /// The session ended: stores the rest and the end, and waits for it.
     pub(super) async fn finish(mut self, handle: &mut SessionHandle) {
         self.drain(handle, true);
-        let lost = handle.stats().record_lost;
+        let lost = handle.stats().record_lost + self.cut;
         let _ = self.tx.send(Write::Finish { lost });
         drop(self.tx);
         let _ = self.writer.await;

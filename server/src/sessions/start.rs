@@ -481,6 +481,7 @@ impl Sessions {
                     watchdog_s: self.settings.watchdog_s,
                     pose: Vec::new(),
                 },
+                (self.settings.record_max_s * spec.tick_hz).ceil() as u64,
             )
         });
         let clock = MonotonicClock::new();

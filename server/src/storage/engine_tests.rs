@@ -7,7 +7,10 @@ use std::sync::Arc;
 
 use motion_policy::{Demonstration, Pattern};
 
-use super::nodes::tests::{a_lease_is_exclusive_until_it_expires_and_each_new_holder_gets_a_higher_epoch, an_id_in_use_by_a_live_daemon_is_refused_and_a_stopped_one_is_taken_again};
+use super::nodes::tests::{
+    a_lease_is_exclusive_until_it_expires_and_each_new_holder_gets_a_higher_epoch,
+    an_id_in_use_by_a_live_daemon_is_refused_and_a_stopped_one_is_taken_again,
+};
 use super::*;
 
 /// What keeps a test's database alive: its directory or its cluster.

@@ -94,10 +94,10 @@ type Result<T> = std::result::Result<T, StorageError>;
 
 mod access;
 mod demos;
-mod nodes;
 #[cfg(test)]
 mod engine_tests;
 mod location;
+mod nodes;
 mod patterns;
 mod records;
 mod robots;
@@ -105,8 +105,8 @@ mod sessions;
 
 pub use access::{AuditRecord, NewToken, TokenRecord};
 pub use demos::DemoInfo;
-pub use nodes::{DaemonRecord, LeaseRecord, LeaseTaken};
 pub use location::{BadDatabaseUrl, Database};
+pub use nodes::{DaemonRecord, LeaseRecord, LeaseTaken};
 pub use patterns::PatternRecord;
 pub use records::{RecordHeader, RecordInfo};
 pub use robots::{RobotBackend, RobotRecord, StoredJoint};

@@ -384,7 +384,9 @@ pub(super) mod tests {
         }
     }
 
-    pub(in crate::storage) async fn a_lease_is_exclusive_until_it_expires_and_each_new_holder_gets_a_higher_epoch(s: Storage) {
+    pub(in crate::storage) async fn a_lease_is_exclusive_until_it_expires_and_each_new_holder_gets_a_higher_epoch(
+        s: Storage,
+    ) {
         for id in ["a", "b"] {
             assert_eq!(
                 s.register_daemon(&daemon(id, 1000), 5000)
@@ -429,7 +431,9 @@ pub(super) mod tests {
         s.close().await;
     }
 
-    pub(in crate::storage) async fn an_id_in_use_by_a_live_daemon_is_refused_and_a_stopped_one_is_taken_again(s: Storage) {
+    pub(in crate::storage) async fn an_id_in_use_by_a_live_daemon_is_refused_and_a_stopped_one_is_taken_again(
+        s: Storage,
+    ) {
         assert_eq!(
             s.register_daemon(&daemon("a", 1000), 5000)
                 .await
