@@ -45,6 +45,9 @@ fn allowed(role: &str, method: &str) -> bool {
         "PerturbSession",
         "FeedMeasurements",
         "KeepSessionAlive",
+        // Replay (issue 11) re-runs a recorded session on the daemon's
+        // CPUs: operators, like starting one.
+        "ReplaySession",
         "StartGroup",
         "ModulateGroup",
         "StopGroup",

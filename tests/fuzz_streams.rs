@@ -170,6 +170,7 @@ async fn uploads_in_any_shape_store_whole_demonstrations_or_nothing() {
     let mut tally = Tally::default();
     let mut failures = Vec::new();
     let mut accepted: Vec<(String, u64)> = Vec::new();
+    let mut left_early: Vec<String> = Vec::new();
     let mut inputs: Vec<Vec<Vec<u8>>> = kept("upload").into_iter().map(|(_, m)| m).collect();
     let replayed = inputs.len();
     if std::env::var_os("MOTION_FUZZ_WRITE_SEEDS").is_some() {
@@ -218,18 +219,12 @@ async fn uploads_in_any_shape_store_whole_demonstrations_or_nothing() {
             }
         };
         tally.add("upload", code);
-        if code == Code::Ok && leave_early {
-            // It had sent its completion before leaving.
+        if leave_early {
+            // It may have sent its completion before leaving (messages in
+            // any order): the daemon may then store it, whole (checked
+            // below), although the client saw only its own departure.
             if let Some(Part::Header(h)) = msgs.first().and_then(|m| m.part.clone()) {
-                let got = dc
-                    .get_demonstration(v1::GetDemonstrationRequest {
-                        name: h.name.clone(),
-                        ..Default::default()
-                    })
-                    .await;
-                if got.is_ok() {
-                    accepted.push((h.name, u64::MAX));
-                }
+                left_early.push(h.name);
             }
         }
         if i % 50 == 49 {
@@ -269,6 +264,8 @@ async fn uploads_in_any_shape_store_whole_demonstrations_or_nothing() {
         }
         page = l.next_page_token;
     }
+    // A client that left may or may not have had its upload stored.
+    listed.retain(|n| !left_early.contains(n) || accepted.iter().any(|(a, _)| a == n));
     listed.sort();
     let mut want: Vec<String> = accepted.iter().map(|(a, _)| a.clone()).collect();
     want.sort();

@@ -1,5 +1,7 @@
 //! Several daemons, one fleet (issue 13): two daemons on loopback ports
-//! share one database file (SQLite, WAL) with auth on. A pattern imported
+//! share one database with auth on, once a SQLite file (WAL: daemons on
+//! one machine) and once a real PostgreSQL server (`support/engines.rs`;
+//! ignored where PostgreSQL is not installed, required in CI). A pattern imported
 //! through A plays through B; tokens made on A work on B; a robot linked
 //! to A can neither link to B nor be driven, stopped or read through B
 //! (refusals name A, with its address in `motion-served-by`); groups stay
@@ -12,7 +14,8 @@
 use std::time::{Duration, Instant};
 
 use motion_proto::v1;
-use motion_server::storage::Storage;
+use motion_server::storage::Engine;
+use motion_tests::engines::TestDb;
 use motion_tests::*;
 use tonic::Code;
 use tonic::transport::Channel;
@@ -22,8 +25,8 @@ use tonic::transport::Channel;
 const HEARTBEAT_S: f64 = 0.1;
 const TIMEOUT_S: f64 = 1.0;
 
-fn config(db: &std::path::Path, id: &str, sim: &str) -> motion_server::Config {
-    let mut c = motion_server::Config::with_database(db.to_path_buf());
+fn config(db: &TestDb, id: &str, sim: &str) -> motion_server::Config {
+    let mut c = db.config();
     c.auth = Some(motion_server::auth::AuthMode::Required);
     c.daemon_id = Some(id.into());
     c.sim_robot = sim.into();
@@ -111,10 +114,24 @@ async fn link(c: &Channel, token: &str) -> Result<FakeRobot, tonic::Status> {
     .await
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn two_daemons_share_the_library_tokens_and_fleet_and_never_serve_one_robot_twice() {
-    let (_dir, db) = temp_db();
-    let admin = create_token(&db, "root", "admin", &[]).await;
+mod two_daemons_share_the_library_tokens_and_fleet_and_never_serve_one_robot_twice {
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn sqlite() {
+        super::two_daemons(super::Engine::Sqlite).await;
+    }
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    #[cfg_attr(
+        not(have_postgres),
+        ignore = "PostgreSQL is not installed: apt-get install postgresql"
+    )]
+    async fn postgres() {
+        super::two_daemons(super::Engine::Postgres).await;
+    }
+}
+
+async fn two_daemons(engine: Engine) {
+    let db = TestDb::new(engine);
+    let admin = db.create_token("root", "admin", &[]).await;
     let a = KillableDaemon::start_with(config(&db, "a", "sim-a"));
     let b = Daemon::start_with(config(&db, "b", "sim-b")).await;
     let (ca, cb) = (a.channel().await, b.channel().await);
@@ -173,6 +190,7 @@ async fn two_daemons_share_the_library_tokens_and_fleet_and_never_serve_one_robo
         ))
         .await
         .unwrap();
+    wait_for(&cb, &op, &on_b.id, v1::SessionState::Stopped).await;
 
     // `arm` links to A and a session drives it there.
     let robot_a = link(&ca, &bot).await.expect("arm links to A");
@@ -342,7 +360,7 @@ async fn two_daemons_share_the_library_tokens_and_fleet_and_never_serve_one_robo
     );
 
     // A dies. Its lease on `arm` holds until the expiry A last wrote.
-    let storage = Storage::open(&db).await.unwrap();
+    let storage = db.storage().await;
     let a_url = a.url.clone();
     a.kill();
     let killed_ms = motion_server::storage::unix_ms();

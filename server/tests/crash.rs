@@ -41,7 +41,11 @@ impl Motiond {
         let sock = dir.join(format!("notify-{run}.sock"));
         let notify = UnixDatagram::bind(&sock).unwrap();
         let log = std::fs::File::create(dir.join(format!("motiond-{run}.log"))).unwrap();
+        // Each start is a new daemon (a generated id): the killed one's
+        // sessions are its until it is seen down, after the daemon timeout
+        // (short here, so each check waits half a second, not five).
         let child = Command::new(env!("CARGO_BIN_EXE_motiond"))
+            .args(["--heartbeat-s", "0.1", "--daemon-timeout-s", "0.5"])
             .args(["--listen", "127.0.0.1:0", "--database"])
             .arg(db)
             .env("NOTIFY_SOCKET", &sock)
@@ -329,13 +333,41 @@ async fn check_everything(channel: &Channel, c: &Committed) -> usize {
     let mut sc = v1::session_service_client::SessionServiceClient::new(channel.clone());
     let mut aborted = 0;
     for (id, stop_sent) in &c.sessions {
-        let s = sc
-            .get_session(v1::GetSessionRequest { id: id.clone() })
-            .await
-            .unwrap_or_else(|e| panic!("session {id}: {e}"))
-            .into_inner()
-            .session
-            .unwrap();
+        // Until the killed daemon is seen down (0.5 s), its sessions are
+        // answered as its own ("served by daemon …", or running there);
+        // then this daemon's heartbeat marks them aborted.
+        let asked = Instant::now();
+        let live = |s: &v1::SessionInfo| {
+            !matches!(
+                v1::SessionState::try_from(s.state),
+                Ok(v1::SessionState::Aborted
+                    | v1::SessionState::Stopped
+                    | v1::SessionState::Faulted)
+            )
+        };
+        let s = loop {
+            match sc
+                .get_session(v1::GetSessionRequest { id: id.clone() })
+                .await
+            {
+                Ok(r) => {
+                    let s = r.into_inner().session.unwrap();
+                    if live(&s) && asked.elapsed() < Duration::from_secs(5) {
+                        tokio::time::sleep(Duration::from_millis(50)).await;
+                        continue;
+                    }
+                    break s;
+                }
+                Err(e)
+                    if e.code() == tonic::Code::FailedPrecondition
+                        && e.message().contains("served by daemon")
+                        && asked.elapsed() < Duration::from_secs(5) =>
+                {
+                    tokio::time::sleep(Duration::from_millis(50)).await;
+                }
+                Err(e) => panic!("session {id}: {e}"),
+            }
+        };
         let state = v1::SessionState::try_from(s.state).unwrap();
         // A stop may have ended it before the kill (its answer lost or
         // not); a session nobody stopped can only have been aborted.

@@ -700,3 +700,88 @@ fn kubectl_renders_the_kustomization() {
         assert!(out.contains(&format!("kind: {kind}\n")), "{kind}");
     }
 }
+
+/// The `MOTION_*` variables set in `text`'s environment entries (compose
+/// `KEY: value` lines and Kubernetes `- name: KEY` entries).
+fn motion_vars(text: &str) -> Vec<String> {
+    text.lines()
+        .filter_map(|l| {
+            let l = l.trim_start().trim_start_matches("- name: ");
+            let key = l.split(':').next()?.trim();
+            (key.starts_with("MOTION_") && key.chars().all(|c| c.is_ascii_uppercase() || c == '_'))
+                .then(|| key.to_owned())
+        })
+        .collect()
+}
+
+/// The fleet example (several daemons, one PostgreSQL): every variable
+/// its daemons are given is one motiond reads, each daemon has its own id,
+/// advertised address and simulated robot, and its database is a
+/// PostgreSQL URL.
+#[test]
+fn the_fleet_example_gives_each_daemon_real_settings_of_its_own() {
+    use clap::CommandFactory;
+    let known: Vec<String> = Config::command()
+        .get_arguments()
+        .filter_map(|a| a.get_env().map(|e| e.to_string_lossy().into_owned()))
+        .collect();
+    let compose = read(&deploy().join("fleet/compose.yaml"));
+    let daemonset = read(&deploy().join("fleet/k8s/daemonset.yaml"));
+    for (file, text) in [("compose.yaml", &compose), ("daemonset.yaml", &daemonset)] {
+        let vars = motion_vars(text);
+        for v in ["MOTION_DATABASE", "MOTION_DAEMON_ID", "MOTION_ADVERTISE"] {
+            assert!(vars.iter().any(|x| x == v), "{file} sets {v}");
+        }
+        for v in &vars {
+            assert!(known.contains(v), "{file}: motiond reads no {v}");
+        }
+    }
+    // Two daemons in the compose file, each with its own identity.
+    for key in ["MOTION_DAEMON_ID", "MOTION_ADVERTISE", "MOTION_SIM_ROBOT"] {
+        let values: Vec<&str> = compose
+            .lines()
+            .filter_map(|l| l.trim().strip_prefix(&format!("{key}: ")))
+            .collect();
+        assert_eq!(values.len(), 2, "{key}: {values:?}");
+        assert_ne!(values[0], values[1], "{key} differs per daemon");
+    }
+    for l in compose.lines().filter(|l| l.contains("MOTION_DATABASE:")) {
+        let url = l.split_once(": ").map(|(_, v)| v.trim()).unwrap_or("");
+        assert!(url.starts_with("postgres://"), "{url}");
+    }
+    // The DaemonSet's id and address come from its node.
+    assert!(daemonset.contains("value: $(NODE_NAME)"));
+    assert!(daemonset.contains("fieldPath: status.hostIP"));
+}
+
+#[test]
+#[cfg_attr(
+    not(have_kubernetes_validate),
+    ignore = "kubernetes-validate is not installed (pip install kubernetes-validate)"
+)]
+fn the_fleet_manifests_pass_the_kubernetes_schemas() {
+    let dir = deploy().join("fleet/k8s");
+    let k = read(&dir.join("kustomization.yaml"));
+    let files: Vec<PathBuf> = k
+        .lines()
+        .filter_map(|l| l.trim().strip_prefix("- "))
+        .map(|f| dir.join(f))
+        .collect();
+    assert_eq!(files.len(), 3, "{files:?}");
+    let Some(validate) = tool("kubernetes-validate", "the fleet manifests") else {
+        return;
+    };
+    for version in ["1.30.0", "1.37.0"] {
+        let o = Command::new(&validate)
+            .args(["--strict", "--quiet", "-k", version])
+            .args(&files)
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "kubernetes-validate {version}:\n{}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+}
