@@ -68,7 +68,12 @@ async fn main() {
             }
         };
         let database: motion_server::storage::Database = url.parse().expect("URL");
-        run("postgres", motion_server::Config::with_database(database), &json).await;
+        run(
+            "postgres",
+            motion_server::Config::with_database(database),
+            &json,
+        )
+        .await;
     }
 }
 
