@@ -387,13 +387,13 @@ async fn a_remote_robot_session_is_recorded_only_when_asked() {
     d.stop().await;
 }
 
-/// A 10 s session replays identically, with and without its trajectory;
-/// prints the figures in ARCHITECTURE.md (record size, replay time):
-/// `cargo test -p motion-tests --test replay -- --nocapture`.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_10_s_session_replays_identically_and_prints_its_record_size() {
-    let (_dir, path) = temp_db();
-    let d = Daemon::start(&path).await;
+/// Plays a one-joint swing on the built-in humanoid for `play` (1 kHz,
+/// recorded as every simulated session is), stops it and waits until it
+/// has stopped; returns the client and the session id.
+async fn swing_on_the_humanoid(
+    d: &Daemon,
+    play: Duration,
+) -> (SessionServiceClient<Channel>, String) {
     d.import(
         "swing",
         sine_pattern_json("l_shoulder_pitch", -0.3, 0.4, 3.0),
@@ -416,7 +416,7 @@ async fn a_10_s_session_replays_identically_and_prints_its_record_size() {
         .session
         .expect("info")
         .id;
-    tokio::time::sleep(Duration::from_secs(10)).await;
+    tokio::time::sleep(play).await;
     sc.stop_session(v1::StopSessionRequest {
         id: id.clone(),
         ..Default::default()
@@ -430,6 +430,17 @@ async fn a_10_s_session_replays_identically_and_prints_its_record_size() {
         Duration::from_secs(10),
     )
     .await;
+    (sc, id)
+}
+
+/// A 10 s session replays identically, with and without its trajectory;
+/// prints the figures in ARCHITECTURE.md (record size, replay time):
+/// `cargo test -p motion-tests --test replay -- --nocapture`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_10_s_session_replays_identically_and_prints_its_record_size() {
+    let (_dir, path) = temp_db();
+    let d = Daemon::start(&path).await;
+    let (mut sc, id) = swing_on_the_humanoid(&d, Duration::from_secs(10)).await;
     let pool = db(&path).await;
     let r = sqlx::query(
         "SELECT SUM(LENGTH(data)) AS bytes, SUM(ticks) AS ticks FROM session_record_chunks",
@@ -477,52 +488,8 @@ async fn a_recording_keeps_at_most_record_max_s_and_then_says_incomplete() {
     let mut config = motion_server::config::Config::with_database(path.clone());
     config.record_max_s = 0.5;
     let d = Daemon::start_with(config).await;
-    d.import(
-        "swing",
-        sine_pattern_json("l_shoulder_pitch", -0.3, 0.4, 3.0),
-    )
-    .await;
-    let mut sc = SessionServiceClient::new(d.channel().await);
-    let id = sc
-        .start_session(v1::StartSessionRequest {
-            robot: "sim".into(),
-            pattern: Some(v1::PatternRef {
-                library: "swing".into(),
-                version: 0,
-            }),
-            tick_hz: 1000.0,
-            ..Default::default()
-        })
-        .await
-        .expect("start")
-        .into_inner()
-        .session
-        .expect("info")
-        .id;
-    tokio::time::sleep(Duration::from_millis(1500)).await;
-    sc.stop_session(v1::StopSessionRequest {
-        id: id.clone(),
-        ..Default::default()
-    })
-    .await
-    .expect("stop");
-    wait_state(
-        &mut sc,
-        &id,
-        v1::SessionState::Stopped,
-        Duration::from_secs(10),
-    )
-    .await;
-    let ran = sc
-        .get_session(v1::GetSessionRequest { id: id.clone() })
-        .await
-        .expect("get")
-        .into_inner()
-        .session
-        .expect("session")
-        .stats
-        .expect("stats")
-        .ticks;
+    let (mut sc, id) = swing_on_the_humanoid(&d, Duration::from_millis(1500)).await;
+    let ran = get(&mut sc, &id).await.stats.expect("stats").ticks;
     assert!(ran > 1000, "the session ran {ran} ticks");
     let r = replay(&mut sc, &id).await.expect("replay").result;
     assert_eq!(r.recorded_ticks, 500, "{r:?}");

@@ -83,7 +83,8 @@ pub(crate) fn step_shared(
     p: SharedTick,
 ) {
     #[cfg(target_arch = "x86_64")]
-    if crate::forcing::has_avx2_cached() {
+    // (`is_x86_feature_detected!` caches the CPU's answer: one atomic load.)
+    if crate::forcing::has_avx2() {
         // SAFETY: the CPU reported AVX2 (`is_x86_feature_detected!`).
         #[allow(unsafe_code)]
         unsafe {

@@ -117,13 +117,6 @@ impl Forcing {
     }
 }
 
-/// [`has_avx2`], asked of the CPU once per process.
-#[inline]
-pub(crate) fn has_avx2_cached() -> bool {
-    static AVX2: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *AVX2.get_or_init(has_avx2)
-}
-
 /// True when the CPU supports AVX2.
 pub(crate) fn has_avx2() -> bool {
     #[cfg(target_arch = "x86_64")]
