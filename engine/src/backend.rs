@@ -36,6 +36,14 @@ pub trait Backend: Send + 'static {
     fn link_lost(&mut self) -> bool {
         false
     }
+    /// True while this daemon may not drive the robot: its lease could not
+    /// be renewed in time ([`LeaseFence`](crate::LeaseFence)). The loop
+    /// calls it once per tick, beside [`link_lost`](Self::link_lost), and
+    /// holds (cause `lease_expired`) while it is true; the backend itself
+    /// sends nothing meanwhile. Default: false (nothing to fence).
+    fn fenced(&mut self) -> bool {
+        false
+    }
 }
 
 impl Backend for Box<dyn Backend> {
@@ -56,6 +64,9 @@ impl Backend for Box<dyn Backend> {
     }
     fn link_lost(&mut self) -> bool {
         (**self).link_lost()
+    }
+    fn fenced(&mut self) -> bool {
+        (**self).fenced()
     }
 }
 

@@ -190,6 +190,15 @@ impl Backend for MultiBackend {
         }
         lost
     }
+
+    /// Any member fenced holds the group.
+    fn fenced(&mut self) -> bool {
+        let mut fenced = false;
+        for m in &mut self.members {
+            fenced |= m.fenced();
+        }
+        fenced
+    }
 }
 
 #[cfg(test)]

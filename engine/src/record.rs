@@ -57,6 +57,8 @@ const FRESH: u64 = 1;
 const LINK_LOST: u64 = 2;
 /// Flag: the entry is the pose read before the first tick.
 const POSE: u64 = 4;
+/// Flag: the backend reported itself fenced (lease not renewed in time).
+const FENCED: u64 = 8;
 /// The number of queued commands the tick took sits above this bit.
 const COMMANDS_SHIFT: u32 = 8;
 
@@ -126,6 +128,13 @@ impl RtRecorder {
     pub(crate) fn link_lost(&mut self, lost: bool) {
         if lost {
             self.flags |= LINK_LOST;
+        }
+    }
+
+    /// The fence state of this tick.
+    pub(crate) fn fenced(&mut self, fenced: bool) {
+        if fenced {
+            self.flags |= FENCED;
         }
     }
 
@@ -523,7 +532,7 @@ impl Recorder {
                 }
             }
             out.ticks.push(tick);
-            out.flags.push((flags & (FRESH | LINK_LOST)) as u8);
+            out.flags.push((flags & (FRESH | LINK_LOST | FENCED)) as u8);
             out.measured.extend_from_slice(&e[3..3 + m]);
             out.setpoints.extend_from_slice(&e[3 + m..]);
         }
@@ -541,6 +550,7 @@ pub struct ReplayBackend {
     measured: Vec<f64>,
     fresh: bool,
     link_lost: bool,
+    fenced: bool,
 }
 
 impl Backend for ReplayBackend {
@@ -560,6 +570,9 @@ impl Backend for ReplayBackend {
     }
     fn link_lost(&mut self) -> bool {
         self.link_lost
+    }
+    fn fenced(&mut self) -> bool {
+        self.fenced
     }
 }
 
@@ -635,6 +648,7 @@ impl Replay {
             measured: pose.to_vec(),
             fresh: false,
             link_lost: false,
+            fenced: false,
         };
         let queues = Queues {
             commands: rt_commands,
@@ -685,6 +699,7 @@ impl Replay {
             b.measured.copy_from_slice(chunk.measurement(i));
             b.fresh = chunk.flags[i] & FRESH as u8 != 0;
             b.link_lost = chunk.flags[i] & LINK_LOST as u8 != 0;
+            b.fenced = chunk.flags[i] & FENCED as u8 != 0;
             self.rt.tick(tick);
             while self.garbage.pop().is_ok() {}
             if let Ok(c) = self.frames.read_chunk(self.frames.slots()) {

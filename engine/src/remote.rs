@@ -29,6 +29,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use rtrb::{Consumer, Producer, RingBuffer};
 
 use crate::backend::Backend;
+use crate::fence::LeaseFence;
 use crate::safety::JointLimits;
 use crate::signal::LinkSignal;
 
@@ -46,6 +47,8 @@ pub struct RemoteCounters {
     pub dropped_measurements: AtomicU64,
     /// Setpoints dropped because the link did not drain them.
     pub dropped_setpoints: AtomicU64,
+    /// Setpoints not sent because the lease fence was closed.
+    pub fenced_setpoints: AtomicU64,
 }
 
 /// What both ends share.
@@ -73,6 +76,9 @@ pub struct RemoteBackend {
     seen_link: u64,
     shared: Arc<Shared>,
     signal: Signal,
+    /// This daemon's right to drive the robot (`None`: unfenced, one
+    /// daemon).
+    fence: Option<Arc<LeaseFence>>,
 }
 
 /// One setpoint as the link side reads it.
@@ -126,6 +132,7 @@ pub fn remote_backend(
             seen_link: 0,
             shared: shared.clone(),
             signal: signal.clone(),
+            fence: None,
         },
         RemoteLinkEnds {
             joints: m,
@@ -137,9 +144,26 @@ pub fn remote_backend(
     )
 }
 
+impl RemoteBackend {
+    /// Drives the robot only while `fence` is open: past it the session
+    /// holds (cause `lease_expired`) and no setpoint is queued (see
+    /// [`LeaseFence`]).
+    pub fn fence_with(&mut self, fence: Arc<LeaseFence>) {
+        self.fence = Some(fence);
+    }
+
+    fn fence_closed(&self) -> bool {
+        self.fence.as_ref().is_some_and(|f| !f.is_open())
+    }
+}
+
 impl Backend for RemoteBackend {
     fn joints(&self) -> &[JointLimits] {
         &self.joints
+    }
+
+    fn fenced(&mut self) -> bool {
+        self.fence_closed()
     }
 
     fn link_lost(&mut self) -> bool {
@@ -177,6 +201,14 @@ impl Backend for RemoteBackend {
         let stride = 3 + 2 * self.joints.len();
         let tick = self.tick;
         self.tick += 1;
+        if self.fence_closed() {
+            // Not ours to drive: the robot's own timeout holds it.
+            self.shared
+                .counters
+                .fenced_setpoints
+                .fetch_add(1, Ordering::Relaxed);
+            return;
+        }
         let Ok(mut chunk) = self.setpoints.write_chunk(stride) else {
             self.shared
                 .counters
@@ -363,6 +395,30 @@ mod tests {
         assert!(link.pop_setpoint(&mut s));
         assert_eq!(s.tick, 1);
         assert!(!link.pop_setpoint(&mut s));
+    }
+
+    #[test]
+    fn a_closed_fence_sends_nothing_and_an_open_one_everything() {
+        let (mut be, mut link) = remote_backend(limits(1), vec![0.0]);
+        let fence = Arc::new(LeaseFence::until(
+            std::time::Instant::now() + std::time::Duration::from_secs(3600),
+        ));
+        be.fence_with(fence.clone());
+        assert!(!be.fenced());
+        be.write(0.0, &[0.1], &[0.0]);
+        fence.close();
+        assert!(be.fenced());
+        be.write(0.001, &[0.2], &[0.0]);
+        let mut s = Setpoint::default();
+        assert!(link.pop_setpoint(&mut s));
+        assert_eq!(s.position, [0.1]);
+        assert!(!link.pop_setpoint(&mut s), "nothing queued while fenced");
+        assert_eq!(link.counters().fenced_setpoints.load(Ordering::Relaxed), 1);
+        fence.renew(std::time::Instant::now() + std::time::Duration::from_secs(3600));
+        assert!(!be.fenced());
+        be.write(0.002, &[0.3], &[0.0]);
+        assert!(link.pop_setpoint(&mut s));
+        assert_eq!((s.tick, s.position.as_slice()), (2, &[0.3][..]));
     }
 
     #[test]

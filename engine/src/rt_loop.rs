@@ -75,6 +75,9 @@ struct Input {
     /// The backend reports its link lost (or lost and back since the last
     /// tick).
     link_lost: bool,
+    /// The backend may not drive the robot: its lease is not known to be
+    /// held ([`Backend::fenced`]).
+    fenced: bool,
     /// A fresh measurement arrived since the link last came up, this tick
     /// or earlier: the measured positions hold it (zero-order hold).
     measured: bool,
@@ -328,10 +331,12 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
     /// Asks the backend about its link, reads it and screens what it read.
     fn read_measurements(&mut self, t: f64) -> Input {
         let link_lost = self.check_link(t);
+        let fenced = self.backend.fenced();
         let fresh = self.backend.read(t, &mut self.buf.joint_meas);
         if let Some(r) = &mut self.recorder {
             r.measured(&self.buf.joint_meas, fresh);
             r.link_lost(link_lost);
+            r.fenced(fenced);
         }
         let fresh = self.screen_measurements() && fresh;
         if fresh {
@@ -349,6 +354,7 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
             fresh,
             silent: t - self.last_fresh.max(self.link_up_at) > self.config.watchdog,
             link_lost,
+            fenced,
             measured: self.have_measurement && !link_lost,
         }
     }
@@ -425,7 +431,7 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
                 self.hold();
                 After::Nothing
             }
-            Mode::Holding(_) if input.fresh && !input.link_lost => {
+            Mode::Holding(_) if input.fresh && !input.link_lost && !input.fenced => {
                 // Back from a hold: blend from where we held.
                 self.buf.blend_from.copy_from_slice(self.safety.last());
                 self.mode = Mode::Blending(Blend::new(RESUME_BLEND));
@@ -635,10 +641,13 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
     }
 }
 
-/// Why this tick must hold, if it must: a lost link first (it is known at
-/// once), then silence past the watchdog.
+/// Why this tick must hold, if it must: an expired lease first (nothing
+/// may be sent), then a lost link (it is known at once), then silence past
+/// the watchdog.
 fn hold_cause(input: Input) -> Option<HoldCause> {
-    if input.link_lost {
+    if input.fenced {
+        Some(HoldCause::LeaseExpired)
+    } else if input.link_lost {
         Some(HoldCause::LinkLost)
     } else if input.silent {
         Some(HoldCause::Silent)

@@ -51,14 +51,20 @@ pub enum HoldCause {
     /// (counted from the later of the last fresh measurement and the link
     /// coming up). Event name `silent`.
     Silent = 2,
+    /// This daemon could not renew the robot's lease in time (cut off from
+    /// the database, or another daemon took the robot): nothing is sent
+    /// until a renewal succeeds. Event name `lease_expired`.
+    LeaseExpired = 3,
 }
 
 impl HoldCause {
-    /// The event name for this cause (`link_lost`, `silent`).
+    /// The event name for this cause (`link_lost`, `silent`,
+    /// `lease_expired`).
     pub fn as_str(self) -> &'static str {
         match self {
             Self::LinkLost => "link_lost",
             Self::Silent => "silent",
+            Self::LeaseExpired => "lease_expired",
         }
     }
 
@@ -66,6 +72,7 @@ impl HoldCause {
         match v {
             1 => Some(Self::LinkLost),
             2 => Some(Self::Silent),
+            3 => Some(Self::LeaseExpired),
             _ => None,
         }
     }
@@ -176,7 +183,12 @@ mod tests {
     fn a_status_round_trips_through_its_cell() {
         let cell = StatusCell::default();
         assert_eq!(cell.load().state, SessionState::Starting, "zero: starting");
-        for hold_cause in [None, Some(HoldCause::LinkLost), Some(HoldCause::Silent)] {
+        for hold_cause in [
+            None,
+            Some(HoldCause::LinkLost),
+            Some(HoldCause::Silent),
+            Some(HoldCause::LeaseExpired),
+        ] {
             for fault in [None, Some(Fault::Panic), Some(Fault::NonFinitePolicy)] {
                 let status = SessionStatus {
                     state: SessionState::Holding,

@@ -114,12 +114,37 @@ impl<B: Backend> Backend for Tracked<B> {
     fn link_lost(&mut self) -> bool {
         self.inner.link_lost()
     }
+
+    fn fenced(&mut self) -> bool {
+        self.inner.fenced()
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::backend::KinematicRobot;
+
+    #[test]
+    fn the_link_state_and_the_fence_pass_through() {
+        let limits = vec![JointLimits {
+            name: "j".into(),
+            lower: -1.0,
+            upper: 1.0,
+            max_velocity: 5.0,
+        }];
+        let (mut be, ends) = crate::remote::remote_backend(limits, vec![0.0]);
+        let fence = std::sync::Arc::new(crate::LeaseFence::until(
+            std::time::Instant::now() + std::time::Duration::from_secs(3600),
+        ));
+        be.fence_with(fence.clone());
+        let (mut t, _feed) = tracked(be, 0.1);
+        assert!(!t.fenced() && !t.link_lost());
+        fence.close();
+        ends.report_link_lost();
+        assert!(t.fenced(), "a wrapper must not hide the fence");
+        assert!(t.link_lost());
+    }
 
     #[test]
     fn tracked_joints_are_overridden_until_the_tracker_goes_quiet() {

@@ -207,6 +207,73 @@ fn a_lost_link_holds_within_two_ticks_with_the_real_clock() {
 }
 
 #[test]
+fn an_expired_lease_holds_by_itself_sends_nothing_and_a_renewal_resumes() {
+    use std::sync::Arc;
+    use std::sync::atomic::Ordering;
+    use std::time::{Duration, Instant};
+    let p = pattern();
+    let (mut be, ends) = remote_backend(joints(3, 50.0), vec![0.0; 3]);
+    // Nobody renews it: the RT thread must notice the deadline on its own.
+    let deadline = Instant::now() + Duration::from_millis(400);
+    let fence = Arc::new(LeaseFence::until(deadline));
+    be.fence_with(fence.clone());
+    let mut c = config(60_000);
+    c.soft_start = 0.05;
+    c.watchdog = 5.0;
+    let handle = spawn(policy(&p, 0.0, 0.0), be, MonotonicClock::new(), c).expect("spawn");
+    let mut link = FakeEchoLink {
+        ends,
+        setpoint: Setpoint::default(),
+        seq: 0,
+        echoing: true,
+    };
+    link.serve_until(&handle, "running", |h| {
+        h.state() == SessionState::Running || Instant::now() >= deadline
+    });
+    link.serve_until(&handle, "the fence", |h| {
+        h.hold_cause() == Some(HoldCause::LeaseExpired)
+    });
+    assert!(Instant::now() >= deadline, "not before the deadline");
+    // Nothing more is queued towards the robot while fenced.
+    std::thread::sleep(Duration::from_millis(5));
+    link.serve();
+    let fenced_before = link
+        .ends
+        .counters()
+        .fenced_setpoints
+        .load(Ordering::Relaxed);
+    std::thread::sleep(Duration::from_millis(50));
+    assert!(
+        !link.ends.pop_setpoint(&mut link.setpoint),
+        "a setpoint was queued while the lease was expired"
+    );
+    let fenced_after = link
+        .ends
+        .counters()
+        .fenced_setpoints
+        .load(Ordering::Relaxed);
+    assert!(
+        fenced_after >= fenced_before + 20,
+        "the RT thread kept ticking and withholding: {fenced_before} -> {fenced_after}"
+    );
+    assert_eq!(handle.hold_cause(), Some(HoldCause::LeaseExpired));
+    // The same lease renewed (nobody else took it): the hold's setpoints
+    // flow again, the echo makes them fresh states, and the session resumes.
+    fence.renew(Instant::now() + Duration::from_secs(3600));
+    link.serve_until(&handle, "the resume", |h| {
+        h.state() == SessionState::Running
+    });
+    let mut handle = handle;
+    handle.send(Command::Stop(StopMode::Hold)).expect("stop");
+    let (frames, _) = run(handle);
+    let first = frames
+        .iter()
+        .position(|f| f.state == SessionState::Holding)
+        .expect("held");
+    assert_eq!(frames[first].hold_cause, Some(HoldCause::LeaseExpired));
+}
+
+#[test]
 fn a_group_waits_for_a_blocked_member_and_holds_for_a_silent_one() {
     let p = pattern();
     // DOF a on member 0's joint 1, DOF b on member 1's joint 0.
