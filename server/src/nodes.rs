@@ -10,10 +10,20 @@
 //! lease this daemon holds, and the last guard to drop releases it. A
 //! daemon that is killed renews nothing: its leases expire after the
 //! daemons' timeout, and not before.
+//!
+//! A daemon that is alive but cut off from the database fences itself:
+//! each held robot has a [`LeaseFence`], opened until
+//! [`fence_window`](Node::fence_window) after the start of the last
+//! database call that took or renewed its lease. The RT thread driving the
+//! robot checks it at every tick and holds (cause `lease_expired`, nothing
+//! sent) once it has run out, before any other daemon can see the lease as
+//! expired; a later renewal of the same lease reopens it.
 
 use std::collections::HashMap;
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
+
+use motion_engine::LeaseFence;
 
 use crate::error::{ServiceError, ServiceResult};
 use crate::storage::{DaemonRecord, LeaseRecord, LeaseTaken, Storage, unix_ms};
@@ -46,10 +56,20 @@ pub struct NodeSettings {
 pub struct Node {
     settings: NodeSettings,
     storage: Storage,
-    /// Robot → local holders (links and sessions). The async mutex is held
-    /// across the database call that takes or releases a lease, so a take
-    /// and a release of the same robot never interleave.
-    held: tokio::sync::Mutex<HashMap<String, usize>>,
+    /// Robot → local holders (links and sessions) and its fence. The async
+    /// mutex is held across the database call that takes, renews or
+    /// releases a lease, so those never interleave for one robot (a lease
+    /// taken while a heartbeat is in flight is not mistaken for a lost one).
+    held: tokio::sync::Mutex<HashMap<String, Held>>,
+}
+
+/// One robot this daemon serves.
+#[derive(Debug)]
+struct Held {
+    /// Local holders.
+    count: usize,
+    /// Until when its RT thread may drive it.
+    fence: Arc<LeaseFence>,
 }
 
 /// A daemon as the fleet view shows it.
@@ -110,13 +130,31 @@ impl Node {
         self.settings.timeout.as_millis() as i64
     }
 
+    /// How long a take or renewal lets this daemon drive a robot, counted
+    /// from the start of the database call: three quarters of the timeout.
+    /// The quarter left covers the call's own latency as seen by the others
+    /// and clock skew between the daemons' hosts (the others judge expiry
+    /// by their wall clock against `expires_ms`); hosts must be in sync to
+    /// well within it (NTP: milliseconds; the default timeout 5 s leaves
+    /// 1.25 s).
+    pub fn fence_window(&self) -> Duration {
+        self.settings.timeout.mul_f64(0.75)
+    }
+
+    /// The fence of `robot` while this daemon holds its lease.
+    pub async fn fence(&self, robot: &str) -> Option<Arc<LeaseFence>> {
+        self.held.lock().await.get(robot).map(|h| h.fence.clone())
+    }
+
     /// Serves `robot` here: takes its lease unless this daemon holds it
     /// already. [`ServiceError::ServedElsewhere`] when another daemon
     /// holds it and it has not expired.
     pub async fn hold(self: &Arc<Self>, robot: &str) -> ServiceResult<LeaseGuard> {
         let mut held = self.held.lock().await;
-        let count = held.get(robot).copied().unwrap_or(0);
-        if count == 0 {
+        if let Some(h) = held.get_mut(robot) {
+            h.count += 1;
+        } else {
+            let started = Instant::now();
             let now = unix_ms();
             match self
                 .storage
@@ -131,8 +169,9 @@ impl Node {
                     return Err(self.elsewhere(format!("robot `{robot}`"), &lease).await);
                 }
             }
+            let fence = Arc::new(LeaseFence::until(started + self.fence_window()));
+            held.insert(robot.to_owned(), Held { count: 1, fence });
         }
-        held.insert(robot.to_owned(), count + 1);
         Ok(LeaseGuard {
             node: self.clone(),
             robot: robot.to_owned(),
@@ -226,33 +265,50 @@ impl Node {
             .await?)
     }
 
-    /// One heartbeat: this daemon's row and its leases renewed; a lease
-    /// this daemon holds that the database no longer gives it (the
-    /// heartbeat came later than the timeout and another daemon took the
-    /// robot) is logged as an error.
-    pub async fn beat(&self) -> ServiceResult<()> {
+    /// One heartbeat: this daemon's row and its leases renewed, and their
+    /// fences moved on. A lease this daemon holds that the database no
+    /// longer gives it (the heartbeat came later than the timeout and
+    /// another daemon took the robot) has its fence closed at once and is
+    /// logged as an error. A failed heartbeat renews nothing: the fences
+    /// run out by themselves.
+    ///
+    /// `links` (robot, JSON of its link figures) are published on the
+    /// leases this daemon still holds, so every daemon's fleet view shows
+    /// them.
+    pub async fn beat(&self, links: &[(String, String)]) -> ServiceResult<()> {
+        let held = self.held.lock().await;
+        let started = Instant::now();
         let now = unix_ms();
         let renewed = self
             .storage
-            .heartbeat(self.id(), now, now + self.timeout_ms())
+            .heartbeat(self.id(), now, now + self.timeout_ms(), links)
             .await?;
-        let held = self.held.lock().await;
-        for robot in held.keys().filter(|r| !renewed.contains(r)) {
-            tracing::error!(%robot, "robot lease lost: another daemon took it after a late heartbeat");
+        let until = started + self.fence_window();
+        for (robot, h) in held.iter() {
+            if renewed.contains(robot) {
+                h.fence.renew(until);
+            } else {
+                h.fence.close();
+                tracing::error!(%robot, "robot lease lost: another daemon took it after a late heartbeat; its session holds");
+            }
         }
         Ok(())
     }
 
-    /// Beats every heartbeat period until the task is aborted; also sweeps
+    /// Beats every heartbeat period until the task is aborted, publishing
+    /// what `links` returns then (see [`beat`](Self::beat)); also sweeps
     /// the sessions of daemons that went down.
-    pub fn spawn_heartbeat(self: &Arc<Self>) -> AbortOnDrop {
+    pub fn spawn_heartbeat(
+        self: &Arc<Self>,
+        links: impl Fn() -> Vec<(String, String)> + Send + 'static,
+    ) -> AbortOnDrop {
         let node = self.clone();
         AbortOnDrop(tokio::spawn(async move {
             let mut every = tokio::time::interval(node.settings.heartbeat);
             every.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
             loop {
                 every.tick().await;
-                if let Err(e) = node.beat().await {
+                if let Err(e) = node.beat(&links()).await {
                     tracing::warn!(error = %e, "heartbeat failed");
                 }
                 match node.abort_orphaned_sessions(false).await {
@@ -276,9 +332,10 @@ impl Node {
 
     async fn release(&self, robot: String) {
         let mut held = self.held.lock().await;
-        let count = held.get(&robot).copied().unwrap_or(0);
-        if count > 1 {
-            held.insert(robot, count - 1);
+        if let Some(h) = held.get_mut(&robot)
+            && h.count > 1
+        {
+            h.count -= 1;
             return;
         }
         held.remove(&robot);

@@ -10,18 +10,28 @@
 //!
 //! `MOTION_CRASH_KILLS` sets the number of kills (default 50) and
 //! `MOTION_CRASH_SEED` the random schedule (default fixed, printed).
+//!
+//! On a real PostgreSQL (ignored where it is not installed, required in
+//! CI): two daemons, one SIGKILLed, whose robot the other gets only once
+//! the killed one's lease has expired; and a daemon cut off from the
+//! database by a relay, which stops driving its robot before its lease
+//! expires (self-fencing) and resumes when the relay heals.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::collections::BTreeMap;
 use std::os::unix::net::UnixDatagram;
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use motion_proto::v1;
 use motion_testkit::Rng;
-use motion_tests::{remote_knee_robot, sine_pattern_json, upload_messages};
+use motion_testkit::partition::FakePartition;
+use motion_testkit::postgres::PgCluster;
+use motion_tests::{
+    FakeRobot, knee_pattern_json, remote_knee_robot, sine_pattern_json, upload_messages, wait_state,
+};
 use sqlx::Connection;
 use tonic::transport::Channel;
 
@@ -32,26 +42,41 @@ const UPLOAD_SAMPLES: usize = 3000;
 struct Motiond {
     child: Child,
     channel: Channel,
+    /// `http://` and the address it serves on.
+    url: String,
 }
 
 impl Motiond {
     /// Starts `motiond` on `db`, learning its port from the readiness
     /// notification (the systemd protocol, on a socket of our own).
     async fn start(dir: &Path, db: &Path, run: usize) -> Self {
-        let sock = dir.join(format!("notify-{run}.sock"));
-        let notify = UnixDatagram::bind(&sock).unwrap();
-        let log = std::fs::File::create(dir.join(format!("motiond-{run}.log"))).unwrap();
         // Each start is a new daemon (a generated id): the killed one's
         // sessions are its until it is seen down, after the daemon timeout
         // (short here, so each check waits half a second, not five).
+        let mut args: Vec<std::ffi::OsString> =
+            ["--heartbeat-s", "0.1", "--daemon-timeout-s", "0.5"]
+                .iter()
+                .map(Into::into)
+                .collect();
+        args.push("--database".into());
+        args.push(db.into());
+        Self::launch(dir, &format!("{run}"), &args).await
+    }
+
+    /// Starts `motiond` with `args` (beside `--listen 127.0.0.1:0`), its
+    /// log in `dir/motiond-{name}.log`.
+    async fn launch(dir: &Path, name: &str, args: &[std::ffi::OsString]) -> Self {
+        let sock = dir.join(format!("notify-{name}.sock"));
+        let notify = UnixDatagram::bind(&sock).unwrap();
+        let log = std::fs::File::create(dir.join(format!("motiond-{name}.log"))).unwrap();
         let child = Command::new(env!("CARGO_BIN_EXE_motiond"))
-            .args(["--heartbeat-s", "0.1", "--daemon-timeout-s", "0.5"])
-            .args(["--listen", "127.0.0.1:0", "--database"])
-            .arg(db)
+            .args(args)
+            .args(["--listen", "127.0.0.1:0"])
             .env("NOTIFY_SOCKET", &sock)
             .env_remove("WATCHDOG_USEC")
             .env_remove("MOTION_CONFIG")
-            .stdout(Stdio::null())
+            // Logs go to stdout, errors at start to stderr: both kept.
+            .stdout(log.try_clone().unwrap())
             .stderr(log)
             .spawn()
             .unwrap();
@@ -67,12 +92,17 @@ impl Motiond {
             .and_then(|s| s.split_whitespace().next())
             .unwrap_or_else(|| panic!("no address in {ready:?}"))
             .to_owned();
-        let channel = Channel::from_shared(format!("http://{addr}"))
+        let url = format!("http://{addr}");
+        let channel = Channel::from_shared(url.clone())
             .unwrap()
             .connect()
             .await
             .unwrap();
-        Self { child, channel }
+        Self {
+            child,
+            channel,
+            url,
+        }
     }
 
     /// SIGKILL, then reaps the process.
@@ -528,4 +558,308 @@ async fn a_locked_database_at_start_is_one_clear_line_and_a_failure_exit() {
     sqlx::query("ROLLBACK").execute(&mut holder).await.unwrap();
     // Once the lock is free, the same file serves again.
     Motiond::start(dir.path(), &db, 1).await.kill();
+}
+
+/// Now, ms since the Unix epoch (the clock the daemons write leases in).
+fn unix_ms() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_millis() as i64
+}
+
+/// `arm`'s lease row as PostgreSQL has it: (holder, epoch, expires_ms).
+async fn arm_lease(url: &str) -> (String, i64, i64) {
+    let mut conn = sqlx::PgConnection::connect(url).await.unwrap();
+    let row: (String, i64, i64) =
+        sqlx::query_as("SELECT daemon_id, epoch, expires_ms FROM robot_leases WHERE robot = 'arm'")
+            .fetch_one(&mut conn)
+            .await
+            .unwrap();
+    conn.close().await.unwrap();
+    row
+}
+
+/// The arguments of a fleet daemon `id` on `database`: heartbeat 0.1 s,
+/// lease timeout 1 s (short, so the test takes seconds).
+fn fleet_args(database: &str, id: &str) -> Vec<std::ffi::OsString> {
+    [
+        "--database",
+        database,
+        "--daemon-id",
+        id,
+        "--sim-robot",
+        &format!("sim-{id}"),
+        "--heartbeat-s",
+        "0.1",
+        "--daemon-timeout-s",
+        "1",
+    ]
+    .iter()
+    .map(Into::into)
+    .collect()
+}
+
+/// Adds the remote robot `arm` and puts the `knee` library there through
+/// `c`: fitted from an uploaded demonstration (`fit`), or imported.
+async fn arm_and_knee(c: &Channel, fit: bool) {
+    v1::robot_service_client::RobotServiceClient::new(c.clone())
+        .add_robot(remote_knee_robot("arm"))
+        .await
+        .unwrap();
+    let mut pc = v1::pattern_service_client::PatternServiceClient::new(c.clone());
+    if !fit {
+        pc.import_pattern(v1::ImportPatternRequest {
+            library: "knee".into(),
+            pattern_json: knee_pattern_json(),
+        })
+        .await
+        .unwrap();
+        return;
+    }
+    v1::demonstration_service_client::DemonstrationServiceClient::new(c.clone())
+        .upload_demonstration(tokio_stream::iter(upload_messages(
+            "knee-demo",
+            &["l_knee"],
+            4000,
+            1e-3,
+            1000,
+            |t, _| 0.6 + 0.3 * (std::f64::consts::TAU * t).sin(),
+        )))
+        .await
+        .unwrap();
+    let mut events = pc
+        .fit_pattern(v1::FitPatternRequest {
+            demonstration: "knee-demo".into(),
+            library: "knee".into(),
+            parameters: Some(v1::FitParameters {
+                frequency_hz: Some(1.0),
+                ..Default::default()
+            }),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let mut fitted = false;
+    while let Some(m) = events.message().await.unwrap() {
+        fitted |= matches!(m.event, Some(v1::fit_pattern_response::Event::Pattern(_)));
+    }
+    assert!(fitted, "the fit stored a pattern");
+}
+
+async fn link_arm(c: &Channel) -> Result<FakeRobot, tonic::Status> {
+    FakeRobot::try_link(
+        c.clone(),
+        None,
+        "arm",
+        &["l_knee"],
+        vec![0.6],
+        Duration::from_millis(2),
+    )
+    .await
+}
+
+/// Starts the knee pattern on `arm` through `c` and waits until it runs.
+async fn play_arm(c: &Channel) -> String {
+    let mut sc = v1::session_service_client::SessionServiceClient::new(c.clone());
+    let id = sc
+        .start_session(v1::StartSessionRequest {
+            robot: "arm".into(),
+            pattern: Some(v1::PatternRef {
+                library: "knee".into(),
+                version: 0,
+            }),
+            soft_start_s: Some(0.1),
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .session
+        .unwrap()
+        .id;
+    wait_state(
+        &mut sc,
+        &id,
+        v1::SessionState::Running,
+        Duration::from_secs(10),
+    )
+    .await;
+    id
+}
+
+/// Waits until `robot` has received no setpoint for 150 ms; returns when
+/// its last one arrived (to within the 2 ms poll).
+async fn setpoints_stop(robot: &FakeRobot) -> (Instant, i64) {
+    use std::sync::atomic::Ordering;
+    let t0 = Instant::now();
+    let mut seen = robot.setpoints.load(Ordering::Relaxed);
+    let (mut last, mut last_ms) = (Instant::now(), unix_ms());
+    while last.elapsed() < Duration::from_millis(150) {
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "setpoints never stopped"
+        );
+        tokio::time::sleep(Duration::from_millis(2)).await;
+        let n = robot.setpoints.load(Ordering::Relaxed);
+        if n != seen {
+            (seen, last, last_ms) = (n, Instant::now(), unix_ms());
+        }
+    }
+    (last, last_ms)
+}
+
+/// Issue 13's proof with real processes on a real PostgreSQL: two
+/// `motiond`s; a pattern fitted through A; `arm` linked to and driven by A
+/// is refused by B (naming A);
+/// A is SIGKILLed (no graceful path of any kind); B keeps refusing `arm`
+/// until the lease A last wrote expires, never grants it before, and then
+/// `arm` links to B and runs there; B's fleet view shows A down.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[cfg_attr(
+    not(have_postgres),
+    ignore = "PostgreSQL is not installed: apt-get install postgresql"
+)]
+async fn a_sigkilled_daemon_on_postgres_frees_its_robot_after_its_lease_and_never_before() {
+    let pg = PgCluster::start().unwrap();
+    let url = pg.create_database("kill").unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let a = Motiond::launch(dir.path(), "a", &fleet_args(&url, "a")).await;
+    let b = Motiond::launch(dir.path(), "b", &fleet_args(&url, "b")).await;
+    // Fitted through A, played through B below.
+    arm_and_knee(&a.channel, true).await;
+    let robot_a = link_arm(&a.channel).await.expect("arm links to A");
+    play_arm(&a.channel).await;
+
+    let e = link_arm(&b.channel).await.err().expect("B refuses arm");
+    assert_eq!(e.code(), tonic::Code::FailedPrecondition, "{e:?}");
+    let served_by = e
+        .metadata()
+        .get("motion-served-by")
+        .and_then(|v| v.to_str().ok());
+    assert_eq!(served_by, Some(a.url.as_str()), "{e:?}");
+
+    a.kill();
+    drop(robot_a);
+    let (holder, _, expires_ms) = arm_lease(&url).await;
+    assert_eq!(holder, "a", "a killed daemon releases nothing");
+    let (mut refused, killed_ms) = (0, unix_ms());
+    let robot_b = loop {
+        match link_arm(&b.channel).await {
+            Ok(r) => break r,
+            Err(e) => {
+                assert_eq!(e.code(), tonic::Code::FailedPrecondition, "{e:?}");
+                assert!(
+                    unix_ms() < expires_ms + 5000,
+                    "still refused 5 s after the lease expired: {e:?}"
+                );
+                refused += 1;
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    };
+    let linked_ms = unix_ms();
+    eprintln!(
+        "SIGKILL: {refused} refusals by B over {} ms, linked {} ms after the lease expired",
+        linked_ms - killed_ms,
+        linked_ms - expires_ms
+    );
+    assert!(
+        linked_ms > expires_ms,
+        "B granted arm at {linked_ms}, before A's lease expired at {expires_ms}"
+    );
+    assert!(
+        refused > 0,
+        "A was killed {} ms before its lease expired; B must have refused meanwhile",
+        expires_ms - killed_ms
+    );
+    let (holder, _, _) = arm_lease(&url).await;
+    assert_eq!(holder, "b");
+    play_arm(&b.channel).await;
+    let moved = robot_b.setpoints.load(std::sync::atomic::Ordering::Relaxed);
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    assert!(robot_b.setpoints.load(std::sync::atomic::Ordering::Relaxed) > moved);
+
+    let f = v1::fleet_service_client::FleetServiceClient::new(b.channel.clone())
+        .get_fleet(v1::GetFleetRequest {})
+        .await
+        .unwrap()
+        .into_inner();
+    let daemons: Vec<(&str, bool)> = f.daemons.iter().map(|d| (d.id.as_str(), d.up)).collect();
+    assert_eq!(daemons, [("a", false), ("b", true)]);
+    b.kill();
+}
+
+/// Self-fencing, with a real PostgreSQL behind a relay that the test cuts
+/// (a network partition between daemon and database): A, driving `arm`,
+/// can no longer renew its lease, and stops sending setpoints on its own
+/// before that lease expires in the database (so no other daemon could
+/// take the robot while A still drives it); its session reads `holding`.
+/// When the relay heals, A renews the same lease (same epoch: nobody took
+/// it) and the session resumes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[cfg_attr(
+    not(have_postgres),
+    ignore = "PostgreSQL is not installed: apt-get install postgresql"
+)]
+async fn a_daemon_cut_off_from_postgres_stops_driving_before_its_lease_expires() {
+    let pg = PgCluster::start().unwrap();
+    let direct = pg.create_database("cut").unwrap();
+    let relay = FakePartition::start(([127, 0, 0, 1], pg.port()).into()).unwrap();
+    let via = format!("postgres://motion@{}/cut", relay.addr());
+    let dir = tempfile::tempdir().unwrap();
+    let a = Motiond::launch(dir.path(), "a", &fleet_args(&via, "a")).await;
+    arm_and_knee(&a.channel, false).await;
+    let robot = link_arm(&a.channel).await.expect("arm links to A");
+    let id = play_arm(&a.channel).await;
+    let (_, epoch, _) = arm_lease(&direct).await;
+
+    relay.cut();
+    let cut_at = Instant::now();
+    let (last, last_ms) = setpoints_stop(&robot).await;
+    let (holder, _, expires_ms) = arm_lease(&direct).await;
+    assert_eq!(holder, "a");
+    assert!(
+        last_ms < expires_ms,
+        "A sent a setpoint at {last_ms}, after its lease expired at {expires_ms}"
+    );
+    // Fence window: 3/4 of the 1 s timeout after the last renewal began
+    // (before the cut), plus a tick; the slack is for the 2 ms poll.
+    let after = last.saturating_duration_since(cut_at);
+    eprintln!(
+        "cut off: last setpoint {:.0} ms after the cut, {} ms before the lease expired in the database",
+        after.as_secs_f64() * 1e3,
+        expires_ms - last_ms
+    );
+    assert!(
+        after < Duration::from_millis(850),
+        "stopped {after:?} after the cut"
+    );
+    let mut sc = v1::session_service_client::SessionServiceClient::new(a.channel.clone());
+    wait_state(
+        &mut sc,
+        &id,
+        v1::SessionState::Holding,
+        Duration::from_secs(5),
+    )
+    .await;
+
+    relay.heal();
+    wait_state(
+        &mut sc,
+        &id,
+        v1::SessionState::Running,
+        Duration::from_secs(30),
+    )
+    .await;
+    let moved = robot.setpoints.load(std::sync::atomic::Ordering::Relaxed);
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    assert!(robot.setpoints.load(std::sync::atomic::Ordering::Relaxed) > moved);
+    let (holder, again, _) = arm_lease(&direct).await;
+    assert_eq!(
+        (holder.as_str(), again),
+        ("a", epoch),
+        "the same lease, renewed"
+    );
+    a.kill();
 }

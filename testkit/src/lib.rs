@@ -27,13 +27,15 @@
 //! same sequence on every platform, so a seed reproduces a run.
 //!
 //! [`postgres::PgCluster`] is a throwaway PostgreSQL server for the tests
-//! that run against both storage engines.
+//! that run against both storage engines; [`partition::FakePartition`] is
+//! a TCP relay a test cuts to play a network partition.
 #![allow(unsafe_code)] // a GlobalAlloc impl is unsafe by definition
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
 
+pub mod partition;
 pub mod postgres;
 mod rng;
 pub use rng::Rng;

@@ -245,6 +245,9 @@ impl Actor {
                 let cause = self.handle.hold_cause();
                 let reason = match cause {
                     Some(motion_engine::HoldCause::LinkLost) => "the robot's link ended or broke",
+                    Some(motion_engine::HoldCause::LeaseExpired) => {
+                        "this daemon could not renew its lease on the robot in time (database unreachable, or another daemon took the robot); nothing is sent until it does"
+                    }
                     _ => "no fresh measurement within the watchdog",
                 };
                 self.events.record(

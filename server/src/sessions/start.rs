@@ -709,7 +709,12 @@ impl Sessions {
                         FIRST_STATE_WAIT.as_secs_f64()
                     ))
                 })?;
-                let (be, ends) = remote_backend(limits.to_vec(), pose);
+                let (mut be, ends) = remote_backend(limits.to_vec(), pose);
+                // Driven only while this daemon's lease on it is known held
+                // (the start took it above).
+                if let Some(fence) = self.node.fence(&robot.name).await {
+                    be.fence_with(fence);
+                }
                 Ok((Box::new(be), Some((slot.clone(), robot.name.clone(), ends))))
             }
             (RobotKind::Simulated(_), None) => Err(ServiceError::Internal(

@@ -245,7 +245,7 @@ pub(super) struct Sample<'a> {
     energy: f64,
     /// The session's state at this tick.
     state: &'static str,
-    /// Why it holds (`link_lost`, `silent`), `null` otherwise.
+    /// Why it holds (`link_lost`, `silent`, `lease_expired`), `null` otherwise.
     hold_cause: Option<&'static str>,
     /// Setpoint of each DOF, rad (the order of the session's `dof_names`).
     setpoint: &'a [f64],
