@@ -340,6 +340,21 @@ async fn two_daemons(engine: Engine) {
         );
     }
 
+    // Either daemon shows arm's link: A its own, B what A published on the
+    // lease at its last heartbeat (the robot reports every 2 ms).
+    for (c, who) in [(&ca, "a"), (&cb, "b")] {
+        let f = fleet(c, &op).await;
+        let arm = f.robots.iter().find(|r| r.name == "arm").unwrap();
+        assert!(arm.connected, "{who}: {arm:?}");
+        let l = arm.link.as_ref().unwrap();
+        // (The rate needs a full 1 s window; the link is younger here.)
+        assert!(l.states > 50, "{who}: {l:?}");
+        assert!(
+            l.last_state_age_s.is_some_and(|a| a < TIMEOUT_S),
+            "{who}: {l:?}"
+        );
+    }
+
     // B lists every daemon's sessions, each with the daemon running it.
     let listed = sessions(&cb)
         .list_sessions(auth(v1::ListSessionsRequest::default(), &op))
@@ -375,9 +390,15 @@ async fn two_daemons(engine: Engine) {
         let tried_ms = motion_server::storage::unix_ms();
         match link(&cb, &bot).await {
             Ok(r) => {
+                // B took the lease at some instant between the attempt's
+                // start and its answer; it may only have done so after the
+                // expiry, so the answer cannot come before it. (The start
+                // may: an attempt begun 2 ms before the expiry and granted
+                // 3 ms later is correct.)
+                let granted_by_ms = motion_server::storage::unix_ms();
                 assert!(
-                    tried_ms > expires_ms,
-                    "linked to B at {tried_ms} ms, before A's lease expired at {expires_ms} ms"
+                    granted_by_ms > expires_ms,
+                    "linked to B by {granted_by_ms} ms, before A's lease expired at {expires_ms} ms"
                 );
                 break r;
             }

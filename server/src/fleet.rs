@@ -4,8 +4,10 @@
 //!
 //! With several daemons on one database, a remote robot is served by the
 //! daemon holding its lease (`crate::nodes`): this daemon shows its own
-//! link and sessions, and for a robot another daemon serves, that daemon
-//! (ask it for the link and sessions). Each up daemon's built-in
+//! link and sessions; for a robot another daemon serves, that daemon and
+//! the link figures it last published on the lease (each heartbeat, so up
+//! to one heartbeat old, the age of the newest state counted to now); ask
+//! that daemon for its sessions. Each up daemon's built-in
 //! simulated robot is listed with that daemon; stored simulated robots
 //! run on every daemon, so they are shown as served by this one.
 
@@ -15,6 +17,15 @@ pub use crate::nodes::DaemonStatus;
 use crate::robots::{LinkQuality, RobotKind};
 use crate::sessions::SessionView;
 use crate::state::AppState;
+use crate::storage::{LeaseRecord, unix_ms};
+
+/// The link figures another daemon published on `lease`, aged to now.
+fn published_link(lease: &LeaseRecord) -> Option<LinkQuality> {
+    let mut q: LinkQuality = serde_json::from_str(&lease.link).ok()?;
+    let since = (unix_ms() - lease.link_ms).max(0) as f64 / 1000.0;
+    q.last_state_age_s = q.last_state_age_s.map(|a| a + since);
+    Some(q)
+}
 
 /// One robot as the fleet view shows it.
 #[derive(Debug, Clone)]
@@ -63,9 +74,11 @@ pub async fn snapshot(state: &AppState, caller: &Caller) -> ServiceResult<Vec<Ro
             (RobotKind::Remote(slot), None) if !slot.connected() => (String::new(), String::new()),
             _ => (node.address().to_owned(), node.id().to_owned()),
         };
-        let (simulated, link) = match &r.kind {
-            RobotKind::Simulated(_) => (true, None),
-            RobotKind::Remote(slot) => (false, Some(slot.quality())),
+        let elsewhere = holder.filter(|l| l.daemon_id != node.id());
+        let (simulated, link) = match (&r.kind, elsewhere) {
+            (RobotKind::Simulated(_), _) => (true, None),
+            (RobotKind::Remote(_), Some(l)) => (false, published_link(l)),
+            (RobotKind::Remote(slot), None) => (false, Some(slot.quality())),
         };
         let link_fault = match &r.kind {
             RobotKind::Remote(slot) => slot.last_fault(),

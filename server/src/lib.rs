@@ -263,7 +263,11 @@ pub async fn serve_with_listeners(
         ),
         Err(e) => tracing::warn!(error = %e, "cannot mark unfinished sessions"),
     }
-    let heartbeat = node.spawn_heartbeat();
+    let robots = Arc::new(robots::Robots::new(builtin));
+    let heartbeat = node.spawn_heartbeat({
+        let robots = robots.clone();
+        move || robots.published_links()
+    });
     let shutting_down = Arc::new(AtomicBool::new(false));
     let state = AppState {
         storage: storage.clone(),
@@ -290,7 +294,7 @@ pub async fn serve_with_listeners(
             },
             node.clone(),
         )),
-        robots: Arc::new(robots::Robots::new(builtin)),
+        robots,
         node: node.clone(),
     };
     let auth = Arc::new(auth::Auth {

@@ -184,6 +184,23 @@ impl Robots {
         self.def(record)
     }
 
+    /// The link figures of every remote robot with a link open here, as
+    /// (name, JSON of its [`LinkQuality`]): what the heartbeat publishes on
+    /// the robot's lease for the other daemons' fleet views.
+    pub fn published_links(&self) -> Vec<(String, String)> {
+        let slots: Vec<(String, Arc<RemoteSlot>)> = self
+            .slots
+            .locked()
+            .iter()
+            .map(|(n, s)| (n.clone(), s.clone()))
+            .collect();
+        slots
+            .into_iter()
+            .filter(|(_, s)| s.connected())
+            .filter_map(|(n, s)| serde_json::to_string(&s.quality()).ok().map(|j| (n, j)))
+            .collect()
+    }
+
     /// Every robot: the built-in one first, then the stored ones by name.
     pub async fn list(&self, storage: &Storage) -> ServiceResult<Vec<RobotDef>> {
         let mut out: Vec<RobotDef> = self.builtin_def().into_iter().collect();

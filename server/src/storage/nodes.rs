@@ -48,6 +48,12 @@ pub struct LeaseRecord {
     /// When it expires unless renewed, ms since the Unix epoch (the
     /// holder's clock).
     pub expires_ms: i64,
+    /// The robot's link figures as the holder last published them (JSON;
+    /// '' for none yet), at `link_ms`.
+    pub link: String,
+    /// When the holder measured `link`, ms since the Unix epoch (its
+    /// clock; 0 for never).
+    pub link_ms: i64,
 }
 
 impl LeaseRecord {
@@ -80,7 +86,7 @@ macro_rules! select_daemons {
 macro_rules! select_leases {
     ($tail:literal) => {
         concat!(
-            "SELECT robot, daemon_id, epoch, acquired_ms, expires_ms FROM robot_leases ",
+            "SELECT robot, daemon_id, epoch, acquired_ms, expires_ms, link, link_ms FROM robot_leases ",
             $tail
         )
     };
@@ -124,6 +130,8 @@ struct LeaseRow {
     epoch: i64,
     acquired_ms: i64,
     expires_ms: i64,
+    link: String,
+    link_ms: i64,
 }
 
 impl From<LeaseRow> for LeaseRecord {
@@ -134,6 +142,8 @@ impl From<LeaseRow> for LeaseRecord {
             epoch: r.epoch,
             acquired_ms: r.acquired_ms,
             expires_ms: r.expires_ms,
+            link: r.link,
+            link_ms: r.link_ms,
         }
     }
 }
@@ -185,14 +195,17 @@ impl Storage {
         })
     }
 
-    /// One heartbeat of daemon `id` at `now_ms`: its row's heartbeat, and
-    /// every lease it holds renewed until `lease_until_ms`. Returns the
-    /// robots whose leases it still holds.
+    /// One heartbeat of daemon `id` at `now_ms`, in one transaction: its
+    /// row's heartbeat, every lease it holds renewed until
+    /// `lease_until_ms`, and the link figures `links` (robot, JSON)
+    /// published on the leases it still holds. Returns the robots whose
+    /// leases it still holds.
     pub async fn heartbeat(
         &self,
         id: &str,
         now_ms: i64,
         lease_until_ms: i64,
+        links: &[(String, String)],
     ) -> Result<Vec<String>> {
         with_pool!(self, pool => {
             let mut tx = pool.begin().await?;
@@ -208,6 +221,17 @@ impl Storage {
             .bind(id)
             .fetch_all(&mut *tx)
             .await?;
+            for (robot, link) in links.iter().filter(|(r, _)| robots.contains(r)) {
+                sqlx::query(
+                    "UPDATE robot_leases SET link = $1, link_ms = $2 WHERE robot = $3 AND daemon_id = $4",
+                )
+                .bind(link)
+                .bind(now_ms)
+                .bind(robot)
+                .bind(id)
+                .execute(&mut *tx)
+                .await?;
+            }
             tx.commit().await?;
             Ok(robots)
         })
@@ -420,8 +444,21 @@ pub(super) mod tests {
             LeaseTaken::Held(2)
         );
         // A's renewals no longer reach it; B's release frees it at once.
-        assert!(s.heartbeat("a", 7002, 12002).await.expect("hb").is_empty());
-        assert_eq!(s.heartbeat("b", 7002, 12002).await.expect("hb"), ["arm"]);
+        let links = [("arm".to_owned(), r#"{"connected":true}"#.to_owned())];
+        assert!(
+            s.heartbeat("a", 7002, 12002, &links)
+                .await
+                .expect("hb")
+                .is_empty()
+        );
+        let l = s.get_lease("arm").await.expect("get").expect("row");
+        assert_eq!((l.link.as_str(), l.link_ms), ("", 0), "not A's to publish");
+        assert_eq!(
+            s.heartbeat("b", 7002, 12002, &links).await.expect("hb"),
+            ["arm"]
+        );
+        let l = s.get_lease("arm").await.expect("get").expect("row");
+        assert_eq!((l.link.as_str(), l.link_ms), (links[0].1.as_str(), 7002));
         assert!(!s.release_lease("arm", "a").await.expect("release"));
         assert!(s.release_lease("arm", "b").await.expect("release"));
         assert_eq!(
