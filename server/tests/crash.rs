@@ -112,6 +112,17 @@ impl Motiond {
     }
 }
 
+impl Drop for Motiond {
+    /// A test that fails mid-way must not leave its daemon running (its
+    /// RT threads would load the host for every later test).
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
 /// What the daemon acknowledged before it was killed.
 #[derive(Default, Clone)]
 struct Committed {
