@@ -57,6 +57,15 @@ struct Shared {
     counters: RemoteCounters,
     /// Link epoch: odd while the link is lost; +1 on every change.
     link: AtomicU64,
+    /// This daemon's right to drive the robot (unset: unfenced, one
+    /// daemon). Set once, before the RT thread starts.
+    fence: std::sync::OnceLock<Arc<LeaseFence>>,
+}
+
+impl Shared {
+    fn fence_closed(&self) -> bool {
+        self.fence.get().is_some_and(|f| !f.is_open())
+    }
 }
 
 /// The pair's wake-up, when the platform has one.
@@ -76,9 +85,6 @@ pub struct RemoteBackend {
     seen_link: u64,
     shared: Arc<Shared>,
     signal: Signal,
-    /// This daemon's right to drive the robot (`None`: unfenced, one
-    /// daemon).
-    fence: Option<Arc<LeaseFence>>,
 }
 
 /// One setpoint as the link side reads it.
@@ -132,7 +138,6 @@ pub fn remote_backend(
             seen_link: 0,
             shared: shared.clone(),
             signal: signal.clone(),
-            fence: None,
         },
         RemoteLinkEnds {
             joints: m,
@@ -146,14 +151,16 @@ pub fn remote_backend(
 
 impl RemoteBackend {
     /// Drives the robot only while `fence` is open: past it the session
-    /// holds (cause `lease_expired`) and no setpoint is queued (see
-    /// [`LeaseFence`]).
+    /// holds (cause `lease_expired`), no setpoint is queued, and the link
+    /// side discards what was queued before instead of sending it (see
+    /// [`LeaseFence`]). Call before the session starts; a second call
+    /// changes nothing.
     pub fn fence_with(&mut self, fence: Arc<LeaseFence>) {
-        self.fence = Some(fence);
+        let _ = self.shared.fence.set(fence);
     }
 
     fn fence_closed(&self) -> bool {
-        self.fence.as_ref().is_some_and(|f| !f.is_open())
+        self.shared.fence_closed()
     }
 }
 
@@ -263,8 +270,20 @@ impl RemoteLinkEnds {
         true
     }
 
-    /// Takes the oldest queued setpoint into `out`; false when none.
+    /// Takes the oldest queued setpoint into `out`; false when none, and
+    /// false (the queue discarded, counted as fenced) while the lease
+    /// fence is closed: setpoints queued before the fence closed must not
+    /// reach a robot another daemon may be driving by the time a stalled
+    /// link task gets to them.
     pub fn pop_setpoint(&mut self, out: &mut Setpoint) -> bool {
+        if self.shared.fence_closed() {
+            let n = self.discard_setpoints();
+            self.shared
+                .counters
+                .fenced_setpoints
+                .fetch_add(n as u64, Ordering::Relaxed);
+            return false;
+        }
         let m = self.joints;
         let stride = 3 + 2 * m;
         let Ok(chunk) = self.setpoints.read_chunk(stride) else {
@@ -406,19 +425,23 @@ mod tests {
         be.fence_with(fence.clone());
         assert!(!be.fenced());
         be.write(0.0, &[0.1], &[0.0]);
-        fence.close();
-        assert!(be.fenced());
-        be.write(0.001, &[0.2], &[0.0]);
         let mut s = Setpoint::default();
         assert!(link.pop_setpoint(&mut s));
         assert_eq!(s.position, [0.1]);
-        assert!(!link.pop_setpoint(&mut s), "nothing queued while fenced");
-        assert_eq!(link.counters().fenced_setpoints.load(Ordering::Relaxed), 1);
+        be.write(0.001, &[0.2], &[0.0]);
+        fence.close();
+        assert!(be.fenced());
+        be.write(0.002, &[0.3], &[0.0]);
+        assert!(
+            !link.pop_setpoint(&mut s),
+            "queued before the fence closed: discarded, not sent"
+        );
+        assert_eq!(link.counters().fenced_setpoints.load(Ordering::Relaxed), 2);
         fence.renew(std::time::Instant::now() + std::time::Duration::from_secs(3600));
         assert!(!be.fenced());
-        be.write(0.002, &[0.3], &[0.0]);
+        be.write(0.003, &[0.4], &[0.0]);
         assert!(link.pop_setpoint(&mut s));
-        assert_eq!((s.tick, s.position.as_slice()), (2, &[0.3][..]));
+        assert_eq!((s.tick, s.position.as_slice()), (3, &[0.4][..]));
     }
 
     #[test]

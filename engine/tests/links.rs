@@ -234,28 +234,22 @@ fn an_expired_lease_holds_by_itself_sends_nothing_and_a_renewal_resumes() {
         h.hold_cause() == Some(HoldCause::LeaseExpired)
     });
     assert!(Instant::now() >= deadline, "not before the deadline");
-    // Nothing more is queued towards the robot while fenced.
-    std::thread::sleep(Duration::from_millis(5));
-    link.serve();
-    let fenced_before = link
-        .ends
-        .counters()
-        .fenced_setpoints
-        .load(Ordering::Relaxed);
-    std::thread::sleep(Duration::from_millis(50));
-    assert!(
-        !link.ends.pop_setpoint(&mut link.setpoint),
-        "a setpoint was queued while the lease was expired"
-    );
-    let fenced_after = link
-        .ends
-        .counters()
-        .fenced_setpoints
-        .load(Ordering::Relaxed);
-    assert!(
-        fenced_after >= fenced_before + 20,
-        "the RT thread kept ticking and withholding: {fenced_before} -> {fenced_after}"
-    );
+    // Nothing reaches the robot while fenced, though the RT thread keeps
+    // ticking (and withholding: counted).
+    let fenced = |l: &FakeEchoLink| l.ends.counters().fenced_setpoints.load(Ordering::Relaxed);
+    let fenced_before = fenced(&link);
+    let waiting = Instant::now();
+    while fenced(&link) < fenced_before + 20 {
+        assert!(
+            waiting.elapsed() < Duration::from_secs(20),
+            "the RT thread stopped ticking"
+        );
+        assert!(
+            !link.ends.pop_setpoint(&mut link.setpoint),
+            "a setpoint reached the link while the lease was expired"
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
     assert_eq!(handle.hold_cause(), Some(HoldCause::LeaseExpired));
     // The same lease renewed (nobody else took it): the hold's setpoints
     // flow again, the echo makes them fresh states, and the session resumes.

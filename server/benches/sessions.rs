@@ -204,6 +204,15 @@ async fn run(kind: &str, n: usize, seconds: f64) {
             "  round trip joint state -> setpoint over gRPC loopback: median {m:.0} us, p99 {q99:.0} us ({} samples)",
             trips.len()
         );
+        let mut gaps = common::SEND_AFTER_SETPOINT
+            .lock()
+            .map(|g| g.clone())
+            .unwrap_or_default();
+        let (g50, g90) = (quantile(&mut gaps, 0.5), quantile(&mut gaps, 0.9));
+        println!(
+            "  robot side: newest setpoint -> next state sent: median {g50:.0} us, p90 {g90:.0} us ({} samples; near 0 = the robot's sends ride on the setpoint's wake-up, phase-locked to the tick)",
+            gaps.len()
+        );
     }
     daemon.stop().await;
 }

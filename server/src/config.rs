@@ -132,7 +132,9 @@ pub struct Config {
     pub heartbeat_s: f64,
     /// A daemon without a heartbeat for this long is shown as down, and a
     /// robot lease not renewed for this long expires (a killed daemon's
-    /// robots are free again after it), seconds; at least 2 heartbeats.
+    /// robots are free again after it), seconds; at least 4 heartbeats (a
+    /// daemon that cannot renew stops driving its robots 3/4 of it after
+    /// its last renewal).
     #[arg(long, env = "MOTION_DAEMON_TIMEOUT_S", default_value_t = 5.0)]
     pub daemon_timeout_s: f64,
     /// Whether calls need an API token (`authorization: Bearer <token>`).
@@ -358,15 +360,15 @@ impl Config {
             );
         }
         if !(self.daemon_timeout_s.is_finite()
-            && self.daemon_timeout_s >= 2.0 * self.heartbeat_s
+            && self.daemon_timeout_s >= 4.0 * self.heartbeat_s
             && self.daemon_timeout_s <= 3600.0)
         {
             return invalid(
                 "daemon_timeout_s",
                 format!(
-                    "= {} must lie in [2 x heartbeat_s = {}, 3600] s",
+                    "= {} must lie in [4 x heartbeat_s = {}, 3600] s (a daemon fences itself 3/4 of it after its last renewal: 3 heartbeats at least)",
                     self.daemon_timeout_s,
-                    2.0 * self.heartbeat_s
+                    4.0 * self.heartbeat_s
                 ),
             );
         }

@@ -70,6 +70,9 @@ struct Held {
     count: usize,
     /// Until when its RT thread may drive it.
     fence: Arc<LeaseFence>,
+    /// A heartbeat found the lease taken by another daemon: the fence is
+    /// closed for good, and the next hold asks the database again.
+    lost: bool,
 }
 
 /// A daemon as the fleet view shows it.
@@ -151,7 +154,9 @@ impl Node {
     /// holds it and it has not expired.
     pub async fn hold(self: &Arc<Self>, robot: &str) -> ServiceResult<LeaseGuard> {
         let mut held = self.held.lock().await;
-        if let Some(h) = held.get_mut(robot) {
+        if let Some(h) = held.get_mut(robot)
+            && !h.lost
+        {
             h.count += 1;
         } else {
             let started = Instant::now();
@@ -169,8 +174,18 @@ impl Node {
                     return Err(self.elsewhere(format!("robot `{robot}`"), &lease).await);
                 }
             }
+            // A lease lost earlier and taken again: a new fence (the old
+            // sessions keep the closed one), the old holders still count.
             let fence = Arc::new(LeaseFence::until(started + self.fence_window()));
-            held.insert(robot.to_owned(), Held { count: 1, fence });
+            let count = held.get(robot).map_or(0, |h| h.count) + 1;
+            held.insert(
+                robot.to_owned(),
+                Held {
+                    count,
+                    fence,
+                    lost: false,
+                },
+            );
         }
         Ok(LeaseGuard {
             node: self.clone(),
@@ -275,19 +290,32 @@ impl Node {
     /// `links` (robot, JSON of its link figures) are published on the
     /// leases this daemon still holds, so every daemon's fleet view shows
     /// them.
+    ///
+    /// The call is bounded by the fence window: a database that drops
+    /// packets silently would otherwise keep the lease map locked (and
+    /// every take and release waiting) until TCP gives up.
     pub async fn beat(&self, links: &[(String, String)]) -> ServiceResult<()> {
-        let held = self.held.lock().await;
+        let mut held = self.held.lock().await;
         let started = Instant::now();
         let now = unix_ms();
-        let renewed = self
-            .storage
-            .heartbeat(self.id(), now, now + self.timeout_ms(), links)
-            .await?;
+        let renewed = tokio::time::timeout(
+            self.fence_window(),
+            self.storage
+                .heartbeat(self.id(), now, now + self.timeout_ms(), links),
+        )
+        .await
+        .map_err(|_| {
+            ServiceError::Internal(format!(
+                "the heartbeat took longer than the fence window ({} s)",
+                self.fence_window().as_secs_f64()
+            ))
+        })??;
         let until = started + self.fence_window();
-        for (robot, h) in held.iter() {
+        for (robot, h) in held.iter_mut() {
             if renewed.contains(robot) {
                 h.fence.renew(until);
-            } else {
+            } else if !h.lost {
+                h.lost = true;
                 h.fence.close();
                 tracing::error!(%robot, "robot lease lost: another daemon took it after a late heartbeat; its session holds");
             }
@@ -338,7 +366,10 @@ impl Node {
             h.count -= 1;
             return;
         }
-        held.remove(&robot);
+        if let Some(h) = held.remove(&robot) {
+            // Nothing here drives it any more; closed all the same.
+            h.fence.close();
+        }
         match self.storage.release_lease(&robot, self.id()).await {
             Ok(_) => tracing::info!(%robot, "robot lease released"),
             Err(e) => {

@@ -835,7 +835,8 @@ async fn a_daemon_cut_off_from_postgres_stops_driving_before_its_lease_expires()
         "A sent a setpoint at {last_ms}, after its lease expired at {expires_ms}"
     );
     // Fence window: 3/4 of the 1 s timeout after the last renewal began
-    // (before the cut), plus a tick; the slack is for the 2 ms poll.
+    // (before the cut); what matters is the lease above, this bound only
+    // says it was the fence (not the expiry) that stopped it.
     let after = last.saturating_duration_since(cut_at);
     eprintln!(
         "cut off: last setpoint {:.0} ms after the cut, {} ms before the lease expired in the database",

@@ -99,6 +99,14 @@ fn relay(s: &Arc<Shared>, client: TcpStream, server: TcpStream) -> io::Result<()
     let _ = server.set_nodelay(true);
     {
         let mut live = s.live.lock().unwrap_or_else(|e| e.into_inner());
+        // A cut that came after the accept but before this registration
+        // must still end the connection (`cut` sets the flag, then takes
+        // this lock).
+        if s.cut.load(Ordering::Acquire) {
+            let _ = client.shutdown(Shutdown::Both);
+            let _ = server.shutdown(Shutdown::Both);
+            return Ok(());
+        }
         live.push(client.try_clone()?);
         live.push(server.try_clone()?);
     }

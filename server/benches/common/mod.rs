@@ -45,6 +45,13 @@ pub(crate) fn gait_pattern_json() -> String {
         .to_json()
 }
 
+/// Time from a robot's newest setpoint arrival to its next state send, µs
+/// (the first [`TRIPS_KEPT`] of all robots): near zero means the robot's
+/// sends ride on the wake-up that delivered the setpoint, so its phase is
+/// locked to the daemon's tick.
+pub(crate) static SEND_AFTER_SETPOINT: std::sync::Mutex<Vec<f64>> =
+    std::sync::Mutex::new(Vec::new());
+
 /// One robot's link: follows setpoints with a 5 ms lag, reports at 1 kHz
 /// until `until`; returns round trips in µs: all of them up to
 /// [`TRIPS_KEPT`], beyond that a uniform sample of that many (reservoir
@@ -73,12 +80,14 @@ pub(crate) async fn play_robot(channel: Channel, name: String, until: Instant) -
     let mut trips = Vec::with_capacity(TRIPS_KEPT);
     let (mut seen, mut lcg) = (0u64, 0x2545_f491_4f6c_dd1du64);
     let mut tick = tokio::time::interval(Duration::from_millis(1));
+    let mut last_setpoint: Option<Instant> = None;
     let a = 1.0 - (-1e-3f64 / 5e-3).exp();
     loop {
         tokio::select! {
             m = inbound.next() => match m {
                 Some(Ok(v1::LinkResponse { msg: Some(v1::link_response::Msg::Setpoint(s)) })) => {
                     target.copy_from_slice(&s.position);
+                    last_setpoint = Some(Instant::now());
                     while let Some(&(q, at)) = sent.front() {
                         if q > s.measurement_seq { break; }
                         sent.pop_front();
@@ -104,6 +113,12 @@ pub(crate) async fn play_robot(channel: Channel, name: String, until: Instant) -
                 if Instant::now() >= until { break; }
                 for (p, t) in pos.iter_mut().zip(&target) { *p += a * (t - *p); }
                 seq += 1;
+                if let Some(at) = last_setpoint.take()
+                    && let Ok(mut gaps) = SEND_AFTER_SETPOINT.lock()
+                    && gaps.len() < TRIPS_KEPT
+                {
+                    gaps.push(at.elapsed().as_secs_f64() * 1e6);
+                }
                 sent.push_back((seq, Instant::now()));
                 let msg = v1::LinkRequest { msg: Some(v1::link_request::Msg::State(v1::JointState {
                     seq, time_s: 0.0, position: pos.to_vec(), velocity: vec![],

@@ -184,9 +184,10 @@ impl Robots {
         self.def(record)
     }
 
-    /// The link figures of every remote robot with a link open here, as
-    /// (name, JSON of its [`LinkQuality`]): what the heartbeat publishes on
-    /// the robot's lease for the other daemons' fleet views.
+    /// The link figures of every remote robot known here, as (name, JSON
+    /// of its [`LinkQuality`]): what the heartbeat publishes on the leases
+    /// it renews, for the other daemons' fleet views (a held robot whose
+    /// link dropped is published too: disconnected).
     pub fn published_links(&self) -> Vec<(String, String)> {
         let slots: Vec<(String, Arc<RemoteSlot>)> = self
             .slots
@@ -196,7 +197,6 @@ impl Robots {
             .collect();
         slots
             .into_iter()
-            .filter(|(_, s)| s.connected())
             .filter_map(|(n, s)| serde_json::to_string(&s.quality()).ok().map(|j| (n, j)))
             .collect()
     }

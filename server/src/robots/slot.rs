@@ -55,6 +55,7 @@ struct SlotState {
 /// How well a remote robot's link is doing (for the fleet view; the web
 /// view's JSON has these fields by name).
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct LinkQuality {
     /// A link is open.
     pub connected: bool,

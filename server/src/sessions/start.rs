@@ -712,9 +712,13 @@ impl Sessions {
                 let (mut be, ends) = remote_backend(limits.to_vec(), pose);
                 // Driven only while this daemon's lease on it is known held
                 // (the start took it above).
-                if let Some(fence) = self.node.fence(&robot.name).await {
-                    be.fence_with(fence);
-                }
+                let fence = self.node.fence(&robot.name).await.ok_or_else(|| {
+                    ServiceError::Internal(format!(
+                        "robot `{}`: no lease fence after taking its lease",
+                        robot.name
+                    ))
+                })?;
+                be.fence_with(fence);
                 Ok((Box::new(be), Some((slot.clone(), robot.name.clone(), ends))))
             }
             (RobotKind::Simulated(_), None) => Err(ServiceError::Internal(
