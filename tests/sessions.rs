@@ -11,6 +11,14 @@ use tokio_stream::StreamExt;
 use tonic::Code;
 use tonic::transport::Channel;
 
+/// The tests here that play the rapier humanoid take turns: their
+/// assertions compare windows of one session (phase rate before and after
+/// a modulation, amplitude ratios), and another test's humanoids starting
+/// or stopping between those windows changes the host's load, and with it
+/// the tracking lag the coupling feeds back (a 1.77 ratio against 2 ± 0.15
+/// was seen once in a full CI-like run, never alone).
+static HUMANOIDS: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
 /// Uploads `f` on the named joints at 1 kHz for 8 s and fits it as `library`.
 async fn fitted(d: &Daemon, library: &str, dofs: &[&str], f: fn(f64, usize) -> f64) {
     let mut dc = d.demos().await;
@@ -149,6 +157,7 @@ async fn gait_session(d: &Daemon) -> (SessionServiceClient<Channel>, v1::Session
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_sim_session_tracks_modulates_and_stops() {
+    let _one_at_a_time = HUMANOIDS.lock().await;
     let (_dir, db) = temp_db();
     let d = Daemon::start(&db).await;
     let (mut sc, info) = gait_session(&d).await;
@@ -425,6 +434,7 @@ async fn a_sim_session_tracks_modulates_and_stops() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn fig3_through_the_service_blocked_joint_pauses_the_phase() {
+    let _one_at_a_time = HUMANOIDS.lock().await;
     let (_dir, db) = temp_db();
     let d = Daemon::start(&db).await;
     // The paper's α_y = 50; α_u = 800 (the paper's 200 is for its larger
@@ -524,6 +534,7 @@ fn phase_rate(samples: &[v1::WatchSessionResponse], a: f64, b: f64) -> f64 {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_external_tracker_feed_couples_like_fig3() {
+    let _one_at_a_time = HUMANOIDS.lock().await;
     // A tracker that reports the shoulder as stuck (a constant position)
     // stalls the phase through eqs 7-8, exactly as a blocked joint would;
     // when the feed ends the robot's own measurements take over again.
@@ -647,6 +658,7 @@ async fn bad_session_requests_get_precise_codes() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_slow_watcher_loses_counted_samples_and_slows_no_one() {
+    let _one_at_a_time = HUMANOIDS.lock().await;
     let (_dir, db) = temp_db();
     let d = Daemon::start(&db).await;
     let (mut sc, info) = gait_session(&d).await;
