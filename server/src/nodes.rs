@@ -419,3 +419,60 @@ pub fn generated_id() -> String {
     let hex: String = bytes.iter().map(|b| format!("{b:02x}")).collect();
     format!("d-{hex}")
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    async fn node(storage: &Storage, id: &str) -> Arc<Node> {
+        Node::register(
+            storage.clone(),
+            NodeSettings {
+                id: id.into(),
+                address: format!("http://{id}"),
+                sim_robot: String::new(),
+                heartbeat: Duration::from_millis(100),
+                timeout: Duration::from_millis(400),
+            },
+        )
+        .await
+        .expect("register")
+    }
+
+    #[tokio::test]
+    async fn a_lease_lost_to_another_daemon_closes_the_fence_and_the_next_hold_asks_again() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let storage = Storage::open(&dir.path().join("n.db")).await.expect("open");
+        let a = node(&storage, "a").await;
+        let guard = a.hold("arm").await.expect("a takes arm");
+        let fence = a.fence("arm").await.expect("a fence");
+        assert!(fence.is_open());
+        a.beat(&[]).await.expect("beat");
+        assert!(fence.is_open(), "renewed");
+        // B takes the row behind A's back, as after a late heartbeat: at
+        // B's time (10 s on), A's lease has expired in the database.
+        let later = unix_ms() + 10_000;
+        assert_eq!(
+            storage
+                .acquire_lease("arm", "b", later, later + 60_000)
+                .await
+                .expect("b"),
+            LeaseTaken::Held(2)
+        );
+        a.beat(&[]).await.expect("beat");
+        assert!(!fence.is_open(), "lost: closed at A's next heartbeat");
+        // A's next hold asks the database, which names B.
+        match a.hold("arm").await {
+            Err(ServiceError::ServedElsewhere { daemon, .. }) => assert_eq!(daemon, "b"),
+            other => panic!("{other:?}"),
+        }
+        // Once B lets go, A takes it again with a new fence (the old one
+        // stays closed for the sessions that had it).
+        assert!(storage.release_lease("arm", "b").await.expect("release"));
+        let again = a.hold("arm").await.expect("a takes arm again");
+        let renewed = a.fence("arm").await.expect("fence");
+        assert!(renewed.is_open() && !fence.is_open());
+        assert!(!Arc::ptr_eq(&renewed, &fence));
+        drop((guard, again));
+    }
+}
