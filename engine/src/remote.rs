@@ -83,6 +83,9 @@ pub struct RemoteBackend {
     tick: u64,
     /// The link epoch seen at the previous tick.
     seen_link: u64,
+    /// The fence as this tick's [`Backend::fenced`] saw it: `write` follows
+    /// the same decision as the hold (one clock read per tick).
+    fenced_now: bool,
     shared: Arc<Shared>,
     signal: Signal,
 }
@@ -136,6 +139,7 @@ pub fn remote_backend(
             seq: 0,
             tick: 0,
             seen_link: 0,
+            fenced_now: false,
             shared: shared.clone(),
             signal: signal.clone(),
         },
@@ -158,10 +162,6 @@ impl RemoteBackend {
     pub fn fence_with(&mut self, fence: Arc<LeaseFence>) {
         let _ = self.shared.fence.set(fence);
     }
-
-    fn fence_closed(&self) -> bool {
-        self.shared.fence_closed()
-    }
 }
 
 impl Backend for RemoteBackend {
@@ -170,7 +170,8 @@ impl Backend for RemoteBackend {
     }
 
     fn fenced(&mut self) -> bool {
-        self.fence_closed()
+        self.fenced_now = self.shared.fence_closed();
+        self.fenced_now
     }
 
     fn link_lost(&mut self) -> bool {
@@ -208,7 +209,7 @@ impl Backend for RemoteBackend {
         let stride = 3 + 2 * self.joints.len();
         let tick = self.tick;
         self.tick += 1;
-        if self.fence_closed() {
+        if self.fenced_now {
             // Not ours to drive: the robot's own timeout holds it.
             self.shared
                 .counters
