@@ -4,6 +4,7 @@
 //! once per tick and must not block, allocate or lock (a remote robot's
 //! backend reads and writes lock-free queues filled by the async side).
 
+use crate::clock::Arrivals;
 use crate::safety::JointLimits;
 
 /// One robot as the RT loop sees it.
@@ -44,6 +45,16 @@ pub trait Backend: Send + 'static {
     fn fenced(&mut self) -> bool {
         false
     }
+    /// The robot's measurements as a pace for the ticks: when this returns
+    /// a source, a tick may start as soon as a fresh measurement arrives,
+    /// up to [`SessionConfig::pace_early`](crate::SessionConfig::pace_early)
+    /// of a period before its deadline, so the setpoint computed from a
+    /// robot's state leaves at once instead of at the next deadline. Called
+    /// between ticks only. Default: `None` (the ticks keep the clock's
+    /// deadlines: simulated and local robots).
+    fn arrivals(&mut self) -> Option<&mut dyn Arrivals> {
+        None
+    }
 }
 
 impl Backend for Box<dyn Backend> {
@@ -67,6 +78,9 @@ impl Backend for Box<dyn Backend> {
     }
     fn fenced(&mut self) -> bool {
         (**self).fenced()
+    }
+    fn arrivals(&mut self) -> Option<&mut dyn Arrivals> {
+        (**self).arrivals()
     }
 }
 

@@ -13,6 +13,36 @@ pub trait Clock: Send + 'static {
     /// Told once at thread start whether real-time scheduling was granted
     /// (a clock may then rely on precise OS wake-ups instead of spinning).
     fn realtime_granted(&mut self, _granted: bool) {}
+    /// Robot-paced wait: blocks until `deadline`, but returns as soon as
+    /// `arrivals` has a fresh measurement at or after `earliest` (a
+    /// measurement already waiting at `earliest` returns at once). Returns
+    /// true when an arrival ended the wait. Default: a clock that cannot
+    /// wait on arrivals sleeps until `deadline` (and returns false).
+    fn wait_paced(
+        &mut self,
+        earliest: Duration,
+        deadline: Duration,
+        arrivals: &mut dyn Arrivals,
+    ) -> bool {
+        let _ = (earliest, arrivals);
+        self.sleep_until(deadline);
+        false
+    }
+}
+
+/// A backend's news that a measurement arrived, so a tick can start on it
+/// instead of at its deadline (robot-paced ticks, see
+/// [`SessionConfig::pace_early`](crate::SessionConfig::pace_early)).
+/// Called by the RT thread between ticks only.
+pub trait Arrivals {
+    /// True when a fresh measurement is waiting to be read. Cheap (a look
+    /// at the measurement queue, no system call): the spin before a
+    /// deadline calls it in a loop.
+    fn pending(&self) -> bool;
+    /// Blocks until a measurement may be waiting or `timeout` has passed.
+    /// Clears the wake-up and checks [`pending`](Self::pending) before it
+    /// blocks, so an arrival just before the call is never slept through.
+    fn wait(&mut self, timeout: Duration);
 }
 
 /// Wall-clock time (`Instant`), sleeping with the OS and spinning the last
@@ -73,6 +103,44 @@ impl Clock for MonotonicClock {
             std::hint::spin_loop();
         }
     }
+
+    /// Sleeps to `earliest` without spinning (precision does not matter
+    /// there: a measurement that arrived meanwhile is simply waiting), then
+    /// blocks on `arrivals` (`poll(2)` on the robot's eventfd) until one
+    /// is pending or the last `spin` before `deadline`, which it spins
+    /// while still checking for an arrival.
+    fn wait_paced(
+        &mut self,
+        earliest: Duration,
+        deadline: Duration,
+        arrivals: &mut dyn Arrivals,
+    ) -> bool {
+        let now = self.now();
+        if earliest > now {
+            std::thread::sleep(earliest - now);
+        }
+        loop {
+            if arrivals.pending() {
+                return true;
+            }
+            let now = self.now();
+            if now >= deadline {
+                return false;
+            }
+            let left = deadline - now;
+            if left <= self.spin {
+                break;
+            }
+            arrivals.wait(left - self.spin);
+        }
+        while self.now() < deadline {
+            if arrivals.pending() {
+                return true;
+            }
+            std::hint::spin_loop();
+        }
+        false
+    }
 }
 
 /// Simulated time (a test double): waiting jumps straight to the deadline,
@@ -98,5 +166,26 @@ impl Clock for SimulatedClock {
         if deadline > self.now {
             self.now = deadline;
         }
+    }
+
+    /// In simulated time nothing arrives during a wait: a measurement
+    /// already waiting at `earliest` (after one zero-length
+    /// [`Arrivals::wait`], so the signal path runs as in real time) starts
+    /// the tick there; otherwise the wait ends at `deadline`.
+    fn wait_paced(
+        &mut self,
+        earliest: Duration,
+        deadline: Duration,
+        arrivals: &mut dyn Arrivals,
+    ) -> bool {
+        self.sleep_until(earliest);
+        if !arrivals.pending() {
+            arrivals.wait(Duration::ZERO);
+        }
+        if arrivals.pending() {
+            return true;
+        }
+        self.sleep_until(deadline);
+        false
     }
 }

@@ -43,7 +43,24 @@ pub struct SessionConfig {
     /// are lost (which makes the recording incomplete); default
     /// [`RECORD_CAPACITY`](crate::RECORD_CAPACITY).
     pub record_capacity: usize,
+    /// Robot-paced ticks: a tick may start up to this fraction of a period
+    /// before its deadline, as soon as a fresh measurement arrives from a
+    /// backend that reports arrivals ([`Backend::arrivals`](crate::Backend::arrivals):
+    /// remote robots). Then the setpoint computed from a robot's state
+    /// leaves within the RT thread's wake-up time of the state's arrival,
+    /// whatever the phase between the robot's clock and the session's, as
+    /// a robot that paces its controller expects (libfranka's loop runs on
+    /// the robot's packets). Without an arrival a tick starts at its
+    /// deadline, so the session's rate and its watchdog are unchanged, and
+    /// two ticks are never closer than `(1 − pace_early)` of a period.
+    /// Range 0–[`MAX_PACE_EARLY`]; 0 turns pacing off; default 0.9.
+    pub pace_early: f64,
 }
+
+/// Largest [`SessionConfig::pace_early`]: ticks stay at least a tenth of a
+/// period apart, so a robot that sends in bursts cannot run a session's
+/// ticks back to back.
+pub const MAX_PACE_EARLY: f64 = 0.9;
 
 impl Default for SessionConfig {
     fn default() -> Self {
@@ -61,6 +78,7 @@ impl Default for SessionConfig {
             cpu: None,
             record: false,
             record_capacity: crate::record::RECORD_CAPACITY,
+            pace_early: MAX_PACE_EARLY,
         }
     }
 }
@@ -79,6 +97,12 @@ impl SessionConfig {
                     "{what} = {v} must be finite and >= 0"
                 )));
             }
+        }
+        if !(self.pace_early.is_finite() && (0.0..=MAX_PACE_EARLY).contains(&self.pace_early)) {
+            return Err(EngineError::InvalidConfig(format!(
+                "pace_early = {} must be within 0..={MAX_PACE_EARLY} of a period",
+                self.pace_early
+            )));
         }
         Ok(())
     }

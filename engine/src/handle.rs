@@ -33,7 +33,12 @@ pub struct SessionStats {
     /// ([`JointLimits::plausible_range`](crate::JointLimits::plausible_range)),
     /// counted per joint and tick.
     pub implausible: u64,
-    /// Start lateness.
+    /// Ticks started early by a fresh measurement from the robot
+    /// (robot-paced, [`SessionConfig::pace_early`](crate::SessionConfig::pace_early));
+    /// the others started at their deadline.
+    pub paced_ticks: u64,
+    /// Start lateness against the tick's deadline (a paced tick starts
+    /// early: it counts as 0).
     pub lateness: Summary,
     /// Compute time per tick.
     pub compute: Summary,
@@ -67,6 +72,7 @@ pub(crate) struct Shared {
     pub(crate) clamped: AtomicU64,
     pub(crate) dropped: AtomicU64,
     pub(crate) stale: AtomicU64,
+    pub(crate) paced: AtomicU64,
     pub(crate) implausible: AtomicU64,
     pub(crate) record_lost: AtomicU64,
     pub(crate) phase: AtomicU64,
@@ -194,6 +200,7 @@ impl SessionHandle {
             clamped: s.clamped.load(Ordering::Relaxed),
             dropped_frames: s.dropped.load(Ordering::Relaxed),
             stale_ticks: s.stale.load(Ordering::Relaxed),
+            paced_ticks: s.paced.load(Ordering::Relaxed),
             implausible: s.implausible.load(Ordering::Relaxed),
             record_lost: s.record_lost.load(Ordering::Relaxed),
             tracking_max: f(&s.tracking_max),

@@ -35,7 +35,10 @@ impl std::fmt::Debug for GroupMember {
     }
 }
 
-/// Several robots driven as one backend (see the module docs).
+/// Several robots driven as one backend (see the module docs). A group
+/// keeps the clock's deadlines: its members' states do not pace its ticks
+/// ([`Backend::arrivals`] is `None`), since no single robot's clock is the
+/// group's.
 pub struct MultiBackend {
     members: Vec<Box<dyn Backend>>,
     joints: Vec<JointLimits>,

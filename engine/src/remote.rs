@@ -22,6 +22,12 @@
 //! the pair's [`LinkSignal`] (an `eventfd` on Linux), so the link task
 //! forwards it at once instead of at its next poll; the signal belongs to
 //! the pair, so a reconnecting link keeps using it.
+//!
+//! The other way, each measurement the link side pushes wakes the RT thread
+//! through a second signal of the pair, so a robot-paced session starts its
+//! tick on the robot's state ([`Arrivals`], see
+//! [`SessionConfig::pace_early`](crate::SessionConfig::pace_early)) instead
+//! of at its next deadline.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -29,6 +35,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use rtrb::{Consumer, Producer, RingBuffer};
 
 use crate::backend::Backend;
+use crate::clock::Arrivals;
 use crate::fence::LeaseFence;
 use crate::safety::JointLimits;
 use crate::signal::LinkSignal;
@@ -88,6 +95,8 @@ pub struct RemoteBackend {
     fenced_now: bool,
     shared: Arc<Shared>,
     signal: Signal,
+    /// Notified by the link side after each measurement it queues.
+    arrival: Signal,
 }
 
 /// One setpoint as the link side reads it.
@@ -113,12 +122,14 @@ pub struct RemoteLinkEnds {
     setpoints: Consumer<f64>,
     shared: Arc<Shared>,
     signal: Signal,
+    arrival: Signal,
 }
 
 /// Both sides of a remote robot whose last known pose is `initial` (rad;
 /// the soft start begins there). The link starts up. The pair gets a
-/// [`LinkSignal`] when the platform has one and a file descriptor is free
-/// (see [`RemoteLinkEnds::signal`]).
+/// [`LinkSignal`] each way when the platform has them and file descriptors
+/// are free (see [`RemoteLinkEnds::signal`]; without the arrival signal
+/// the session keeps its deadlines).
 pub fn remote_backend(
     joints: Vec<JointLimits>,
     initial: Vec<f64>,
@@ -128,6 +139,7 @@ pub fn remote_backend(
     let (sp, sc) = RingBuffer::new((3 + 2 * m) * SETPOINT_SLOTS);
     let shared = Arc::new(Shared::default());
     let signal = LinkSignal::new().ok().map(Arc::new);
+    let arrival = LinkSignal::new().ok().map(Arc::new);
     let mut latest = initial;
     latest.resize(m, 0.0);
     (
@@ -142,6 +154,7 @@ pub fn remote_backend(
             fenced_now: false,
             shared: shared.clone(),
             signal: signal.clone(),
+            arrival: arrival.clone(),
         },
         RemoteLinkEnds {
             joints: m,
@@ -149,6 +162,7 @@ pub fn remote_backend(
             setpoints: sc,
             shared,
             signal,
+            arrival,
         },
     )
 }
@@ -164,7 +178,38 @@ impl RemoteBackend {
     }
 }
 
+/// The robot's states pace the session's ticks: a state the link side
+/// queued is waiting in the measurement ring, and its arrival signal (an
+/// eventfd) wakes the RT thread blocked in `poll(2)` between ticks.
+impl Arrivals for RemoteBackend {
+    fn pending(&self) -> bool {
+        self.measurements.slots() > self.joints.len()
+    }
+
+    fn wait(&mut self, timeout: std::time::Duration) {
+        let Some(arrival) = &self.arrival else {
+            std::thread::sleep(timeout);
+            return;
+        };
+        arrival.drain();
+        if self.pending() {
+            return;
+        }
+        // An error (EINTR, or none left to report) only ends this wait
+        // early: the caller checks the queue and the clock again.
+        let _ = arrival.wait(timeout);
+    }
+}
+
 impl Backend for RemoteBackend {
+    fn arrivals(&mut self) -> Option<&mut dyn Arrivals> {
+        if self.arrival.is_some() {
+            Some(self)
+        } else {
+            None
+        }
+    }
+
     fn joints(&self) -> &[JointLimits] {
         &self.joints
     }
@@ -268,6 +313,9 @@ impl RemoteLinkEnds {
             *slot = *v;
         }
         chunk.commit_all();
+        if let Some(arrival) = &self.arrival {
+            arrival.notify();
+        }
         true
     }
 

@@ -128,6 +128,8 @@ pub(crate) struct RtLoop<B, C> {
     /// Tick length, seconds and nanoseconds.
     dt: f64,
     dt_ns: u64,
+    /// How early a robot-paced tick may start, nanoseconds (0: never).
+    pace_early_ns: u64,
 }
 
 impl<B: Backend, C: Clock> RtLoop<B, C> {
@@ -173,6 +175,7 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
         let schedule = std::mem::take(&mut config.schedule).into_iter().peekable();
         let mode = Mode::start(config.soft_start);
         shared.state.store(mode.status());
+        let pace_early_ns = (config.pace_early * dt * 1e9).round() as u64;
         Self {
             policy,
             backend,
@@ -194,6 +197,7 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
             fault: None,
             dt,
             dt_ns: (dt * 1e9).round() as u64,
+            pace_early_ns,
         }
     }
 
@@ -219,13 +223,28 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
         });
     }
 
-    /// Sleeps until tick `k`'s deadline and records the lateness. A wake-up
-    /// a period or more late counts the missed deadlines and moves on to the
-    /// current one; returns that tick and when it started, or `None` when
-    /// the stall ran past the last tick (no tick runs then).
+    /// Sleeps until tick `k`'s deadline, or (robot-paced) until a fresh
+    /// measurement arrives within `pace_early` of a period before it, and
+    /// records the lateness. A wake-up a period or more late counts the
+    /// missed deadlines and moves on to the current one; returns that tick
+    /// and when it started, or `None` when the stall ran past the last tick
+    /// (no tick runs then).
     fn wait_for_tick(&mut self, k: u64) -> Option<(u64, Duration)> {
         let deadline = Duration::from_nanos(k * self.dt_ns);
-        self.clock.sleep_until(deadline);
+        let early = Duration::from_nanos(self.pace_early_ns);
+        let paced = match self.backend.arrivals() {
+            Some(arrivals) if !early.is_zero() => {
+                let earliest = deadline.saturating_sub(early);
+                self.clock.wait_paced(earliest, deadline, arrivals)
+            }
+            _ => {
+                self.clock.sleep_until(deadline);
+                false
+            }
+        };
+        if paced {
+            self.shared.paced.fetch_add(1, Ordering::Relaxed);
+        }
         let started = self.clock.now();
         let late = started.saturating_sub(deadline).as_nanos() as u64;
         self.shared.lateness.record(late);

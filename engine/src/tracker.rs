@@ -118,6 +118,12 @@ impl<B: Backend> Backend for Tracked<B> {
     fn fenced(&mut self) -> bool {
         self.inner.fenced()
     }
+
+    /// The robot's own states pace the ticks (the tracker's samples only
+    /// replace the positions it reports).
+    fn arrivals(&mut self) -> Option<&mut dyn crate::clock::Arrivals> {
+        self.inner.arrivals()
+    }
 }
 
 #[cfg(test)]

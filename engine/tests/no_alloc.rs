@@ -75,6 +75,9 @@ impl Backend for FakeWindowProbe {
         }
         lost
     }
+    fn arrivals(&mut self) -> Option<&mut dyn Arrivals> {
+        self.inner.arrivals()
+    }
 }
 
 /// The robots a counted session can drive.
@@ -97,6 +100,8 @@ struct Counted {
     lost_ticks: u64,
     /// Link-signal notifications the link side drained (remote robot).
     notified: u64,
+    /// Waits of the RT thread on the remote robot's arrivals.
+    arrival_waits: u64,
     stats: SessionStats,
     frames: usize,
     /// Ticks recorded (and drained) before the record ring first filled.
@@ -152,6 +157,7 @@ fn counted_session(robot: Robot, stop: StopMode, inject_at: Option<u64>) -> Coun
     };
     let remote = FakeLoopbackRobot::new(joints.clone(), vec![0.0; 3], script);
     let notified = remote.notified();
+    let arrival_waits = remote.arrival_waits();
     let kinematic = KinematicRobot::new(joints, vec![0.0; 3]);
     let (inner, mapping, mask): (Box<dyn Backend>, _, _) = match robot {
         Robot::Kinematic => (Box::new(kinematic), vec![0, 2], vec![true, false, false]),
@@ -218,6 +224,7 @@ fn counted_session(robot: Robot, stop: StopMode, inject_at: Option<u64>) -> Coun
         ticks_in_window: ticks_in_window.load(Ordering::Relaxed),
         lost_ticks: lost_ticks.load(Ordering::Relaxed),
         notified: notified.load(Ordering::Relaxed),
+        arrival_waits: arrival_waits.load(Ordering::Relaxed),
         stats,
         frames: frames.len(),
         recorded: record.len(),
@@ -261,6 +268,16 @@ fn the_rt_loop_allocates_nothing_in_steady_state() {
             assert_eq!(
                 c.notified, c.stats.ticks,
                 "the link signal was notified after every setpoint"
+            );
+        }
+        if let Robot::Remote = robot {
+            // Every wait before a tick went through the robot's arrivals
+            // (the eventfd drain and poll), ticks and missed deadlines
+            // alike: the robot pushes its state inside the tick.
+            assert!(
+                c.arrival_waits >= CLOSE_AT - OPEN_AT,
+                "the robot-pacing wait ran between ticks: {}",
+                c.arrival_waits
             );
         }
         assert_eq!(

@@ -8,8 +8,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use motion_engine::{
-    Backend, Frame, JointLimits, KinematicRobot, RemoteBackend, RemoteLinkEnds, SessionConfig,
-    SessionHandle, SessionStats, Setpoint, remote_backend,
+    Arrivals, Backend, Frame, JointLimits, KinematicRobot, RemoteBackend, RemoteLinkEnds,
+    SessionConfig, SessionHandle, SessionStats, Setpoint, remote_backend,
 };
 use motion_policy::{Demonstration, FitOptions, Pattern, Policy, PolicyConfig, fit};
 
@@ -130,6 +130,8 @@ pub(crate) struct FakeLoopbackRobot {
     seq: u64,
     /// Notifications of the pair's link signal the link side drained.
     notified: Arc<AtomicU64>,
+    /// Waits of the RT thread on the robot's arrivals (robot pacing).
+    arrival_waits: Arc<AtomicU64>,
 }
 
 impl FakeLoopbackRobot {
@@ -150,7 +152,14 @@ impl FakeLoopbackRobot {
             pose: vec![0.0; m],
             seq: 0,
             notified: Arc::new(AtomicU64::new(0)),
+            arrival_waits: Arc::new(AtomicU64::new(0)),
         }
+    }
+
+    /// The count of the RT thread's waits on this robot's arrivals so far
+    /// (the robot-pacing path between ticks).
+    pub(crate) fn arrival_waits(&self) -> Arc<AtomicU64> {
+        self.arrival_waits.clone()
     }
 
     /// The count of link-signal notifications drained by the link side so
@@ -212,5 +221,21 @@ impl Backend for FakeLoopbackRobot {
 
     fn link_lost(&mut self) -> bool {
         self.backend.link_lost()
+    }
+
+    fn arrivals(&mut self) -> Option<&mut dyn Arrivals> {
+        Some(self)
+    }
+}
+
+/// The real backend's arrivals, with the waits counted.
+impl Arrivals for FakeLoopbackRobot {
+    fn pending(&self) -> bool {
+        self.backend.pending()
+    }
+
+    fn wait(&mut self, timeout: std::time::Duration) {
+        self.arrival_waits.fetch_add(1, Ordering::Relaxed);
+        self.backend.wait(timeout);
     }
 }

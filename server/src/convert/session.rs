@@ -270,6 +270,7 @@ fn stats_to_wire(s: &StatsView) -> v1::TickStats {
         compute_p99_us: s.compute_p99_us,
         realtime: s.realtime,
         stale_ticks: s.stale_ticks,
+        paced_ticks: s.paced_ticks,
         tracking_error_max_rad: s.tracking_error_max_rad,
         tracking_error_rms_rad: s.tracking_error_rms_rad,
         cpu: s.cpu.map(|c| c as u32),

@@ -98,6 +98,8 @@ pub struct StatsView {
     pub dropped_frames: u64,
     /// Ticks without a fresh measurement.
     pub stale_ticks: u64,
+    /// Ticks started early on a fresh state from the robot (robot-paced).
+    pub paced_ticks: u64,
     /// Tick lateness percentiles and maximum, µs.
     pub lateness_p50_us: f64,
     /// 99th percentile lateness, µs.
@@ -126,6 +128,7 @@ impl From<&SessionStats> for StatsView {
             clamped: s.clamped,
             dropped_frames: s.dropped_frames,
             stale_ticks: s.stale_ticks,
+            paced_ticks: s.paced_ticks,
             lateness_p50_us: s.lateness.p50_ns as f64 / 1e3,
             lateness_p99_us: s.lateness.p99_ns as f64 / 1e3,
             lateness_max_us: s.lateness.max_ns as f64 / 1e3,

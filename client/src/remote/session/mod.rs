@@ -290,7 +290,8 @@ impl View for v1::SessionInfo {
             "stats": {"ticks": st.ticks, "missed": st.missed, "clamped": st.clamped,
                       "dropped_samples": st.dropped_samples, "lateness_p50_us": st.lateness_p50_us,
                       "lateness_p99_us": st.lateness_p99_us, "lateness_max_us": st.lateness_max_us,
-                      "compute_p99_us": st.compute_p99_us, "realtime": st.realtime},
+                      "compute_p99_us": st.compute_p99_us, "realtime": st.realtime,
+                      "stale_ticks": st.stale_ticks, "paced_ticks": st.paced_ticks},
         })
     }
 }
@@ -567,10 +568,11 @@ async fn show(ctx: &Ctx, id: &str) -> Result<()> {
     );
     let st = s.stats.unwrap_or_default();
     out!(
-        "tracking error: max {:.4} rad, rms {:.4} rad; stale ticks {}; SCHED_FIFO {}; cpu {}",
+        "tracking error: max {:.4} rad, rms {:.4} rad; stale ticks {}; paced ticks {}; SCHED_FIFO {}; cpu {}",
         st.tracking_error_max_rad,
         st.tracking_error_rms_rad,
         st.stale_ticks,
+        st.paced_ticks,
         st.realtime,
         st.cpu
             .map_or_else(|| "not pinned".to_owned(), |c| c.to_string())
