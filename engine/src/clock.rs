@@ -104,24 +104,29 @@ impl Clock for MonotonicClock {
         }
     }
 
-    /// Sleeps to `earliest` without spinning (precision does not matter
-    /// there: a measurement that arrived meanwhile is simply waiting), then
-    /// blocks on `arrivals` (`poll(2)` on the robot's eventfd) until one
-    /// is pending or the last `spin` before `deadline`, which it spins
-    /// while still checking for an arrival.
+    /// Blocks on `arrivals` (`poll(2)` on the robot's eventfd) from now
+    /// until one is pending or the last `spin` before `deadline`, which it
+    /// spins while still checking for an arrival. The window's opening is
+    /// not a wake-up of its own: a state that arrives before `earliest`
+    /// (a robot sending in a burst) wakes the thread, which then sleeps to
+    /// `earliest` and starts the tick; in steady state the thread wakes
+    /// once per tick, as without pacing.
     fn wait_paced(
         &mut self,
         earliest: Duration,
         deadline: Duration,
         arrivals: &mut dyn Arrivals,
     ) -> bool {
-        let now = self.now();
-        if earliest > now {
-            std::thread::sleep(earliest - now);
-        }
+        let start_tick = |clock: &Self| {
+            let now = clock.now();
+            if earliest > now {
+                std::thread::sleep(earliest - now);
+            }
+            true
+        };
         loop {
             if arrivals.pending() {
-                return true;
+                return start_tick(self);
             }
             let now = self.now();
             if now >= deadline {
@@ -135,7 +140,7 @@ impl Clock for MonotonicClock {
         }
         while self.now() < deadline {
             if arrivals.pending() {
-                return true;
+                return start_tick(self);
             }
             std::hint::spin_loop();
         }

@@ -324,11 +324,13 @@ fn pace_early_outside_its_range_is_refused() {
 /// of the session's 20 ms deadlines and waits for the setpoint computed
 /// from it. Paced, the tick starts on the state (the round trip is the RT
 /// thread's wake-up, well under a millisecond on an idle host); unpaced it
-/// waits the 17 ms to the next deadline. The bounds leave room for a
-/// loaded host: the medians are judged, 8 ms against 12 ms.
+/// waits the 17 ms to the next deadline. A state 1 ms after a deadline
+/// comes before the next tick's window opens (2 ms after it): that tick
+/// waits for its window, not for its deadline. The bounds leave room for
+/// a loaded host: the medians are judged, 8 ms against 12 ms.
 #[test]
 fn in_real_time_the_state_wakes_the_tick() {
-    let median = |pace_early: f64| -> Duration {
+    let median = |pace_early: f64, after_ms: u64| -> Duration {
         let p = pattern();
         let dt = 0.02;
         let policy = motion_policy::Policy::new(
@@ -353,7 +355,7 @@ fn in_real_time_the_state_wakes_the_tick() {
             let mut sp = Setpoint::default();
             let mut trips = Vec::new();
             for seq in 1..=states {
-                let at = origin + Duration::from_millis(20 * seq + 3);
+                let at = origin + Duration::from_millis(20 * seq + after_ms);
                 std::thread::sleep(at.saturating_duration_since(Instant::now()));
                 let sent = Instant::now();
                 ends.push_measurement(seq, &[0.0; 3]);
@@ -384,17 +386,22 @@ fn in_real_time_the_state_wakes_the_tick() {
         trips.sort();
         trips[trips.len() / 2]
     };
-    let paced = median(MAX_PACE_EARLY);
+    let paced = median(MAX_PACE_EARLY, 3);
     assert!(
         paced < Duration::from_millis(8),
         "paced median round trip {paced:?}"
     );
-    let unpaced = median(0.0);
+    let unpaced = median(0.0, 3);
     assert!(
         unpaced > Duration::from_millis(12),
         "unpaced median round trip {unpaced:?}"
     );
+    let before_window = median(MAX_PACE_EARLY, 1);
+    assert!(
+        before_window >= Duration::from_micros(900) && before_window < Duration::from_millis(8),
+        "a state before the window waits for the window: {before_window:?}"
+    );
     println!(
-        "20 ms ticks, state 3 ms after a deadline: round trip median {paced:?} paced, {unpaced:?} unpaced"
+        "20 ms ticks: round trip median {paced:?} paced, {unpaced:?} unpaced (state 3 ms after a deadline); {before_window:?} for a state 1 ms after it"
     );
 }

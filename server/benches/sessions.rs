@@ -15,6 +15,11 @@
 //! setpoint computed from it (median and p99 over all robots), and the
 //! platform floor: an idle thread ticking with the same scheduling.
 //! `MOTION_RT_CPUS=1` pins the RT threads (and the probe) to CPU 1.
+//!
+//! The robots run on their own tokio runtime (one worker thread, `robots`),
+//! not the daemon's, as separate programs would: the daemon's link tasks
+//! never wait behind a robot's work in the same scheduler queue. They still
+//! share the machine's cores with the daemon.
 
 mod common;
 
@@ -28,7 +33,7 @@ use motion_proto::v1::session_service_client::SessionServiceClient;
 use tokio_stream::StreamExt;
 use tonic::transport::Channel;
 
-async fn run(kind: &str, n: usize, seconds: f64) {
+async fn run(robots_rt: tokio::runtime::Handle, kind: &str, n: usize, seconds: f64) {
     let dir = tempfile::tempdir().expect("tempdir");
     // `MOTION_RT_CPUS=1` (read by the config, as for motiond) pins the
     // sessions' RT threads; the probe goes where the first session goes.
@@ -56,13 +61,17 @@ async fn run(kind: &str, n: usize, seconds: f64) {
                 .add_robot(common::remote_gait_robot(&name))
                 .await
                 .expect("add robot");
-            // Each robot on its own connection, like separate machines.
-            let ch = Channel::from_shared(url.clone())
-                .expect("url")
-                .connect()
-                .await
-                .expect("connect");
-            players.push(tokio::spawn(play_robot(ch, name.clone(), until)));
+            // Each robot on its own connection, like separate machines,
+            // made and served on the robots' runtime.
+            let (url, robot) = (url.clone(), name.clone());
+            players.push(robots_rt.spawn(async move {
+                let ch = Channel::from_shared(url)
+                    .expect("url")
+                    .connect()
+                    .await
+                    .expect("connect");
+                play_robot(ch, robot, until).await
+            }));
             name
         } else {
             "sim".to_owned()
@@ -227,6 +236,13 @@ fn main() {
         .enable_all()
         .build()
         .expect("runtime");
+    let robots_rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .thread_name("robots")
+        .enable_all()
+        .build()
+        .expect("robots' runtime");
+    let robots = robots_rt.handle().clone();
     if args.is_empty() {
         // Default: the table at 10 s each.
         for (kind, n) in [
@@ -237,7 +253,7 @@ fn main() {
             ("sim", 2),
             ("sim", 4),
         ] {
-            rt.block_on(run(kind, n, 10.0));
+            rt.block_on(run(robots.clone(), kind, n, 10.0));
         }
         return;
     }
@@ -245,5 +261,5 @@ fn main() {
     assert!(kind == "remote" || kind == "sim", "kind: remote or sim");
     let n: usize = args.get(1).and_then(|a| a.parse().ok()).unwrap_or(1);
     let s: f64 = args.get(2).and_then(|a| a.parse().ok()).unwrap_or(10.0);
-    rt.block_on(run(kind, n, s));
+    rt.block_on(run(robots, kind, n, s));
 }
