@@ -30,6 +30,9 @@ const OPEN_AT: u64 = 100;
 const CLOSE_AT: u64 = 3400;
 /// The robot is silent (watchdog hold, then resume) in this window, s.
 const SILENT: std::ops::Range<f64> = 1.6..1.9;
+/// A remote robot's lease fence is closed from the first of these ticks
+/// until the second (a `lease_expired` hold, then resume).
+const FENCED: (u64, u64) = (2600, 2700);
 
 /// A test probe around a robot: opens and closes the counting window on
 /// the RT thread, counts the ticks it saw inside it, goes silent for a
@@ -40,6 +43,12 @@ struct FakeWindowProbe {
     ticks_in_window: Arc<AtomicU64>,
     /// Ticks that saw the link lost.
     lost_ticks: Arc<AtomicU64>,
+    /// The remote robot's lease fence, closed and renewed on the RT thread.
+    fence: Arc<LeaseFence>,
+    /// Ticks that saw the backend fenced.
+    fenced_ticks: Arc<AtomicU64>,
+    /// Ticks so far (one `fenced` call each).
+    tick: u64,
 }
 
 impl Backend for FakeWindowProbe {
@@ -78,6 +87,21 @@ impl Backend for FakeWindowProbe {
     fn arrivals(&mut self) -> Option<&mut dyn Arrivals> {
         self.inner.arrivals()
     }
+    fn fenced(&mut self) -> bool {
+        if self.tick == FENCED.0 {
+            self.fence.close();
+        }
+        if self.tick == FENCED.1 {
+            self.fence
+                .renew(std::time::Instant::now() + std::time::Duration::from_secs(3600));
+        }
+        self.tick += 1;
+        let fenced = self.inner.fenced();
+        if fenced {
+            self.fenced_ticks.fetch_add(1, Ordering::Relaxed);
+        }
+        fenced
+    }
 }
 
 /// The robots a counted session can drive.
@@ -102,6 +126,8 @@ struct Counted {
     notified: u64,
     /// Waits of the RT thread on the remote robot's arrivals.
     arrival_waits: u64,
+    /// Ticks that saw the remote robot fenced.
+    fenced_ticks: u64,
     stats: SessionStats,
     frames: usize,
     /// Ticks recorded (and drained) before the record ring first filled.
@@ -155,7 +181,11 @@ fn counted_session(robot: Robot, stop: StopMode, inject_at: Option<u64>) -> Coun
         lost: Some((2200, 2400)),
         ..LinkScript::default()
     };
-    let remote = FakeLoopbackRobot::new(joints.clone(), vec![0.0; 3], script);
+    let mut remote = FakeLoopbackRobot::new(joints.clone(), vec![0.0; 3], script);
+    let fence = Arc::new(LeaseFence::until(
+        std::time::Instant::now() + std::time::Duration::from_secs(3600),
+    ));
+    remote.fence_with(fence.clone());
     let notified = remote.notified();
     let arrival_waits = remote.arrival_waits();
     let kinematic = KinematicRobot::new(joints, vec![0.0; 3]);
@@ -198,11 +228,15 @@ fn counted_session(robot: Robot, stop: StopMode, inject_at: Option<u64>) -> Coun
     };
     let ticks_in_window = Arc::new(AtomicU64::new(0));
     let lost_ticks = Arc::new(AtomicU64::new(0));
+    let fenced_ticks = Arc::new(AtomicU64::new(0));
     let robot = FakeWindowProbe {
         inner,
         inject_at,
         ticks_in_window: ticks_in_window.clone(),
         lost_ticks: lost_ticks.clone(),
+        fence,
+        fenced_ticks: fenced_ticks.clone(),
+        tick: 0,
     };
     let (in_windows, windows) = (ALLOC.in_windows(), ALLOC.windows());
     let mut handle = spawn(policy, robot, SimulatedClock::new(), config).expect("spawn");
@@ -225,6 +259,7 @@ fn counted_session(robot: Robot, stop: StopMode, inject_at: Option<u64>) -> Coun
         lost_ticks: lost_ticks.load(Ordering::Relaxed),
         notified: notified.load(Ordering::Relaxed),
         arrival_waits: arrival_waits.load(Ordering::Relaxed),
+        fenced_ticks: fenced_ticks.load(Ordering::Relaxed),
         stats,
         frames: frames.len(),
         recorded: record.len(),
@@ -266,8 +301,14 @@ fn the_rt_loop_allocates_nothing_in_steady_state() {
             // that sees the new link's epoch.
             assert_eq!(c.lost_ticks, 201, "the link-loss hold ran");
             assert_eq!(
-                c.notified, c.stats.ticks,
-                "the link signal was notified after every setpoint"
+                c.fenced_ticks,
+                FENCED.1 - FENCED.0,
+                "the lease-fence hold ran"
+            );
+            assert_eq!(
+                c.notified,
+                c.stats.ticks - c.fenced_ticks,
+                "the link signal was notified after every setpoint (none is queued while fenced)"
             );
         }
         if let Robot::Remote = robot {

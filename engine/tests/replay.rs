@@ -209,3 +209,84 @@ fn a_full_record_ring_makes_the_recording_incomplete() {
     assert_eq!(report.first_difference, None);
     assert_eq!(report.ticks, 15);
 }
+
+/// A kinematic robot whose lease fence closes for a stretch of ticks (a
+/// test double for a daemon that could not renew its lease).
+struct FakeFencedRobot {
+    inner: KinematicRobot,
+    closed: std::ops::Range<u64>,
+    tick: u64,
+}
+
+impl Backend for FakeFencedRobot {
+    fn joints(&self) -> &[JointLimits] {
+        self.inner.joints()
+    }
+    fn read(&mut self, t: f64, measured: &mut [f64]) -> bool {
+        self.inner.read(t, measured)
+    }
+    fn write(&mut self, t: f64, positions: &[f64], velocities: &[f64]) {
+        self.inner.write(t, positions, velocities);
+    }
+    fn fenced(&mut self) -> bool {
+        let fenced = self.closed.contains(&self.tick);
+        self.tick += 1;
+        fenced
+    }
+}
+
+#[test]
+fn a_fenced_stretch_is_recorded_and_replays_bit_identically() {
+    let robot = FakeFencedRobot {
+        inner: KinematicRobot::new(joints(3, 50.0), vec![0.0; 3]),
+        closed: 800..1000,
+        tick: 0,
+    };
+    let config = SessionConfig {
+        max_ticks: Some(2000),
+        schedule: Vec::new(),
+        ..session_config()
+    };
+    let mut handle =
+        spawn(start_policy(), robot, SimulatedClock::new(), config.clone()).expect("spawn");
+    let mut chunk = RecordChunk::new(3);
+    while !handle.is_finished() {
+        handle.drain_record(&mut chunk);
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    handle.drain_record(&mut chunk);
+    let pose = handle.record_pose().expect("pose").to_vec();
+    handle.join();
+    let chunk = RecordChunk::decode(&chunk.encode()).expect("decode");
+    // The fence flag (8) is on exactly the fenced ticks.
+    let fenced: Vec<u64> = chunk
+        .ticks
+        .iter()
+        .zip(&chunk.flags)
+        .filter(|(_, f)| **f & 8 != 0)
+        .map(|(k, _)| *k)
+        .collect();
+    assert_eq!(fenced, (800..1000).collect::<Vec<_>>());
+    let replay = |chunk: &RecordChunk| {
+        let mut r =
+            Replay::new(start_policy(), joints(3, 50.0), config.clone(), &pose).expect("replay");
+        r.feed(chunk, |_, _| {}).expect("feed");
+        r.report()
+    };
+    let report = replay(&chunk);
+    assert_eq!(report.first_difference, None, "identical with the fence");
+    assert_eq!(report.ticks, 2000);
+    // Without the flag at the first fenced tick, the replay plays on where
+    // the session held: the flag is what the replay needs.
+    let mut bad = chunk.clone();
+    let i = chunk
+        .ticks
+        .iter()
+        .position(|&k| k == 800)
+        .expect("tick 800");
+    bad.flags[i] &= !8;
+    let d = replay(&bad)
+        .first_difference
+        .expect("a dropped fence flag must show");
+    assert_eq!(d.tick, 800);
+}

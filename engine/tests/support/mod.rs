@@ -156,6 +156,12 @@ impl FakeLoopbackRobot {
         }
     }
 
+    /// Drives the robot only while `fence` is open (the real backend's
+    /// [`RemoteBackend::fence_with`]).
+    pub(crate) fn fence_with(&mut self, fence: Arc<motion_engine::LeaseFence>) {
+        self.backend.fence_with(fence);
+    }
+
     /// The count of the RT thread's waits on this robot's arrivals so far
     /// (the robot-pacing path between ticks).
     pub(crate) fn arrival_waits(&self) -> Arc<AtomicU64> {
@@ -221,6 +227,10 @@ impl Backend for FakeLoopbackRobot {
 
     fn link_lost(&mut self) -> bool {
         self.backend.link_lost()
+    }
+
+    fn fenced(&mut self) -> bool {
+        self.backend.fenced()
     }
 
     fn arrivals(&mut self) -> Option<&mut dyn Arrivals> {
