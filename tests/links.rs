@@ -67,6 +67,23 @@ async fn a_lost_link_holds_at_once_and_silence_after_the_watchdog() {
     tokio::time::sleep(Duration::from_millis(300)).await;
     let flowed = robot.setpoints.load(std::sync::atomic::Ordering::Relaxed) - before;
     assert!(flowed > 150, "setpoints flow at ~1 kHz: {flowed} in 0.3 s");
+    // The robot's states pace the session's ticks (issue 10), and the
+    // statistics say so.
+    let stats = sc
+        .get_session(v1::GetSessionRequest { id: s.id.clone() })
+        .await
+        .unwrap()
+        .into_inner()
+        .session
+        .unwrap()
+        .stats
+        .unwrap();
+    assert!(
+        stats.paced_ticks > 0 && stats.paced_ticks <= stats.ticks,
+        "paced {} of {} ticks",
+        stats.paced_ticks,
+        stats.ticks
+    );
 
     // Link loss: well before the 1 s watchdog.
     drop(robot);
