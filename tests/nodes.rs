@@ -293,10 +293,17 @@ async fn two_daemons(engine: Engine) {
         "{}",
         e.message()
     );
-    // A is still the one driving it.
+    // A is still the one driving it, under the robot's first lease.
     let moved = robot_a.setpoints.load(std::sync::atomic::Ordering::Relaxed);
     tokio::time::sleep(Duration::from_millis(200)).await;
     assert!(robot_a.setpoints.load(std::sync::atomic::Ordering::Relaxed) > moved);
+    assert_eq!(
+        robot_a
+            .lease_epoch
+            .load(std::sync::atomic::Ordering::Relaxed),
+        1,
+        "A's setpoints carry the first lease's epoch"
+    );
 
     // The fleet view on either shows both daemons and every robot, with
     // the daemon serving each.
@@ -434,6 +441,13 @@ async fn two_daemons(engine: Engine) {
     let lease = storage.get_lease("arm").await.unwrap().unwrap();
     assert_eq!(lease.daemon_id, "b");
     assert_eq!(lease.epoch, 2, "one more holder, one more epoch");
+    assert_eq!(
+        robot_b
+            .lease_epoch
+            .load(std::sync::atomic::Ordering::Relaxed),
+        2,
+        "B's setpoints carry the new epoch: a robot can tell them from A's"
+    );
     wait_for(&cb, &op, &on_a.id, v1::SessionState::Aborted).await;
     let f = fleet(&cb, &op).await;
     let ups: Vec<(&str, bool)> = f.daemons.iter().map(|d| (d.id.as_str(), d.up)).collect();

@@ -114,3 +114,67 @@ fn motion_robot_holds_when_setpoints_stop_and_when_the_link_drops_then_links_aga
     );
     assert!(stderr.contains("link lost"), "{stderr}");
 }
+
+#[test]
+fn motion_robot_ignores_setpoints_of_an_older_lease() {
+    // Setpoints towards 0.8 rad under lease epoch 2, then towards -0.8 rad
+    // under epoch 1 (a daemon that lost the robot and has not noticed),
+    // then epoch 2 again.
+    let server = Fake::start(Options {
+        links: vec![vec![
+            Step::SetpointsOfLease(vec![0.8, -0.8], 0.3, 2),
+            Step::SetpointsOfLease(vec![-0.8, 0.8], 0.5, 1),
+            Step::SetpointsOfLease(vec![0.8, -0.8], 0.3, 2),
+        ]],
+        ..Options::default()
+    });
+    let out = Command::new(env!("CARGO_BIN_EXE_motion-robot"))
+        .args([
+            "--server",
+            &server.addr.to_string(),
+            "--robot",
+            "arm",
+            "--lag-s",
+            "0.5",
+            "--hold-after",
+            "0.1",
+            "--exit-after",
+            "1.3",
+        ])
+        .env_remove("MOTION_TOKEN")
+        .output()
+        .expect("motion-robot runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let seen = server.seen.lock().expect("lock");
+    let states = &seen.states[0];
+    let p_before = at(states, 0.3);
+    assert!(p_before > 0.1, "followed epoch 2 first: {p_before}");
+    // Through the stale stretch it never moves towards -0.8: it goes on
+    // towards 0.8 until its hold timeout, then holds.
+    let lowest = states
+        .iter()
+        .filter(|(t, _)| (0.3..=0.8).contains(t))
+        .map(|(_, p)| p[0])
+        .fold(f64::MAX, f64::min);
+    assert!(
+        lowest >= p_before - 1e-9,
+        "moved towards the stale setpoints: {p_before} -> {lowest}"
+    );
+    assert!(
+        span(states, 0.5, 0.8) < 1e-9,
+        "held while only stale setpoints came"
+    );
+    assert!(
+        at(states, 1.05) - at(states, 0.8) > 0.02,
+        "follows epoch 2 again"
+    );
+    assert!(
+        stderr.contains("ignoring setpoints of lease epoch 1 (epoch 2 seen"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("ignored ") && stderr.contains("older lease epoch than 2"),
+        "{stderr}"
+    );
+}

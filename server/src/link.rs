@@ -42,6 +42,8 @@ pub struct Accepted {
     pub joints: Vec<String>,
     /// This daemon's hold on the robot's lease while the link is open.
     pub lease: LeaseGuard,
+    /// The lease's epoch when the link was accepted.
+    pub lease_epoch: u64,
 }
 
 /// Reads and checks the hello: the robot must be a stored remote robot,
@@ -100,6 +102,7 @@ pub async fn accept(
         ));
     }
     let lease = node.hold(&def.name).await?;
+    let lease_epoch = node.epoch(&def.name).await.unwrap_or_default();
     if !slot.open_link() {
         return Err(ServiceError::FailedPrecondition(format!(
             "robot `{}` already has a link open",
@@ -111,6 +114,7 @@ pub async fn accept(
         slot: slot.clone(),
         joints: expected,
         lease,
+        lease_epoch,
     })
 }
 
@@ -164,6 +168,7 @@ pub async fn run(
         slot,
         joints,
         lease,
+        ..
     } = link;
     let joints = joints.len();
     let mut drivers = slot.drivers();
@@ -230,8 +235,9 @@ pub async fn run(
                     if let Some(s) = &signal {
                         s.drain();
                     }
-                    slot.take_setpoints(&mut scratch, |session, s| {
-                        out.try_send(Ok(setpoint_to_wire(session, s))).is_ok()
+                    slot.take_setpoints(&mut scratch, |session, epoch, s| {
+                        out.try_send(Ok(setpoint_to_wire(session, epoch, s)))
+                            .is_ok()
                     });
                 }
                 Wake::Driver => continue 'link,

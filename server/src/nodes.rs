@@ -73,6 +73,9 @@ struct Held {
     /// A heartbeat found the lease taken by another daemon: the fence is
     /// closed for good, and the next hold asks the database again.
     lost: bool,
+    /// The lease's epoch in the database (the fencing token setpoints
+    /// carry: it grows with every daemon that takes the robot).
+    epoch: u64,
 }
 
 /// A daemon as the fleet view shows it.
@@ -149,6 +152,11 @@ impl Node {
         self.held.lock().await.get(robot).map(|h| h.fence.clone())
     }
 
+    /// The epoch of this daemon's lease on `robot`, while it holds one.
+    pub async fn epoch(&self, robot: &str) -> Option<u64> {
+        self.held.lock().await.get(robot).map(|h| h.epoch)
+    }
+
     /// Serves `robot` here: takes its lease unless this daemon holds it
     /// already. [`ServiceError::ServedElsewhere`] when another daemon
     /// holds it and it has not expired.
@@ -161,19 +169,21 @@ impl Node {
         } else {
             let started = Instant::now();
             let now = unix_ms();
-            match self
+            let epoch = match self
                 .storage
                 .acquire_lease(robot, self.id(), now, now + self.timeout_ms())
                 .await?
             {
                 LeaseTaken::Held(epoch) => {
                     tracing::info!(%robot, epoch, "robot lease taken");
+                    // Epochs start at 1 and only grow.
+                    u64::try_from(epoch).unwrap_or_default()
                 }
                 LeaseTaken::Elsewhere(lease) => {
                     drop(held);
                     return Err(self.elsewhere(format!("robot `{robot}`"), &lease).await);
                 }
-            }
+            };
             // A lease lost earlier and taken again: a new fence (the old
             // sessions keep the closed one), the old holders still count.
             let fence = Arc::new(LeaseFence::until(started + self.fence_window()));
@@ -184,6 +194,7 @@ impl Node {
                     count,
                     fence,
                     lost: false,
+                    epoch,
                 },
             );
         }

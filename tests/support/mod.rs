@@ -344,6 +344,8 @@ pub struct FakeRobot {
     pub setpoints: std::sync::Arc<std::sync::atomic::AtomicU64>,
     /// States handed to the link's stream so far.
     pub states: std::sync::Arc<std::sync::atomic::AtomicU64>,
+    /// The highest lease epoch a setpoint carried so far (0: none yet).
+    pub lease_epoch: std::sync::Arc<std::sync::atomic::AtomicU64>,
 }
 
 impl FakeRobot {
@@ -399,7 +401,13 @@ impl FakeRobot {
         let pause = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let setpoints = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
         let states = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
-        let (p, n, sent) = (pause.clone(), setpoints.clone(), states.clone());
+        let lease_epoch = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let (p, n, sent, epoch) = (
+            pause.clone(),
+            setpoints.clone(),
+            states.clone(),
+            lease_epoch.clone(),
+        );
         let task = tokio::spawn(async move {
             let mut position = start;
             let mut seq = 0u64;
@@ -427,6 +435,7 @@ impl FakeRobot {
                     msg = inbound.message() => match msg {
                         Ok(Some(v1::LinkResponse { msg: Some(v1::link_response::Msg::Setpoint(s)) })) => {
                             n.fetch_add(1, Ordering::Relaxed);
+                            epoch.fetch_max(s.lease_epoch, Ordering::Relaxed);
                             position = s.position;
                         }
                         Ok(Some(_)) => {}
@@ -440,6 +449,7 @@ impl FakeRobot {
             task: Some(task),
             setpoints,
             states,
+            lease_epoch,
         })
     }
 

@@ -21,6 +21,9 @@
 //!   its current position at once, and connects again after
 //!   `--reconnect-after` seconds (default 1 s; 0: exit instead), where it
 //!   stands;
+//! - it ignores setpoints whose `lease_epoch` is lower than the highest it
+//!   has seen (on any link): they come from a daemon that has lost the
+//!   robot to another and not yet noticed (then the hold above applies);
 //! - a refused call (UNAUTHENTICATED, PERMISSION_DENIED) is not retried:
 //!   it prints the reason and exits with status 1, as do a robot name the
 //!   daemon does not know and bad TLS settings.
@@ -241,6 +244,10 @@ struct Stats {
     last_answered: u64,
     /// State → first setpoint computed from it, µs.
     round_trips: Vec<f64>,
+    /// The highest lease epoch seen in a setpoint, on any link.
+    lease_epoch: u64,
+    /// Setpoints ignored for an older lease epoch.
+    stale_lease: u64,
 }
 
 impl Stats {
@@ -408,6 +415,18 @@ impl Robot {
             tokio::select! {
                 msg = inbound.next() => match msg {
                     Some(Ok(v1::LinkResponse { msg: Some(v1::link_response::Msg::Setpoint(s)) })) => {
+                        if s.lease_epoch < self.stats.lease_epoch {
+                            // A daemon that lost the robot: not ours to follow.
+                            if self.stats.stale_lease == 0 {
+                                eprintln!(
+                                    "ignoring setpoints of lease epoch {} (epoch {} seen: a daemon that lost the robot)",
+                                    s.lease_epoch, self.stats.lease_epoch
+                                );
+                            }
+                            self.stats.stale_lease += 1;
+                            continue;
+                        }
+                        self.stats.lease_epoch = s.lease_epoch;
                         body.follow(&s.position);
                         self.stats.answered(s.measurement_seq);
                     }
@@ -551,6 +570,12 @@ async fn main() -> ExitCode {
     };
     let result = robot.run().await;
     println!("{}", robot.stats.line());
+    if robot.stats.stale_lease > 0 {
+        eprintln!(
+            "ignored {} setpoints of an older lease epoch than {}",
+            robot.stats.stale_lease, robot.stats.lease_epoch
+        );
+    }
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

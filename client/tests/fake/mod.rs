@@ -23,6 +23,8 @@ use tonic::{Request, Response, Status};
 pub(crate) enum Step {
     /// A setpoint with these positions (rad) every 1 ms for this long (s).
     Setpoints(Vec<f64>, f64),
+    /// The same, sent under this lease epoch (`Setpoints` sends epoch 0).
+    SetpointsOfLease(Vec<f64>, f64, u64),
     /// Nothing sent for this long, s (the link stays open).
     Quiet(f64),
     /// End the link with UNAVAILABLE (the robot's link is lost).
@@ -245,6 +247,7 @@ impl RobotService for FakeRobots {
                 msg: Some(v1::link_response::Msg::Accepted(v1::LinkAccepted {
                     joints: vec!["j0".into(), "j1".into()],
                     watchdog_s: 0.1,
+                    lease_epoch: 0,
                 })),
             }))
             .await;
@@ -262,32 +265,35 @@ impl RobotService for FakeRobots {
         });
         tokio::spawn(async move {
             for step in steps {
-                match step {
-                    Step::Setpoints(position, for_s) => {
-                        let until = Instant::now() + Duration::from_secs_f64(for_s);
-                        let mut tick = tokio::time::interval(Duration::from_millis(1));
-                        while Instant::now() < until {
-                            tick.tick().await;
-                            let sp = v1::Setpoint {
-                                position: position.clone(),
-                                velocity: vec![0.0; position.len()],
-                                measurement_seq: last_seq
-                                    .load(std::sync::atomic::Ordering::Relaxed),
-                                ..Default::default()
-                            };
-                            let msg = v1::LinkResponse {
-                                msg: Some(v1::link_response::Msg::Setpoint(sp)),
-                            };
-                            if tx.send(Ok(msg)).await.is_err() {
-                                return;
-                            }
-                        }
+                let (position, for_s, lease_epoch) = match step {
+                    Step::Setpoints(position, for_s) => (position, for_s, 0),
+                    Step::SetpointsOfLease(position, for_s, epoch) => (position, for_s, epoch),
+                    Step::Quiet(for_s) => {
+                        tokio::time::sleep(Duration::from_secs_f64(for_s)).await;
+                        continue;
                     }
-                    Step::Quiet(for_s) => tokio::time::sleep(Duration::from_secs_f64(for_s)).await,
                     Step::Drop => {
                         let _ = tx
                             .send(Err(Status::unavailable("fake server: link dropped")))
                             .await;
+                        return;
+                    }
+                };
+                let until = Instant::now() + Duration::from_secs_f64(for_s);
+                let mut tick = tokio::time::interval(Duration::from_millis(1));
+                while Instant::now() < until {
+                    tick.tick().await;
+                    let sp = v1::Setpoint {
+                        position: position.clone(),
+                        velocity: vec![0.0; position.len()],
+                        measurement_seq: last_seq.load(std::sync::atomic::Ordering::Relaxed),
+                        lease_epoch,
+                        ..Default::default()
+                    };
+                    let msg = v1::LinkResponse {
+                        msg: Some(v1::link_response::Msg::Setpoint(sp)),
+                    };
+                    if tx.send(Ok(msg)).await.is_err() {
                         return;
                     }
                 }

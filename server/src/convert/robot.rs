@@ -66,7 +66,7 @@ pub fn new_robot(req: &v1::AddRobotRequest) -> ServiceResult<NewRobot> {
 }
 
 /// A setpoint for a robot's link.
-pub fn setpoint_to_wire(session_id: &str, s: &Setpoint) -> v1::LinkResponse {
+pub fn setpoint_to_wire(session_id: &str, lease_epoch: u64, s: &Setpoint) -> v1::LinkResponse {
     v1::LinkResponse {
         msg: Some(v1::link_response::Msg::Setpoint(v1::Setpoint {
             session_id: session_id.to_owned(),
@@ -75,6 +75,7 @@ pub fn setpoint_to_wire(session_id: &str, s: &Setpoint) -> v1::LinkResponse {
             measurement_seq: s.measurement_seq,
             position: s.position.clone(),
             velocity: s.velocity.clone(),
+            lease_epoch,
         })),
     }
 }

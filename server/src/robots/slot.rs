@@ -33,6 +33,8 @@ use crate::sync::Locked;
 struct Driven {
     session_id: String,
     ends: RemoteLinkEnds,
+    /// The epoch of the lease the session took (sent with each setpoint).
+    lease_epoch: u64,
 }
 
 /// What the slot guards.
@@ -168,9 +170,16 @@ impl RemoteSlot {
     }
 
     /// Makes `session_id` the robot's driver: its queues' link side moves
-    /// into the slot. FAILED_PRECONDITION naming the current driver when
-    /// another session drives the robot.
-    pub fn attach(&self, robot: &str, session_id: &str, ends: RemoteLinkEnds) -> ServiceResult<()> {
+    /// into the slot, and its setpoints go out with `lease_epoch` (the
+    /// epoch of the lease the session drives under). FAILED_PRECONDITION
+    /// naming the current driver when another session drives the robot.
+    pub fn attach(
+        &self,
+        robot: &str,
+        session_id: &str,
+        ends: RemoteLinkEnds,
+        lease_epoch: u64,
+    ) -> ServiceResult<()> {
         let mut s = self.state.locked();
         if let Some(d) = &s.driven {
             return Err(ServiceError::FailedPrecondition(format!(
@@ -185,6 +194,7 @@ impl RemoteSlot {
         s.driven = Some(Driven {
             session_id: session_id.to_owned(),
             ends,
+            lease_epoch,
         });
         drop(s);
         self.drivers.send_modify(|g| *g += 1);
@@ -241,12 +251,13 @@ impl RemoteSlot {
     }
 
     /// Hands every queued setpoint of the driving session, oldest first, to
-    /// `send` (with the session id); `send` returns false when the robot
-    /// did not take it (counted as dropped). Returns how many were taken.
+    /// `send` (with the session id and its lease epoch); `send` returns
+    /// false when the robot did not take it (counted as dropped). Returns
+    /// how many were taken.
     pub fn take_setpoints(
         &self,
         scratch: &mut Setpoint,
-        mut send: impl FnMut(&str, &Setpoint) -> bool,
+        mut send: impl FnMut(&str, u64, &Setpoint) -> bool,
     ) -> usize {
         let mut s = self.state.locked();
         let Some(d) = s.driven.as_mut() else {
@@ -255,7 +266,7 @@ impl RemoteSlot {
         let mut n = 0;
         while d.ends.pop_setpoint(scratch) {
             n += 1;
-            if !send(&d.session_id, scratch) {
+            if !send(&d.session_id, d.lease_epoch, scratch) {
                 self.dropped.fetch_add(1, Ordering::Relaxed);
             }
         }
@@ -338,8 +349,8 @@ mod tests {
         let slot = RemoteSlot::default();
         let (_be1, ends1) = remote_backend(limits(), vec![0.0]);
         let (_be2, ends2) = remote_backend(limits(), vec![0.0]);
-        slot.attach("arm", "s1", ends1).expect("free");
-        let e = slot.attach("arm", "s2", ends2).unwrap_err().to_string();
+        slot.attach("arm", "s1", ends1, 1).expect("free");
+        let e = slot.attach("arm", "s2", ends2, 1).unwrap_err().to_string();
         assert!(e.contains("driven by session `s1`"), "{e}");
         slot.detach("s2");
         assert_eq!(
@@ -364,7 +375,7 @@ mod tests {
     fn a_new_link_discards_setpoints_queued_for_the_old_one() {
         let slot = RemoteSlot::default();
         let (mut be, ends) = remote_backend(limits(), vec![0.0]);
-        slot.attach("arm", "s1", ends).expect("free");
+        slot.attach("arm", "s1", ends, 3).expect("free");
         assert!(slot.open_link());
         be.write(0.0, &[0.1], &[0.0]);
         be.write(0.001, &[0.2], &[0.0]);
@@ -375,18 +386,18 @@ mod tests {
         be.write(0.003, &[0.4], &[0.0]);
         let mut scratch = Setpoint::default();
         let mut got = Vec::new();
-        slot.take_setpoints(&mut scratch, |id, s| {
-            got.push((id.to_owned(), s.position[0]));
+        slot.take_setpoints(&mut scratch, |id, epoch, s| {
+            got.push((id.to_owned(), epoch, s.position[0]));
             true
         });
-        assert_eq!(got, [("s1".to_owned(), 0.4)]);
+        assert_eq!(got, [("s1".to_owned(), 3, 0.4)], "with its lease epoch");
     }
 
     #[test]
     fn measurements_reach_the_session_in_order_and_old_ones_are_dropped() {
         let slot = RemoteSlot::default();
         let (mut be, ends) = remote_backend(limits(), vec![0.0]);
-        slot.attach("arm", "s1", ends).expect("free");
+        slot.attach("arm", "s1", ends, 1).expect("free");
         assert!(slot.push_measurement(1, &[0.5]));
         assert!(slot.push_measurement(4, &[0.6]));
         assert!(!slot.push_measurement(4, &[0.9]), "repeated");
@@ -404,7 +415,7 @@ mod tests {
         let slot = RemoteSlot::default();
         assert!(slot.open_link());
         let (_be, ends) = remote_backend(limits(), vec![0.0]);
-        slot.attach("arm", "s1", ends).expect("free");
+        slot.attach("arm", "s1", ends, 1).expect("free");
         let up = |slot: &RemoteSlot| {
             slot.state
                 .locked()
@@ -427,12 +438,12 @@ mod tests {
     fn a_robot_that_does_not_take_setpoints_is_counted() {
         let slot = RemoteSlot::default();
         let (mut be, ends) = remote_backend(limits(), vec![0.0]);
-        slot.attach("arm", "s1", ends).expect("free");
+        slot.attach("arm", "s1", ends, 1).expect("free");
         for k in 0..3 {
             be.write(f64::from(k) * 1e-3, &[0.0], &[0.0]);
         }
         let mut scratch = Setpoint::default();
-        assert_eq!(slot.take_setpoints(&mut scratch, |_, _| false), 3);
+        assert_eq!(slot.take_setpoints(&mut scratch, |_, _, _| false), 3);
         assert_eq!(slot.quality().setpoints_dropped, 3);
     }
 }

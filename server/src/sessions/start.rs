@@ -431,8 +431,8 @@ impl Sessions {
             .await?;
         let id = format!("s{db_id}");
         let mut attached: Vec<Arc<RemoteSlot>> = Vec::new();
-        for (slot, robot, ends) in remotes {
-            if let Err(e) = slot.attach(&robot, &id, ends) {
+        for (slot, robot, ends, epoch) in remotes {
+            if let Err(e) = slot.attach(&robot, &id, ends, epoch) {
                 // Another start won the robot meanwhile.
                 for s in &attached {
                     s.detach(&id);
@@ -671,7 +671,8 @@ impl Sessions {
     /// A robot's backend: a fresh physics world for a simulated robot; for
     /// a remote robot, which must be linked, have reported a pose (the soft
     /// start begins there) and be free, the RT side of its queues (the link
-    /// side goes into its slot, with the robot's name).
+    /// side goes into its slot, with the robot's name and the epoch of the
+    /// lease it is driven under).
     async fn backend(
         &self,
         robot: &RobotDef,
@@ -679,7 +680,7 @@ impl Sessions {
         sim: Option<HumanoidSim>,
     ) -> ServiceResult<(
         Box<dyn Backend>,
-        Option<(Arc<RemoteSlot>, String, RemoteLinkEnds)>,
+        Option<(Arc<RemoteSlot>, String, RemoteLinkEnds, u64)>,
     )> {
         match (&robot.kind, sim) {
             (RobotKind::Simulated(_), Some(sim)) => Ok((Box::new(sim), None)),
@@ -719,7 +720,11 @@ impl Sessions {
                     ))
                 })?;
                 be.fence_with(fence);
-                Ok((Box::new(be), Some((slot.clone(), robot.name.clone(), ends))))
+                let epoch = self.node.epoch(&robot.name).await.unwrap_or_default();
+                Ok((
+                    Box::new(be),
+                    Some((slot.clone(), robot.name.clone(), ends, epoch)),
+                ))
             }
             (RobotKind::Simulated(_), None) => Err(ServiceError::Internal(
                 "a simulated robot's world was not built".into(),
