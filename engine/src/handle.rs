@@ -12,6 +12,7 @@ use crate::command::Command;
 use crate::error::EngineError;
 use crate::frame::{Frame, FrameLayout};
 use crate::record::{RecordChunk, Recorder};
+use crate::signal::LinkSignal;
 use crate::state::{Fault, HoldCause, SessionState, SessionStatus, StatusCell};
 use crate::stats::{Histogram, Summary};
 
@@ -81,6 +82,11 @@ pub(crate) struct Shared {
     /// Set by the handle: end at the next tick.
     pub(crate) abort: AtomicBool,
     pub(crate) realtime: AtomicBool,
+    /// Notified after each frame the RT thread publishes while
+    /// `wake_on_frames` is set (someone watches), so the async side takes
+    /// frames at once instead of at its next poll.
+    pub(crate) frame_signal: Option<Arc<LinkSignal>>,
+    pub(crate) wake_on_frames: AtomicBool,
 }
 
 /// The async side's handle on a session.
@@ -154,6 +160,22 @@ impl SessionHandle {
     pub fn record_incomplete(&self) -> bool {
         self.recorder.as_ref().is_some_and(Recorder::incomplete)
             || self.shared.record_lost.load(Ordering::Relaxed) > 0
+    }
+
+    /// The wake-up the RT thread notifies after each frame it publishes
+    /// while [`wake_on_frames`](Self::wake_on_frames) is on: await it
+    /// (`tokio::io::unix::AsyncFd`), [`LinkSignal::drain`] it, then
+    /// [`drain_frames`](Self::drain_frames). `None` off Linux or when no
+    /// file descriptor was free: then poll.
+    pub fn frame_signal(&self) -> Option<&Arc<LinkSignal>> {
+        self.shared.frame_signal.as_ref()
+    }
+
+    /// Turns the frame wake-up on (someone watches the session) or off
+    /// (nobody does: the RT thread then makes no system call per frame).
+    /// Off at the start.
+    pub fn wake_on_frames(&self, on: bool) {
+        self.shared.wake_on_frames.store(on, Ordering::Relaxed);
     }
 
     /// Moves the frames published so far into `out`.

@@ -637,6 +637,12 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
             match self.queues.frames.write_chunk_uninit(self.layout.len()) {
                 Ok(chunk) => {
                     chunk.fill_from_iter(self.buf.record.iter().copied());
+                    // One non-blocking write(2), only while someone watches.
+                    if let Some(signal) = &self.shared.frame_signal
+                        && self.shared.wake_on_frames.load(Ordering::Relaxed)
+                    {
+                        signal.notify();
+                    }
                 }
                 Err(_) => {
                     self.shared.dropped.fetch_add(1, Ordering::Relaxed);

@@ -55,7 +55,10 @@ pub fn spawn<B: Backend, C: Clock>(
     let (commands, rt_commands) = RingBuffer::new(COMMANDS);
     let (rt_garbage, garbage) = RingBuffer::new(COMMANDS + config.schedule.len());
     let (rt_frames, frames) = RingBuffer::new(layout.len() * config.frame_capacity.max(1));
-    let shared = Arc::new(Shared::default());
+    let shared = Arc::new(Shared {
+        frame_signal: crate::signal::LinkSignal::new().ok().map(Arc::new),
+        ..Shared::default()
+    });
     let joints = backend.joints().len();
     let (rt_record, recorder) = if config.record {
         let layout = RecordLayout::new(joints);

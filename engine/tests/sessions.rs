@@ -830,3 +830,37 @@ fn invalid_joint_limits_are_refused_before_the_thread_starts() {
         }
     }
 }
+
+/// Real time: the frame wake-up is notified after published frames only
+/// while it is on (someone watches), so an unwatched session makes no
+/// system call per frame.
+#[cfg(target_os = "linux")]
+#[test]
+fn published_frames_wake_the_watcher_side_only_while_asked() {
+    use std::time::Duration;
+    let p = pattern();
+    let robot = KinematicRobot::new(joints(3, 50.0), vec![0.0; 3]);
+    let mut c = config(3000);
+    c.frame_every = 1;
+    let mut handle = spawn(policy(&p, 0.0, 0.0), robot, MonotonicClock::new(), c).expect("spawn");
+    let signal = handle.frame_signal().expect("an eventfd on Linux").clone();
+    let mut frames = Vec::new();
+    std::thread::sleep(Duration::from_millis(50));
+    assert_eq!(signal.drain(), 0, "off: nothing notified");
+    handle.wake_on_frames(true);
+    assert!(
+        signal.wait(Duration::from_secs(5)).expect("poll"),
+        "on: a published frame wakes the waiter"
+    );
+    std::thread::sleep(Duration::from_millis(20));
+    let notified = signal.drain();
+    handle.drain_frames(&mut frames);
+    assert!(notified >= 5, "one notification per frame: {notified}");
+    handle.wake_on_frames(false);
+    std::thread::sleep(Duration::from_millis(5));
+    signal.drain();
+    std::thread::sleep(Duration::from_millis(50));
+    assert_eq!(signal.drain(), 0, "off again: nothing notified");
+    handle.send(Command::Stop(StopMode::Hold)).expect("stop");
+    let _ = run(handle);
+}

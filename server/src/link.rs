@@ -120,7 +120,8 @@ pub async fn accept(
 
 /// Registers a session's wake-up signal with the async runtime's reactor
 /// (read interest only); `None` if the reactor refuses it (the link then
-/// polls).
+/// polls). Used for a remote robot's setpoint signal here and for a
+/// session's frame signal by its actor.
 ///
 /// The daemon's one `unsafe` block: tokio asks the caller to promise that
 /// the file descriptor stays open and the same for the `AsyncFd`'s life.
@@ -128,7 +129,7 @@ pub async fn accept(
 /// closed only when the last `Arc` drops, and `as_raw_fd` always returns
 /// that fd.
 #[allow(unsafe_code)]
-fn watch_signal(
+pub(crate) fn watch_signal(
     signal: Arc<motion_engine::LinkSignal>,
 ) -> Option<tokio::io::unix::AsyncFd<Arc<motion_engine::LinkSignal>>> {
     // SAFETY: see the function's documentation.

@@ -96,9 +96,17 @@ impl Actor {
         let mut frames = Vec::with_capacity(64);
         let mut last_state = self.handle.state();
         let mut reported = false;
+        // While someone watches, the RT thread wakes this task after each
+        // frame it publishes (an eventfd), so frames reach watchers at
+        // once; without the signal they are polled every 1 ms. Otherwise
+        // 5 ms is enough for the snapshot and the events.
+        let frame_fd = self
+            .handle
+            .frame_signal()
+            .cloned()
+            .and_then(crate::link::watch_signal);
+        let mut waking = false;
         loop {
-            // Frames reach watchers within ~1 ms while someone watches;
-            // otherwise 5 ms is enough for the snapshot and the events.
             let watched = self
                 .session
                 .watchers
@@ -106,7 +114,12 @@ impl Actor {
                 .as_ref()
                 .map_or(0, tokio::sync::broadcast::Sender::receiver_count)
                 > 0;
-            let period = Duration::from_millis(if watched { 1 } else { 5 });
+            let woken = watched && frame_fd.is_some();
+            if woken != waking {
+                self.handle.wake_on_frames(woken);
+                waking = woken;
+            }
+            let period = Duration::from_millis(if watched && !woken { 1 } else { 5 });
             tokio::select! {
                 c = self.controls.recv() => {
                     if let Some(c) = c {
@@ -114,6 +127,16 @@ impl Actor {
                     }
                 }
                 () = tokio::time::sleep(period) => {}
+                Some(()) = async {
+                    match &frame_fd {
+                        Some(fd) if woken => fd.readable().await.map(|mut g| g.clear_ready()).ok(),
+                        _ => std::future::pending().await,
+                    }
+                } => {
+                    if let Some(s) = self.handle.frame_signal() {
+                        s.drain();
+                    }
+                }
             }
             self.publish(&mut frames);
             if let Some(r) = &mut self.record {
