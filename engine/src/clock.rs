@@ -125,12 +125,13 @@ impl Clock for MonotonicClock {
             true
         };
         loop {
-            if arrivals.pending() {
-                return start_tick(self);
-            }
+            // A tick already late is the clock's, whatever is waiting.
             let now = self.now();
             if now >= deadline {
                 return false;
+            }
+            if arrivals.pending() {
+                return start_tick(self);
             }
             let left = deadline - now;
             if left <= self.spin {
