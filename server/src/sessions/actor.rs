@@ -161,14 +161,21 @@ impl Actor {
                 let mut s = self.session.snapshot.locked();
                 // After a stop request the RT thread may not have taken
                 // the command yet: the session is stopping all the same.
-                s.state = match state {
-                    SessionState::Starting | SessionState::Running | SessionState::Holding
-                        if s.stopping =>
-                    {
-                        SessionState::Stopping
-                    }
-                    other => other,
-                };
+                // The end state is shown by `finish`, once the end is
+                // recorded: a client that sees a session ended finds its
+                // end event, statistics and recording stored.
+                if !finished {
+                    s.state = match state {
+                        SessionState::Starting | SessionState::Running | SessionState::Holding
+                            if s.stopping =>
+                        {
+                            SessionState::Stopping
+                        }
+                        // The RT thread has ended, its thread not quite.
+                        SessionState::Stopped | SessionState::Faulted => SessionState::Stopping,
+                        other => other,
+                    };
+                }
                 s.stats = StatsView::from(&self.handle.stats());
             }
             if finished {
@@ -333,6 +340,11 @@ impl Actor {
             tracing::warn!(session = %self.session.id, error = %e, "session end not recorded");
         }
         self.events.flush().await;
+        self.session.snapshot.locked().state = if end == "faulted" {
+            SessionState::Faulted
+        } else {
+            SessionState::Stopped
+        };
         self.registry.locked().remove(&self.session.id);
         // After leaving the registry: a reader of the totals may miss this
         // session for a moment, but never counts it twice.
