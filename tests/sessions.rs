@@ -194,6 +194,15 @@ async fn a_sim_session_tracks_modulates_and_stops() {
         "stale by {} ns",
         now_ns - last.tick_unix_ns
     );
+    // And when the tick really started: a simulated robot's ticks keep
+    // their deadlines, so at or after it (by the tick's lateness), and in
+    // the past.
+    assert!(last.started_unix_ns <= now_ns);
+    let late_ns = last.started_unix_ns - last.tick_unix_ns;
+    assert!(
+        (0..1_000_000_000).contains(&late_ns),
+        "started {late_ns} ns after its deadline"
+    );
     // After the soft start the setpoint is the policy's output, and the
     // simulated humanoid's knees track it (the physics is a tick behind
     // and has its servo's error: measured ≈ 0.01 rad RMS on this gait).

@@ -13,8 +13,13 @@ use crate::state::{Fault, HoldCause, SessionState, SessionStatus};
 /// One published state frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Frame {
-    /// Session time, seconds.
+    /// Session time, seconds: the tick's deadline on the session's clock
+    /// (tick index × dt).
     pub t: f64,
+    /// When the tick really started on the session's clock, seconds: a
+    /// robot-paced tick starts up to `pace_early` of a period before `t`,
+    /// a late one after it.
+    pub started: f64,
     /// Tick index.
     pub tick: u64,
     /// Cycle phase θ, rad.
@@ -57,10 +62,11 @@ enum Scalar {
     K,
     AlphaU,
     AlphaY,
+    Started,
 }
 
 /// Scalars per record (the last [`Scalar`] + 1).
-const SCALARS: usize = Scalar::AlphaY as usize + 1;
+const SCALARS: usize = Scalar::Started as usize + 1;
 
 /// Per-DOF blocks after the scalars, in record order.
 #[derive(Clone, Copy)]
@@ -79,6 +85,8 @@ const BLOCKS: usize = Block::Midpoint as usize + 1;
 /// What a frame is made of, as the RT thread has it at the end of a tick.
 pub(crate) struct FrameSource<'a> {
     pub(crate) t: f64,
+    /// When the tick started on the session's clock, seconds.
+    pub(crate) started: f64,
     pub(crate) tick: u64,
     pub(crate) status: SessionStatus,
     pub(crate) policy: &'a Policy,
@@ -146,6 +154,7 @@ impl FrameLayout {
             (Scalar::K, k),
             (Scalar::AlphaU, alpha_u),
             (Scalar::AlphaY, alpha_y),
+            (Scalar::Started, src.started),
         ] {
             out[slot as usize] = v;
         }
@@ -168,6 +177,7 @@ impl FrameLayout {
         let b = |block: Block| v[self.block(block)].to_vec();
         Frame {
             t: s(Scalar::T),
+            started: s(Scalar::Started),
             tick: s(Scalar::Tick) as u64,
             phase: s(Scalar::Phase),
             energy: s(Scalar::Energy),
@@ -221,6 +231,7 @@ mod tests {
         let mut record = vec![f64::NAN; layout.len()];
         let src = FrameSource {
             t: 0.123,
+            started: 0.1225,
             tick: 123,
             status: SessionStatus {
                 state: SessionState::Holding,
@@ -236,6 +247,7 @@ mod tests {
         assert!(record.iter().all(|v| v.is_finite()), "every slot written");
         let f = layout.decode(&record);
         assert_eq!((f.t, f.tick, f.state), (0.123, 123, SessionState::Holding));
+        assert_eq!(f.started, 0.1225);
         assert_eq!(f.hold_cause, Some(HoldCause::LinkLost));
         assert_eq!(f.fault, Some(Fault::NonFinitePolicy));
         assert_eq!((f.phase, f.energy), (policy.phase(), policy.energy()));

@@ -130,6 +130,8 @@ pub(crate) struct RtLoop<B, C> {
     dt_ns: u64,
     /// How early a robot-paced tick may start, nanoseconds (0: never).
     pace_early_ns: u64,
+    /// When the tick now running started on the clock, seconds.
+    started: f64,
 }
 
 impl<B: Backend, C: Clock> RtLoop<B, C> {
@@ -198,6 +200,7 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
             dt,
             dt_ns: (dt * 1e9).round() as u64,
             pace_early_ns,
+            started: 0.0,
         }
     }
 
@@ -205,6 +208,7 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
     pub(crate) fn run(mut self) {
         let mut k = 0;
         while let Some((tick, started)) = self.wait_for_tick(k) {
+            self.started = started.as_secs_f64();
             self.tick(tick);
             let spent = self.clock.now().saturating_sub(started).as_nanos() as u64;
             self.shared.compute.record(spent);
@@ -626,6 +630,7 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
         if k.is_multiple_of(u64::from(self.config.frame_every.max(1))) {
             let src = FrameSource {
                 t,
+                started: self.started,
                 tick: k,
                 status,
                 policy: &self.policy,

@@ -122,7 +122,7 @@ async fn run(robots_rt: tokio::runtime::Handle, kind: &str, n: usize, seconds: f
                             .duration_since(std::time::UNIX_EPOCH)
                             .expect("clock")
                             .as_nanos() as i64;
-                        lat.push((now - m.tick_unix_ns) as f64 / 1e3);
+                        lat.push((now - m.started_unix_ns) as f64 / 1e3);
                     }
                     _ => break,
                 }

@@ -326,6 +326,7 @@ impl From<&WatchSample> for v1::WatchSessionResponse {
             setpoint: f.setpoint.clone(),
             lost: s.lost,
             tick_unix_ns: s.tick_unix_ns,
+            started_unix_ns: s.started_unix_ns,
             parameters: Some(params_to_wire(&f.params)),
             events: s.events.iter().map(|e| e.as_ref().into()).collect(),
         }

@@ -36,6 +36,9 @@ pub struct WatchSample {
     pub events: Vec<Arc<EventRecord>>,
     /// Wall-clock time of the frame's tick, ns since the Unix epoch.
     pub tick_unix_ns: i64,
+    /// When the tick really started on the server's wall clock, ns since
+    /// the Unix epoch.
+    pub started_unix_ns: i64,
 }
 
 /// Starts a watcher of `rx` at `rate_hz` (validated by the caller: in
@@ -61,6 +64,8 @@ pub(super) fn spawn_watcher(
                     next_t = f.t + period;
                     let sample = WatchSample {
                         tick_unix_ns: origin_unix_ns.saturating_add((f.t * 1e9).round() as i64),
+                        started_unix_ns: origin_unix_ns
+                            .saturating_add((f.started * 1e9).round() as i64),
                         frame: f,
                         lost,
                         events: std::mem::take(&mut events),
@@ -88,6 +93,7 @@ mod tests {
     fn frame(tick: u64) -> Watched {
         Watched::Frame(Arc::new(Frame {
             t: tick as f64 * 1e-3,
+            started: tick as f64 * 1e-3,
             tick,
             phase: 0.0,
             energy: 0.0,
