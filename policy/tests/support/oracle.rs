@@ -11,13 +11,115 @@
 //! purpose (no caching, no SIMD). One rule added since (2026-12-20): at
 //! the start of a tick whose `k` or `E0` differs from the previous tick's,
 //! the oscillator state follows the modulation (`u ×= √(E0'/E0)·k/k'`,
-//! `z ×= √(E0'/E0)`), as `Policy` does.
+//! `z ×= √(E0'/E0)`), as `Policy` does. Since 2026-12-21 the oracle also
+//! restates the RK4 step, `atan2` phase and kernel recurrence (with the
+//! library `exp`) itself instead of calling the crate's, so that the
+//! crate's faster versions of those are compared with, not against
+//! themselves.
 #![allow(dead_code, unreachable_pub, missing_docs)]
+
+use std::f64::consts::{PI, TAU};
 
 use motion_policy::{
     KernelEval, OscillatorParams, OscillatorState, Pattern, PhaseCoupling, PolicyConfig, Ramp,
     TempoMode, cycle_phase_from_kernel_phase,
 };
+
+/// `OscillatorParams::rk4` as of 2026-12-20: one classical RK4 step of
+/// eqs 1, 2, 7.
+fn rk4(p: &OscillatorParams, s: OscillatorState, h: f64) -> OscillatorState {
+    let derivative = |s: OscillatorState| {
+        let e = 0.5 * s.z * s.z + 0.5 * p.k * p.k * s.u * s.u;
+        let zdot = -(p.mu / p.e0) * (e - p.e0) * s.z - p.k * p.k * s.u;
+        OscillatorState {
+            u: s.z * p.slowdown,
+            z: if p.scale_z { zdot * p.slowdown } else { zdot },
+        }
+    };
+    let add = |a: OscillatorState, b: OscillatorState, c: f64| OscillatorState {
+        u: a.u + c * b.u,
+        z: a.z + c * b.z,
+    };
+    let k1 = derivative(s);
+    let k2 = derivative(add(s, k1, 0.5 * h));
+    let k3 = derivative(add(s, k2, 0.5 * h));
+    let k4 = derivative(add(s, k3, h));
+    OscillatorState {
+        u: s.u + h / 6.0 * (k1.u + 2.0 * k2.u + 2.0 * k3.u + k4.u),
+        z: s.z + h / 6.0 * (k1.z + 2.0 * k2.z + 2.0 * k3.z + k4.z),
+    }
+}
+
+/// The paper's kernel phase `φ = atan2(z, k u)` (library `atan2`).
+fn kernel_phase(s: OscillatorState, k: f64) -> f64 {
+    s.z.atan2(k * s.u)
+}
+
+/// `KernelEval::visit` as of 2026-12-20 for the default uniform grid of
+/// `n` kernels of width `h` (centre 0 at `−π`): every kernel above
+/// `e^-40` of the nearest, in the recurrence's visit order, with the
+/// library `exp`. Returns `(index, Ψ)` pairs relative to the nearest.
+fn visit_uniform(phi: f64, n: usize, h: f64) -> Vec<(usize, f64)> {
+    const CUTOFF: f64 = 40.0;
+    let floor = (-CUTOFF).exp();
+    let spacing = TAU / n as f64;
+    let q = (-h * spacing * spacing).exp();
+    let c0 = -PI;
+    let offset = phi - c0;
+    let offset = if (0.0..=TAU).contains(&offset) {
+        offset
+    } else {
+        offset.rem_euclid(TAU)
+    };
+    let x = offset / spacing;
+    let mut i0 = x.round() as usize;
+    let delta = (x - i0 as f64) * spacing;
+    while i0 >= n {
+        i0 -= n;
+    }
+    let hd = h * spacing;
+    let up_ratio0 = (hd * delta - 0.5 * hd * spacing).exp();
+    let down_ratio0 = if up_ratio0 > 1e-150 {
+        q / up_ratio0
+    } else {
+        (-hd * delta - 0.5 * hd * spacing).exp()
+    };
+    let (mut up_value, mut up_ratio, mut up_i) = (1.0, up_ratio0, i0);
+    let (mut down_value, mut down_ratio) = (down_ratio0, down_ratio0 * q);
+    let mut down_i = if i0 == 0 { n - 1 } else { i0 - 1 };
+    let mut out = Vec::new();
+    let (mut up_live, mut down_live) = (true, true);
+    for step in 0..n {
+        if up_live {
+            if up_value < floor {
+                up_live = false;
+            } else {
+                out.push((up_i, up_value));
+                up_value *= up_ratio;
+                up_ratio *= q;
+                up_i = if up_i + 1 == n { 0 } else { up_i + 1 };
+            }
+        }
+        if down_live && step + 1 < n {
+            if down_value < floor {
+                down_live = false;
+            } else {
+                out.push((down_i, down_value));
+                down_value *= down_ratio;
+                down_ratio *= q;
+                down_i = if down_i == 0 { n - 1 } else { down_i - 1 };
+            }
+        }
+        if !up_live && !down_live {
+            break;
+        }
+    }
+    let far = 2.0 * PI * h * (PI - delta.abs());
+    if far < CUTOFF {
+        out.push((i0, (-far).exp()));
+    }
+    out
+}
 
 #[derive(Debug, Clone, Copy)]
 struct Etd {
@@ -154,7 +256,7 @@ impl Oracle {
     /// Eq 4 for every DOF: on a uniform grid summed per DOF in kernel-visit
     /// order, otherwise over the normalised activations in kernel order.
     pub fn forcing(&self, s: OscillatorState, k: f64, e0: f64) -> Vec<f64> {
-        let phi = s.kernel_phase(k);
+        let phi = kernel_phase(s, k);
         let (z, sqrt_e0) = (s.z, e0.sqrt());
         if !self.bank.is_uniform() {
             let nk = self.bank.bank().len();
@@ -169,10 +271,17 @@ impl Oracle {
             }
             return out;
         }
-        let mut visited: Vec<(usize, f64, f64)> = Vec::new();
-        let sum = self.bank.visit(phi, &mut visited, |v, i, psi| {
-            v.push((i, psi * z, psi * sqrt_e0));
-        });
+        let bank = self.bank.bank();
+        // (A uniform grid as `KernelBank::uniform` makes it.)
+        assert_eq!(bank.centers[0], -PI, "the oracle's grid starts at −π");
+        let mut sum = 0.0;
+        let visited: Vec<(usize, f64, f64)> = visit_uniform(phi, bank.len(), bank.widths[0])
+            .into_iter()
+            .map(|(i, psi)| {
+                sum += psi;
+                (i, psi * z, psi * sqrt_e0)
+            })
+            .collect();
         let inv = 1.0 / sum;
         (0..self.n)
             .map(|j| {
@@ -219,7 +328,7 @@ impl Oracle {
     }
 
     pub fn phase(&self) -> f64 {
-        cycle_phase_from_kernel_phase(self.osc.kernel_phase(self.k.value()))
+        cycle_phase_from_kernel_phase(kernel_phase(self.osc, self.k.value()))
     }
 
     pub fn energy(&self) -> f64 {
@@ -258,8 +367,8 @@ impl Oracle {
             scale_z: self.coupling == PhaseCoupling::TimeScaling,
         };
         let start = self.osc;
-        let mid = p.rk4(start, 0.5 * h);
-        let end = p.rk4(mid, 0.5 * h);
+        let mid = rk4(&p, start, 0.5 * h);
+        let end = rk4(&p, mid, 0.5 * h);
         let f0 = self.forcing(start, k, e0);
         let fm = self.forcing(mid, k, e0);
         let f1 = self.forcing(end, k, e0);
