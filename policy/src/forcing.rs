@@ -34,6 +34,9 @@ pub(crate) struct Forcing {
     visited: Visited,
     /// The CPU has AVX2 (detected once; selects the wide loop).
     avx2: bool,
+    /// Kernels with the library `exp` (the bits as before 2026-12-21):
+    /// see [`Forcing::exact`].
+    exact: bool,
 }
 
 impl Forcing {
@@ -59,7 +62,18 @@ impl Forcing {
             active: vec![0; nk],
             visited: Visited::new(nk),
             avx2: has_avx2(),
+            exact: false,
         }
+    }
+
+    /// With `exact`, the kernel recurrence uses the library `exp`, which
+    /// keeps the forcing bit-identical to the one before the branch-free
+    /// exponential (2026-12-21); the policy asks for it under
+    /// [`PhaseCoupling::Paper`](crate::PhaseCoupling::Paper), whose
+    /// perturbed dynamics amplify an ulp (see `Policy::exact_forcing`).
+    pub(crate) fn exact(mut self, exact: bool) -> Self {
+        self.exact = exact;
+        self
     }
 
     /// Length of an output buffer: the DOF count padded to a multiple of 4.
@@ -72,9 +86,15 @@ impl Forcing {
     /// the padding gets zeros). Allocation-free.
     #[inline]
     pub(crate) fn eval(&mut self, s: OscillatorState, k: f64, e0: f64, out: &mut [f64]) {
+        self.eval_at(s.kernel_phase(k), s.z, e0.sqrt(), out);
+    }
+
+    /// [`eval`](Self::eval) at a state whose kernel phase `φ` (rad) the
+    /// caller already has (the tick tracks it, see
+    /// [`crate::policy`]), its `z` (1/s) and `√E0`.
+    #[inline]
+    pub(crate) fn eval_at(&mut self, phi: f64, z: f64, sqrt_e0: f64, out: &mut [f64]) {
         debug_assert_eq!(out.len(), self.stride);
-        let phi = s.kernel_phase(k);
-        let (z, sqrt_e0) = (s.z, e0.sqrt());
         if !self.bank.is_uniform() {
             out.fill(0.0);
             let n = self.stride;
@@ -91,20 +111,38 @@ impl Forcing {
             // construction (`is_x86_feature_detected!`).
             #[allow(unsafe_code)]
             unsafe {
-                forcing_avx2(
-                    &self.bank,
-                    &self.wz,
-                    &self.wb,
-                    phi,
-                    z,
-                    sqrt_e0,
-                    &mut self.visited,
-                    out,
-                )
+                if self.exact {
+                    forcing_avx2::<true>(
+                        &self.bank,
+                        &self.wz,
+                        &self.wb,
+                        phi,
+                        z,
+                        sqrt_e0,
+                        &mut self.visited,
+                        out,
+                    )
+                } else {
+                    forcing_avx2::<false>(
+                        &self.bank,
+                        &self.wz,
+                        &self.wb,
+                        phi,
+                        z,
+                        sqrt_e0,
+                        &mut self.visited,
+                        out,
+                    )
+                }
             };
             return;
         }
-        forcing_uniform(
+        let uniform = if self.exact {
+            forcing_uniform::<true>
+        } else {
+            forcing_uniform::<false>
+        };
+        uniform(
             &self.bank,
             &self.wz,
             &self.wb,
@@ -161,7 +199,7 @@ impl Visited {
 /// first, then each block of DOFs accumulates over them in registers.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn forcing_uniform(
+fn forcing_uniform<const LIBRARY_EXP: bool>(
     bank: &KernelEval,
     wz: &[f64],
     wb: &[f64],
@@ -173,7 +211,7 @@ fn forcing_uniform(
 ) {
     let n = out.len();
     let mut count = 0usize;
-    let sum = bank.visit(phi, visited, |v, i, psi| {
+    let sum = bank.visit_with::<LIBRARY_EXP, _>(phi, visited, |v, i, psi| {
         v.index[count] = i * n;
         v.pz[count] = psi * z;
         v.pb[count] = psi * sqrt_e0;
@@ -235,7 +273,7 @@ fn accumulate_block<const B: usize>(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[allow(clippy::too_many_arguments)]
-fn forcing_avx2(
+fn forcing_avx2<const LIBRARY_EXP: bool>(
     bank: &KernelEval,
     wz: &[f64],
     wb: &[f64],
@@ -245,7 +283,7 @@ fn forcing_avx2(
     visited: &mut Visited,
     out: &mut [f64],
 ) {
-    forcing_uniform(bank, wz, wb, phi, z, sqrt_e0, visited, out);
+    forcing_uniform::<LIBRARY_EXP>(bank, wz, wb, phi, z, sqrt_e0, visited, out);
 }
 
 #[cfg(test)]
@@ -275,16 +313,19 @@ mod tests {
         }
         let (bank, n, wz, wb) = setup();
         let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
+        let (mut c, mut d) = (vec![0.0; n], vec![0.0; n]);
         let mut v = Visited::new(25);
         for step in 0..500 {
             let phi = -3.2 + step as f64 * 0.013;
-            forcing_uniform(&bank, &wz, &wb, phi, 0.7, 0.9, &mut v, &mut a);
+            forcing_uniform::<false>(&bank, &wz, &wb, phi, 0.7, 0.9, &mut v, &mut a);
+            forcing_uniform::<true>(&bank, &wz, &wb, phi, 0.7, 0.9, &mut v, &mut c);
             #[allow(unsafe_code)]
             // SAFETY: AVX2 was detected above.
             unsafe {
-                forcing_avx2(&bank, &wz, &wb, phi, 0.7, 0.9, &mut v, &mut b)
+                forcing_avx2::<false>(&bank, &wz, &wb, phi, 0.7, 0.9, &mut v, &mut b);
+                forcing_avx2::<true>(&bank, &wz, &wb, phi, 0.7, 0.9, &mut v, &mut d);
             };
-            for (x, y) in a.iter().zip(&b) {
+            for (x, y) in a.iter().zip(&b).chain(c.iter().zip(&d)) {
                 assert_eq!(x.to_bits(), y.to_bits());
             }
         }
@@ -299,7 +340,7 @@ mod tests {
         let (mut psi, mut act) = (vec![0.0; 25], vec![0; 25]);
         for step in 0..500 {
             let phi = -3.2 + step as f64 * 0.013;
-            forcing_uniform(&bank, &wz, &wb, phi, 0.7, 0.9, &mut v, &mut a);
+            forcing_uniform::<false>(&bank, &wz, &wb, phi, 0.7, 0.9, &mut v, &mut a);
             c.fill(0.0);
             let count = bank.bank().normalized(phi, &mut psi, &mut act);
             for &i in &act[..count] {

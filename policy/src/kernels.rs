@@ -16,6 +16,7 @@ use std::f64::consts::{PI, TAU};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{PolicyError, Result, check_positive};
+use crate::fastmath::exp_nonpos;
 
 /// Kernels below `exp(-CUTOFF)` relative to the largest are treated as zero.
 const CUTOFF: f64 = 40.0;
@@ -162,7 +163,9 @@ impl KernelBank {
 /// activations follow a recurrence: with `δ` the distance to the nearest
 /// centre and `Δ` the spacing, `Ψ(δ − (m+1)Δ) = Ψ(δ − mΔ) · r_m` with
 /// `r_{m+1} = r_m · e^{−hΔ²}`, so one evaluation costs two exponentials
-/// instead of one per kernel. Images on both sides of the circle are
+/// instead of one per kernel (branch-free ones, within 4 ulp of
+/// `f64::exp`: `fastmath::exp_nonpos`; the activations agree with the
+/// general path to 1e-12, tested below). Images on both sides of the circle are
 /// summed, as in [`KernelBank::normalized`]. Other banks use the general
 /// path.
 #[derive(Debug, Clone, PartialEq)]
@@ -239,8 +242,27 @@ impl KernelEval {
         &self,
         phi: f64,
         ctx: &mut C,
+        f: impl FnMut(&mut C, usize, f64),
+    ) -> f64 {
+        self.visit_with::<false, C>(phi, ctx, f)
+    }
+
+    /// [`visit`](Self::visit) with the library `exp` when `LIBRARY_EXP`
+    /// (the recurrence's bits as before 2026-12-21, which the policy
+    /// keeps for [`PhaseCoupling::Paper`](crate::PhaseCoupling::Paper)),
+    /// else the branch-free one.
+    #[inline(always)]
+    pub(crate) fn visit_with<const LIBRARY_EXP: bool, C: ?Sized>(
+        &self,
+        phi: f64,
+        ctx: &mut C,
         mut f: impl FnMut(&mut C, usize, f64),
     ) -> f64 {
+        // Both exponents of the recurrence are ≤ 0 (|δ| ≤ Δ/2, up to a
+        // rounding of 1e-16 that `exp_nonpos` takes too), and so is the
+        // far image's: the branch-free exponential serves them, within
+        // 4 ulp of the library's (tested in `fastmath`).
+        let exp = |a: f64| if LIBRARY_EXP { a.exp() } else { exp_nonpos(a) };
         let Some(g) = self.grid else {
             unreachable_general();
             return 0.0;
@@ -266,12 +288,12 @@ impl KernelEval {
         // multiplication chains overlap. Each kernel but i0 is met once
         // each way, i.e. at its two nearest images.
         let hd = g.h * g.spacing;
-        let up_ratio0 = (hd * delta - 0.5 * hd * g.spacing).exp();
+        let up_ratio0 = exp(hd * delta - 0.5 * hd * g.spacing);
         // e^{−hΔδ − hΔ²/2} = q / e^{hΔδ − hΔ²/2}
         let down_ratio0 = if up_ratio0 > 1e-150 {
             g.q / up_ratio0
         } else {
-            (-hd * delta - 0.5 * hd * g.spacing).exp()
+            exp(-hd * delta - 0.5 * hd * g.spacing)
         };
         let (mut up_value, mut up_ratio, mut up_i) = (1.0, up_ratio0, i0);
         let (mut down_value, mut down_ratio) = (down_ratio0, down_ratio0 * g.q);
@@ -309,7 +331,7 @@ impl KernelEval {
         // (relative value e^{−h((2π−|δ|)² − δ²)/2} = e^{−2πh(π−|δ|)}).
         let far = 2.0 * std::f64::consts::PI * g.h * (std::f64::consts::PI - delta.abs());
         if far < CUTOFF {
-            let v = (-far).exp();
+            let v = exp(-far);
             f(ctx, i0, v);
             sum += v;
         }

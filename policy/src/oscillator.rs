@@ -11,7 +11,7 @@
 //! the product reports the increasing cycle phase `θ = π/2 − φ ∈ [0, 2π)`
 //! (zero where `u` crosses zero upwards) and uses `φ` only to place kernels.
 
-use std::f64::consts::{FRAC_PI_2, TAU};
+use std::f64::consts::{FRAC_PI_2, PI, TAU};
 
 /// Oscillator state `(u, z)` (dimensionless position and its rate, 1/s).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -64,6 +64,66 @@ impl OscillatorState {
     }
 }
 
+/// Largest `|tan Δ|` (Δ = the angle between the two states, rad) that
+/// [`kernel_phase_from`] takes by its series; larger steps (≥ 0.0997 rad:
+/// at least ~31 half-steps per radian, i.e. only for ticks near the
+/// 10-per-period limit) use the library `atan2`.
+const TRACK_MAX_TAN: f64 = 0.1;
+
+/// `(−1)^n/(2n+1)`, `n = 0..=7`: `atan t = t Σ c_n t^{2n}`.
+const ATAN_COEFFS: [f64; 8] = [
+    1.0,
+    -1.0 / 3.0,
+    1.0 / 5.0,
+    -1.0 / 7.0,
+    1.0 / 9.0,
+    -1.0 / 11.0,
+    1.0 / 13.0,
+    -1.0 / 15.0,
+];
+
+/// The kernel phase `φ_b = atan2(z_b, k u_b)` (rad, in `(−π, π]`) of the
+/// state `b`, from the phase `phi_a` of a nearby state `a` at the same
+/// `k` (rad/s): `φ_a` plus the angle `Δ` from `a` to `b` in the
+/// `(k·u, z)` plane, `Δ = atan(t)` with `t = (a × b)/(a · b)`, by its
+/// series (8 terms: truncation < 6e-18·|t| for `|t| ≤ 0.1`). No
+/// assumption about the limit cycle: any two states whose angle is
+/// small. Falls back to `atan2` of `b` when `|t| > 0.1`, `a · b ≤ 0` or
+/// the inputs are not finite.
+///
+/// Error against `atan2` of `b`: the error of `phi_a`, plus at most
+/// ~1.5e-15 rad (the two products of the cross product round to half an
+/// ulp of `|a||b|` each, i.e. `Δ` to ≈ 4.4e-16 rad; the series and the
+/// sum `φ_a + Δ` add an ulp of `φ`). The tick chains at most
+/// `PHASE_RESYNC_TICKS` of these before it takes `atan2` again, so
+/// its phases stay within ~2e-12 rad of `atan2`'s (tested below and, for
+/// the trajectory, in `tests/trajectory.rs`).
+#[inline]
+pub(crate) fn kernel_phase_from(a: OscillatorState, phi_a: f64, b: OscillatorState, k: f64) -> f64 {
+    let (xa, xb) = (k * a.u, k * b.u);
+    let cross = xa * b.z - a.z * xb;
+    let dot = xa * xb + a.z * b.z;
+    let t = cross / dot;
+    if !(dot > 0.0 && t.abs() <= TRACK_MAX_TAN && phi_a.is_finite()) {
+        return b.kernel_phase(k);
+    }
+    let w = t * t;
+    let c = &ATAN_COEFFS;
+    // Estrin in t²: three levels instead of a chain of seven.
+    let w2 = w * w;
+    let w4 = w2 * w2;
+    let p = ((c[0] + c[1] * w) + (c[2] + c[3] * w) * w2)
+        + ((c[4] + c[5] * w) + (c[6] + c[7] * w) * w2) * w4;
+    let phi = phi_a + t * p;
+    if phi > PI {
+        phi - TAU
+    } else if phi <= -PI {
+        phi + TAU
+    } else {
+        phi
+    }
+}
+
 /// Converts the paper's `φ` into the increasing cycle phase `θ ∈ [0, 2π)`.
 #[inline]
 pub fn cycle_phase_from_kernel_phase(phi: f64) -> f64 {
@@ -96,10 +156,16 @@ pub struct OscillatorParams {
 }
 
 impl OscillatorParams {
-    #[inline]
-    fn derivative(&self, s: OscillatorState) -> OscillatorState {
+    /// The right-hand side; `SLOWED = false` leaves out the products by
+    /// `slowdown`, which are exact when it is 1 (`x · 1.0 = x`), so both
+    /// forms give the same bits there.
+    #[inline(always)]
+    fn derivative<const SLOWED: bool>(&self, s: OscillatorState) -> OscillatorState {
         let e = s.energy(self.k);
         let zdot = -(self.mu / self.e0) * (e - self.e0) * s.z - self.k * self.k * s.u;
+        if !SLOWED {
+            return OscillatorState { u: s.z, z: zdot };
+        }
         OscillatorState {
             u: s.z * self.slowdown,
             z: if self.scale_z {
@@ -110,20 +176,45 @@ impl OscillatorParams {
         }
     }
 
-    /// One classical fourth-order Runge–Kutta step of length `h` seconds.
-    #[inline]
-    pub fn rk4(&self, s: OscillatorState, h: f64) -> OscillatorState {
+    #[inline(always)]
+    fn rk4_with<const SLOWED: bool>(&self, s: OscillatorState, h: f64) -> OscillatorState {
         let add = |a: OscillatorState, b: OscillatorState, c: f64| OscillatorState {
             u: a.u + c * b.u,
             z: a.z + c * b.z,
         };
-        let k1 = self.derivative(s);
-        let k2 = self.derivative(add(s, k1, 0.5 * h));
-        let k3 = self.derivative(add(s, k2, 0.5 * h));
-        let k4 = self.derivative(add(s, k3, h));
+        let k1 = self.derivative::<SLOWED>(s);
+        let k2 = self.derivative::<SLOWED>(add(s, k1, 0.5 * h));
+        let k3 = self.derivative::<SLOWED>(add(s, k2, 0.5 * h));
+        let k4 = self.derivative::<SLOWED>(add(s, k3, h));
         OscillatorState {
             u: s.u + h / 6.0 * (k1.u + 2.0 * k2.u + 2.0 * k3.u + k4.u),
             z: s.z + h / 6.0 * (k1.z + 2.0 * k2.z + 2.0 * k3.z + k4.z),
+        }
+    }
+
+    /// One classical fourth-order Runge–Kutta step of length `h` seconds.
+    #[inline]
+    pub fn rk4(&self, s: OscillatorState, h: f64) -> OscillatorState {
+        self.rk4_with::<true>(s, h)
+    }
+
+    /// Two RK4 steps of `h/2` seconds each: the states at the middle and
+    /// the end of a tick of `h` seconds. The same bits as two calls of
+    /// [`rk4`](Self::rk4); without perturbation (`slowdown == 1`) the
+    /// eight exact products by the slow-down are left out of the
+    /// serially dependent stages.
+    #[inline]
+    pub(crate) fn half_steps(
+        &self,
+        s: OscillatorState,
+        h: f64,
+    ) -> (OscillatorState, OscillatorState) {
+        if self.slowdown == 1.0 {
+            let mid = self.rk4_with::<false>(s, 0.5 * h);
+            (mid, self.rk4_with::<false>(mid, 0.5 * h))
+        } else {
+            let mid = self.rk4_with::<true>(s, 0.5 * h);
+            (mid, self.rk4_with::<true>(mid, 0.5 * h))
         }
     }
 }
@@ -156,6 +247,68 @@ mod tests {
                 assert!(ahead.min(TAU - ahead) < 1e-12, "{d}: {ahead}");
             }
         }
+    }
+
+    #[test]
+    fn half_steps_are_two_rk4_steps_bit_for_bit() {
+        for (slowdown, scale_z) in [(1.0, true), (1.0, false), (0.3, true), (0.3, false)] {
+            let p = OscillatorParams {
+                e0: 0.5,
+                k: 7.0,
+                mu: 20.0,
+                slowdown,
+                scale_z,
+            };
+            let mut s = OscillatorState { u: 0.11, z: -0.7 };
+            for _ in 0..1000 {
+                let (mid, end) = p.half_steps(s, 0.003);
+                let m = p.rk4(s, 0.0015);
+                assert_eq!(mid, m);
+                assert_eq!(end, p.rk4(m, 0.0015));
+                s = end;
+            }
+        }
+    }
+
+    #[test]
+    fn tracked_phase_matches_atan2() {
+        // A chain of 2048 half-steps (two resync periods) of a state off
+        // the cycle and slowed, at three tick lengths; the last one
+        // (20 ms at 4 Hz, |t| ≈ 0.25) takes the atan2 fallback.
+        for &(h, k, expect_fallback) in &[
+            (1e-3, TAU, false),
+            (1e-2, TAU, false),
+            (0.02, 4.0 * TAU, true),
+        ] {
+            let p = OscillatorParams {
+                e0: 0.5,
+                k,
+                mu: 20.0,
+                slowdown: 0.8,
+                scale_z: false,
+            };
+            // 40 % above the cycle's energy.
+            let mut s = OscillatorState::on_limit_cycle(0.4, 0.7, k);
+            let mut phi = s.kernel_phase(k);
+            let mut worst = 0.0f64;
+            for _ in 0..2048 {
+                let next = p.rk4(s, 0.5 * h);
+                phi = kernel_phase_from(s, phi, next, k);
+                let d = (phi - next.kernel_phase(k)).abs();
+                worst = worst.max(d.min(TAU - d));
+                assert!(phi > -PI && phi <= PI, "{phi}");
+                s = next;
+            }
+            assert!(worst < 2e-12, "h {h}: worst {worst:e}");
+            if expect_fallback {
+                assert_eq!(worst, 0.0, "h {h}: the fallback is atan2 itself");
+            }
+        }
+        // Degenerate inputs take atan2.
+        let a = OscillatorState { u: 0.0, z: 0.0 };
+        let b = OscillatorState { u: 0.1, z: 0.2 };
+        assert_eq!(kernel_phase_from(a, 0.3, b, 2.0), b.kernel_phase(2.0));
+        assert_eq!(kernel_phase_from(b, f64::NAN, b, 2.0), b.kernel_phase(2.0));
     }
 
     #[test]

@@ -32,7 +32,11 @@
 //! 2. the forcing term ([`crate::forcing`]) is evaluated at the start,
 //!    middle and end of the tick (the start value is reused from the
 //!    previous tick's end when nothing changed, so a tick costs two kernel
-//!    evaluations);
+//!    evaluations), at kernel phases that follow the start's by the angle
+//!    between the states (a division and a short series instead of an
+//!    `atan2` each; `atan2` again every 1024 ticks and after a reset or a
+//!    change of `k` or `E0`; under [`PhaseCoupling::Paper`] `atan2`
+//!    throughout, see `exact_forcing`);
 //! 3. each DOF's linear equation `ẏ = −λ y + g(t)` is integrated exactly for
 //!    its stiff part `λ = sβ + α_y` with `g` interpolated quadratically
 //!    through the three points ([`crate::etd`]).
@@ -55,7 +59,9 @@ use crate::error::{
 use crate::etd::{EtdWeights, SharedTick, step_shared, step_shared_exact};
 use crate::fastmath::PHI_SERIES_MAX;
 use crate::forcing::Forcing;
-use crate::oscillator::{OscillatorParams, OscillatorState, cycle_phase_from_kernel_phase};
+use crate::oscillator::{
+    OscillatorParams, OscillatorState, cycle_phase_from_kernel_phase, kernel_phase_from,
+};
 use crate::pattern::Pattern;
 use crate::ramp::Ramp;
 
@@ -84,6 +90,13 @@ pub struct Policy {
     /// Each member's rotation of the reference: `(cos δ_m, sin δ_m)` with
     /// `δ_m = 2π·offset_m`, `None` at offset 0 (the reference itself).
     rotations: Vec<Option<(f64, f64)>>,
+    /// `δ_m = 2π·offset_m`, rad: member `m`'s kernel phase is the
+    /// reference's minus `δ_m`.
+    deltas: Vec<f64>,
+    /// The reference's kernel phase `φ` at the end of the last tick (rad)
+    /// and how many ticks it has been tracked since the last `atan2`
+    /// (0: none to track from); see [`Policy::kernel_phases`].
+    phase_end: (f64, u32),
     /// The group's one integrated oscillator (offset 0).
     reference: OscillatorState,
     /// `(k, E0)` the oscillator state was last stepped at; see
@@ -188,7 +201,7 @@ impl Policy {
         let members = offsets.len();
         let n = members * pn;
         let k0 = pattern.k0();
-        let forcing = Forcing::new(pattern);
+        let forcing = Forcing::new(pattern).exact(exact_forcing(config.phase_coupling));
         let blocks = members * forcing.stride();
         let midpoint_fit: Vec<f64> = (0..n).map(|d| pattern.midpoint[d % pn]).collect();
         Self {
@@ -205,6 +218,8 @@ impl Policy {
             t: 0.0,
             ticks: 0,
             rotations: offsets.iter().map(|&o| rotation(o)).collect(),
+            deltas: offsets.iter().map(|&o| TAU * o).collect(),
+            phase_end: (0.0, 0),
             offsets: offsets.to_vec(),
             reference: OscillatorState::on_limit_cycle(theta, pattern.e0, k0),
             osc_at: (k0, pattern.e0),
@@ -509,6 +524,7 @@ impl Policy {
         self.t = 0.0;
         self.ticks = 0;
         self.f_end_at = None;
+        self.phase_end = (0.0, 0);
         self.ydot = self.velocity_at_rest();
         Ok(())
     }
@@ -559,6 +575,42 @@ impl Policy {
         self.osc_at = (k, e0);
     }
 
+    /// The reference's kernel phases `φ = atan2(z, k u)` (rad) at the
+    /// tick's start, middle and end, for the kernels. The start is the
+    /// last tick's end when that is still the state's phase (no reset, no
+    /// change of `k` or `E0`, whose state scaling keeps the angle only up
+    /// to rounding) and was tracked fewer than [`PHASE_RESYNC_TICKS`]
+    /// ticks; otherwise `atan2`. The middle and the end follow from the
+    /// start by the angle between the states
+    /// ([`kernel_phase_from`]: a division and a short series instead of
+    /// two `atan2`, each within ~1.5e-15 rad of its `atan2`). Bound: at
+    /// most [`PHASE_RESYNC_TICKS`] such steps chain, so the phases stay
+    /// within ~2e-12 rad of `atan2`'s; measured against the oracle in
+    /// `tests/trajectory.rs`.
+    #[inline]
+    fn kernel_phases(
+        &mut self,
+        fresh_start: bool,
+        start: OscillatorState,
+        mid: OscillatorState,
+        end: OscillatorState,
+        k: f64,
+    ) -> [f64; 3] {
+        if exact_forcing(self.phase_coupling) {
+            return [start, mid, end].map(|s| s.kernel_phase(k));
+        }
+        let (last, age) = self.phase_end;
+        let (phi0, age) = if fresh_start || age == 0 || age >= PHASE_RESYNC_TICKS {
+            (start.kernel_phase(k), 1)
+        } else {
+            (last, age + 1)
+        };
+        let phi_mid = kernel_phase_from(start, phi0, mid, k);
+        let phi_end = kernel_phase_from(start, phi0, end, k);
+        self.phase_end = (phi_end, age);
+        [phi0, phi_mid, phi_end]
+    }
+
     fn step_inner(&mut self, measured: Option<&[f64]>) {
         let h = self.dt;
         let (k, e0) = (self.k.value(), self.e0.value());
@@ -588,18 +640,29 @@ impl Policy {
             std::mem::swap(&mut self.f_start, &mut self.f_end);
         }
         let start = self.reference;
-        let mid = osc_params.rk4(start, 0.5 * h);
-        let end = osc_params.rk4(mid, 0.5 * h);
-        for (m, rot) in self.rotations.iter().enumerate() {
+        let (mid, end) = osc_params.half_steps(start, h);
+        let phases = self.kernel_phases(fresh_start, start, mid, end, k);
+        let sqrt_e0 = e0.sqrt();
+        for (m, (rot, &delta)) in self.rotations.iter().zip(&self.deltas).enumerate() {
             let block = m * stride..(m + 1) * stride;
             let at = |s| at_member(*rot, s, k);
+            let phi = |p: f64| member_kernel_phase(p, delta);
             if fresh_start {
-                self.forcing
-                    .eval(at(start), k, e0, &mut self.f_start[block.clone()]);
+                self.forcing.eval_at(
+                    phi(phases[0]),
+                    at(start).z,
+                    sqrt_e0,
+                    &mut self.f_start[block.clone()],
+                );
             }
+            self.forcing.eval_at(
+                phi(phases[1]),
+                at(mid).z,
+                sqrt_e0,
+                &mut self.f_mid[block.clone()],
+            );
             self.forcing
-                .eval(at(mid), k, e0, &mut self.f_mid[block.clone()]);
-            self.forcing.eval(at(end), k, e0, &mut self.f_end[block]);
+                .eval_at(phi(phases[2]), at(end).z, sqrt_e0, &mut self.f_end[block]);
         }
         self.reference = end;
         self.f_end_at = Some((k, e0));
@@ -696,6 +759,40 @@ impl Policy {
                 *ym = r.value();
             }
         }
+    }
+}
+
+/// True when the forcing keeps its bits as before the tick-speed work
+/// of 2026-12-21 (kernel phases by `atan2`, kernels with the library
+/// `exp`): under [`PhaseCoupling::Paper`]. Its perturbed dynamics amplify
+/// an ulp: on `tests/trajectory.rs`'s Fig 3 input (a tracking error
+/// `ỹ − y` of 0.02 rad at 7 rad/s from 10 s), a 1e-15 rad difference in
+/// `y` (the faster forcing's rounding) grew to 1e-8 rad of phase between
+/// 11 and 16 s before it decayed, ten times issue 10's bound, whereas
+/// the same input under [`PhaseCoupling::TimeScaling`] stays within
+/// 1e-12 rad. So the literal coupling keeps the recording's bits and
+/// the default one takes the faster forcing.
+#[inline]
+fn exact_forcing(coupling: PhaseCoupling) -> bool {
+    coupling == PhaseCoupling::Paper
+}
+
+/// Ticks the kernel phase is tracked by rotation before it is taken from
+/// `atan2` again (see `Policy::kernel_phases`): bounds the tracked
+/// phase's drift to ~1.5e-15 rad per tick × 1024 ≈ 2e-12 rad, for a cost
+/// of one `atan2` per second at 1 kHz.
+const PHASE_RESYNC_TICKS: u32 = 1024;
+
+/// Member kernel phase `φ − δ` (rad) from the reference's `φ ∈ (−π, π]`
+/// and the member's `δ ∈ [0, 2π)`, wrapped into `(−π, π]`. At `δ = 0`
+/// exactly `φ`.
+#[inline]
+fn member_kernel_phase(phi: f64, delta: f64) -> f64 {
+    let p = phi - delta;
+    if p <= -std::f64::consts::PI {
+        p + TAU
+    } else {
+        p
     }
 }
 

@@ -210,11 +210,21 @@ fn one_dof_fig3_block_matches_the_recording_in_both_couplings() {
         let mut pair = Pair::new(&fig2_pattern(), &config);
         measured_inputs(&mut pair, HUNDRED_PERIODS, 1);
         pair.check(&format!("1 DOF measured, {coupling:?}"));
+        if coupling == PhaseCoupling::Paper {
+            // The literal coupling keeps the recording's bits (its
+            // perturbed dynamics amplify an ulp past the bound: see
+            // `exact_forcing` in policy.rs).
+            assert_eq!(pair.worst_y, 0.0, "Paper coupling is bit-identical");
+            assert_eq!(pair.worst_phase, 0.0, "Paper coupling is bit-identical");
+        }
     }
 }
 
 /// Ramped and immediate modulations of every knob, a reset, then the
-/// same again in the other tempo mode and at a 10 ms tick.
+/// same again in the other tempo mode and at 10 and 20 ms ticks. At
+/// 20 ms the frequency changes move the tracked kernel phase between its
+/// series (1 and 1.3 Hz: under 0.1 rad per half-tick) and its `atan2`
+/// fallback (2 Hz: 0.126 rad), both ways.
 #[test]
 fn modulated_and_reset_runs_match_the_recording() {
     let pattern = bench_pattern(3);
@@ -222,6 +232,7 @@ fn modulated_and_reset_runs_match_the_recording() {
         (TempoMode::ShapePreserving, 1e-3),
         (TempoMode::Paper, 1e-3),
         (TempoMode::ShapePreserving, 1e-2),
+        (TempoMode::ShapePreserving, 2e-2),
     ] {
         let config = PolicyConfig {
             dt,
