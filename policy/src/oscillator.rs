@@ -198,6 +198,55 @@ impl OscillatorParams {
         self.rk4_with::<true>(s, h)
     }
 
+    /// Two RK4 steps of `h/2` seconds each for the time-scaled oscillator
+    /// (`scale_z`, or no perturbation): the states at the middle and the
+    /// end of a tick of `h` seconds, with a shorter chain of dependent
+    /// operations than [`half_steps`](Self::half_steps).
+    ///
+    /// With both rates scaled by `c = slowdown`, an RK4 step of `h/2` is
+    /// the unscaled one of `c·h/2` (exactly, in real arithmetic), so `c`
+    /// enters once. Each stage's next state is written
+    /// `z + τ ż = (z − τk²u) + (−τ(μ/E0) z)(E − E0)`, whose two factors
+    /// are computed beside the energy: 6 dependent operations per stage
+    /// instead of 9–10. The same RK4 in real arithmetic; the roundings
+    /// differ (a few ulp per step, phase-neutral), which
+    /// `tests/trajectory.rs` measures against the oracle (within 1e-9
+    /// rad over 100 periods).
+    #[inline]
+    pub(crate) fn half_steps_scaled(
+        &self,
+        s: OscillatorState,
+        h: f64,
+    ) -> (OscillatorState, OscillatorState) {
+        debug_assert!(self.scale_z || self.slowdown == 1.0);
+        let step = self.slowdown * (0.5 * h);
+        let m = self.mu / self.e0;
+        let (k2, half_k2) = (self.k * self.k, 0.5 * self.k * self.k);
+        let e0 = self.e0;
+        // ż at a stage's (u, z), and the next stage's state
+        // s + τ·(u̇, ż) from the step's start s.
+        let stage = |s: OscillatorState, u: f64, z: f64, tau: f64| {
+            let excess = (0.5 * z * z + half_k2 * u * u) - e0;
+            let zdot = (-m * z) * excess - k2 * u;
+            let next_z = (s.z - tau * k2 * u) + (-tau * m * z) * excess;
+            (zdot, s.u + tau * z, next_z)
+        };
+        let rk4 = |s: OscillatorState| {
+            let (half, sixth) = (0.5 * step, step / 6.0);
+            let (a, u2, z2) = stage(s, s.u, s.z, half);
+            let (b, u3, z3) = stage(s, u2, z2, half);
+            let (c, u4, z4) = stage(s, u3, z3, step);
+            let excess = (0.5 * z4 * z4 + half_k2 * u4 * u4) - e0;
+            let d = (-m * z4) * excess - k2 * u4;
+            OscillatorState {
+                u: s.u + sixth * ((s.z + 2.0 * z2) + (2.0 * z3 + z4)),
+                z: s.z + sixth * ((a + 2.0 * b) + (2.0 * c + d)),
+            }
+        };
+        let mid = rk4(s);
+        (mid, rk4(mid))
+    }
+
     /// Two RK4 steps of `h/2` seconds each: the states at the middle and
     /// the end of a tick of `h` seconds. The same bits as two calls of
     /// [`rk4`](Self::rk4); without perturbation (`slowdown == 1`) the
@@ -267,6 +316,30 @@ mod tests {
                 assert_eq!(end, p.rk4(m, 0.0015));
                 s = end;
             }
+        }
+    }
+
+    #[test]
+    fn scaled_half_steps_are_rk4_up_to_rounding() {
+        // Slowed (time scaling) and not, off the cycle, 1 and 10 ms.
+        for (slowdown, h) in [(1.0, 1e-3), (0.37, 1e-3), (1.0, 1e-2), (0.05, 1e-2)] {
+            let p = OscillatorParams {
+                e0: 0.5,
+                k: TAU,
+                mu: 20.0,
+                slowdown,
+                scale_z: true,
+            };
+            let start = OscillatorState { u: 0.3, z: -0.2 };
+            let (mut a, mut b) = (start, start);
+            let mut worst = 0.0f64;
+            for _ in 0..2000 {
+                a = p.half_steps(a, h).1;
+                b = p.half_steps_scaled(b, h).1;
+                worst = worst.max((a.u - b.u).abs()).max((a.z - b.z).abs());
+            }
+            assert!(worst < 1e-13, "slowdown {slowdown}, h {h}: {worst:e}");
+            assert!(a != start && a.energy(TAU) > 0.4, "it moved: {a:?}");
         }
     }
 

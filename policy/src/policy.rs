@@ -640,7 +640,14 @@ impl Policy {
             std::mem::swap(&mut self.f_start, &mut self.f_end);
         }
         let start = self.reference;
-        let (mid, end) = osc_params.half_steps(start, h);
+        // The time-scaled oscillator takes the shorter-latency RK4 (the
+        // same RK4 up to rounding); the literal coupling keeps the
+        // recording's bits (`exact_forcing`).
+        let (mid, end) = if exact_forcing(self.phase_coupling) {
+            osc_params.half_steps(start, h)
+        } else {
+            osc_params.half_steps_scaled(start, h)
+        };
         let phases = self.kernel_phases(fresh_start, start, mid, end, k);
         let sqrt_e0 = e0.sqrt();
         for (m, (rot, &delta)) in self.rotations.iter().zip(&self.deltas).enumerate() {
