@@ -739,16 +739,21 @@ impl Policy {
                     }
                 }
                 None => {
-                    let rows = y.iter_mut().zip(ydot.iter_mut()).zip(ym);
-                    for (j, ((y, yd), &ym)) in rows.enumerate() {
-                        let drive = sb * ym;
+                    // Equal-length slices, indexed: the compiler drops the
+                    // bounds checks and vectorises (same operations per
+                    // DOF, so the same bits as a scalar loop).
+                    let n = y.len();
+                    let (ydot, ym) = (&mut ydot[..n], &ym[..n]);
+                    let (f0, fm, f1) = (&f0[..n], &fm[..n], &f1[..n]);
+                    for j in 0..n {
+                        let drive = sb * ym[j];
                         let g1 = drive + s * f1[j];
-                        let next = w.decay * *y
+                        let next = w.decay * y[j]
                             + w.w0 * (drive + s * f0[j])
                             + w.wm * (drive + s * fm[j])
                             + w.w1 * g1;
-                        *y = next;
-                        *yd = g1 - lambda * next;
+                        y[j] = next;
+                        ydot[j] = g1 - lambda * next;
                     }
                 }
             }
