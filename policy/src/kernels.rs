@@ -181,6 +181,8 @@ struct Grid {
     h: f64,
     /// `e^{−hΔ²}`.
     q: f64,
+    /// `1/Δ`, 1/rad.
+    inv_spacing: f64,
 }
 
 impl KernelEval {
@@ -203,6 +205,7 @@ impl KernelEval {
                 spacing,
                 h,
                 q: (-h * spacing * spacing).exp(),
+                inv_spacing: 1.0 / spacing,
             }),
         }
     }
@@ -276,7 +279,14 @@ impl KernelEval {
         } else {
             offset.rem_euclid(TAU)
         };
-        let x = offset / g.spacing;
+        // (The fast path multiplies by 1/Δ: no division on the chain; it
+        // may round a tie the other way, which moves i0 by one and δ to
+        // the other ±Δ/2: the same kernels and values.)
+        let x = if LIBRARY_EXP {
+            offset / g.spacing
+        } else {
+            offset * g.inv_spacing
+        };
         let mut i0 = x.round() as usize;
         let delta = (x - i0 as f64) * g.spacing;
         while i0 >= n {
@@ -289,8 +299,12 @@ impl KernelEval {
         // each way, i.e. at its two nearest images.
         let hd = g.h * g.spacing;
         let up_ratio0 = exp(hd * delta - 0.5 * hd * g.spacing);
-        // e^{−hΔδ − hΔ²/2} = q / e^{hΔδ − hΔ²/2}
-        let down_ratio0 = if up_ratio0 > 1e-150 {
+        // e^{−hΔδ − hΔ²/2} = q / e^{hΔδ − hΔ²/2}; the fast path takes its
+        // own exponential instead, beside the first (no division after
+        // it; both within 4 ulp).
+        let down_ratio0 = if !LIBRARY_EXP {
+            exp(-hd * delta - 0.5 * hd * g.spacing)
+        } else if up_ratio0 > 1e-150 {
             g.q / up_ratio0
         } else {
             exp(-hd * delta - 0.5 * hd * g.spacing)
