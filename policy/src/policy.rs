@@ -108,6 +108,10 @@ pub struct Policy {
     e0: Ramp,
     k: Ramp,
     midpoint: Vec<Ramp>,
+    /// True while some midpoint ramp may be moving (set with the
+    /// targets, cleared by the tick that finds none moving), so that a
+    /// tick does not test every DOF's ramp when none moves.
+    midpoint_moving: bool,
     alpha_u: Ramp,
     alpha_y: Ramp,
 
@@ -228,6 +232,7 @@ impl Policy {
             e0: Ramp::new(pattern.e0),
             k: Ramp::new(k0),
             midpoint: midpoint_fit.iter().map(|&m| Ramp::new(m)).collect(),
+            midpoint_moving: false,
             alpha_u: Ramp::new(config.alpha_u),
             alpha_y: Ramp::new(config.alpha_y),
             f_start: vec![0.0; blocks],
@@ -492,6 +497,7 @@ impl Policy {
         }
         set(&mut self.alpha_u, p.alpha_u);
         set(&mut self.alpha_y, p.alpha_y);
+        self.midpoint_moving = self.midpoint.iter().any(Ramp::is_moving);
         for (ym, r) in self.ym.iter_mut().zip(&self.midpoint) {
             *ym = r.value();
         }
@@ -765,11 +771,16 @@ impl Policy {
         self.k.advance(h);
         self.alpha_u.advance(h);
         self.alpha_y.advance(h);
-        for (r, ym) in self.midpoint.iter_mut().zip(&mut self.ym) {
-            if r.is_moving() {
-                r.advance(h);
-                *ym = r.value();
+        if self.midpoint_moving {
+            let mut moving = false;
+            for (r, ym) in self.midpoint.iter_mut().zip(&mut self.ym) {
+                if r.is_moving() {
+                    r.advance(h);
+                    *ym = r.value();
+                    moving |= r.is_moving();
+                }
             }
+            self.midpoint_moving = moving;
         }
     }
 }
