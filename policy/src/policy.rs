@@ -656,26 +656,39 @@ impl Policy {
         };
         let phases = self.kernel_phases(fresh_start, start, mid, end, k);
         let sqrt_e0 = e0.sqrt();
+        let exact = exact_forcing(self.phase_coupling);
         for (m, (rot, &delta)) in self.rotations.iter().zip(&self.deltas).enumerate() {
             let block = m * stride..(m + 1) * stride;
             let at = |s| at_member(*rot, s, k);
-            let phi = |p: f64| member_kernel_phase(p, delta);
+            // (Under the literal coupling each member's phase is its own
+            // rotated state's `atan2`, as recorded.)
+            let phi = |p: f64, s: OscillatorState| {
+                if exact {
+                    at(s).kernel_phase(k)
+                } else {
+                    member_kernel_phase(p, delta)
+                }
+            };
             if fresh_start {
                 self.forcing.eval_at(
-                    phi(phases[0]),
+                    phi(phases[0], start),
                     at(start).z,
                     sqrt_e0,
                     &mut self.f_start[block.clone()],
                 );
             }
             self.forcing.eval_at(
-                phi(phases[1]),
+                phi(phases[1], mid),
                 at(mid).z,
                 sqrt_e0,
                 &mut self.f_mid[block.clone()],
             );
-            self.forcing
-                .eval_at(phi(phases[2]), at(end).z, sqrt_e0, &mut self.f_end[block]);
+            self.forcing.eval_at(
+                phi(phases[2], end),
+                at(end).z,
+                sqrt_e0,
+                &mut self.f_end[block],
+            );
         }
         self.reference = end;
         self.f_end_at = Some((k, e0));
