@@ -163,11 +163,11 @@ impl KernelBank {
 /// activations follow a recurrence: with `δ` the distance to the nearest
 /// centre and `Δ` the spacing, `Ψ(δ − (m+1)Δ) = Ψ(δ − mΔ) · r_m` with
 /// `r_{m+1} = r_m · e^{−hΔ²}`, so one evaluation costs two exponentials
-/// instead of one per kernel (branch-free ones, within 4 ulp of
-/// `f64::exp`: `fastmath::exp_nonpos`; the activations agree with the
-/// general path to 1e-12, tested below). Images on both sides of the circle are
-/// summed, as in [`KernelBank::normalized`]. Other banks use the general
-/// path.
+/// instead of one per kernel (the policy's playback takes branch-free
+/// ones, within 4 ulp of `f64::exp`: `fastmath::exp_nonpos`; both forms
+/// agree with the general path to 1e-12, tested below). Images on both
+/// sides of the circle are summed, as in [`KernelBank::normalized`].
+/// Other banks use the general path.
 #[derive(Debug, Clone, PartialEq)]
 pub struct KernelEval {
     bank: KernelBank,
@@ -240,6 +240,13 @@ impl KernelEval {
     /// and returns their sum; the normalised activation is `Ψ_i / sum`.
     /// Only for uniform grids ([`is_uniform`](Self::is_uniform)); others
     /// must use [`normalized`](Self::normalized). Allocation-free.
+    ///
+    /// This (and [`normalized`](Self::normalized), which the fit uses)
+    /// keeps the library `exp` and the division: the least-squares fit is
+    /// ill-conditioned enough that the fast recurrence's few-ulp
+    /// activations moved fitted weights by up to 3e-6 of the largest
+    /// (measured, 2026-12-21), so fitting keeps its bits and only the
+    /// policy's playback (`crate::forcing`) takes the fast form.
     #[inline(always)]
     pub fn visit<C: ?Sized>(
         &self,
@@ -247,13 +254,14 @@ impl KernelEval {
         ctx: &mut C,
         f: impl FnMut(&mut C, usize, f64),
     ) -> f64 {
-        self.visit_with::<false, C>(phi, ctx, f)
+        self.visit_with::<true, C>(phi, ctx, f)
     }
 
     /// [`visit`](Self::visit) with the library `exp` when `LIBRARY_EXP`
-    /// (the recurrence's bits as before 2026-12-21, which the policy
-    /// keeps for [`PhaseCoupling::Paper`](crate::PhaseCoupling::Paper)),
-    /// else the branch-free one.
+    /// (the recurrence's bits as before 2026-12-21: the fit, and the
+    /// policy under [`PhaseCoupling::Paper`](crate::PhaseCoupling::Paper)),
+    /// else the branch-free one without division (the policy's playback
+    /// under time scaling).
     #[inline(always)]
     pub(crate) fn visit_with<const LIBRARY_EXP: bool, C: ?Sized>(
         &self,
@@ -440,6 +448,23 @@ mod tests {
                 bank.normalized(phi, &mut a, &mut ia);
                 fast.normalized(phi, &mut b, &mut ib);
                 for (x, y) in a.iter().zip(&b) {
+                    assert!((x - y).abs() < 1e-12, "n {n} h {h} phi {phi}: {x} vs {y}");
+                }
+            }
+        }
+        // The playback's form (branch-free exp, no division) too.
+        for &(n, h) in &[(25, DEFAULT_WIDTH), (25, 4.0 * DEFAULT_WIDTH), (7, 0.3)] {
+            let bank = KernelBank::uniform(n, h).expect("valid bank");
+            let fast = KernelEval::new(&bank);
+            let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
+            let mut ia = vec![0; n];
+            for step in 0..1000 {
+                let phi = -PI + TAU * step as f64 / 1000.0;
+                bank.normalized(phi, &mut a, &mut ia);
+                b.fill(0.0);
+                let sum = fast.visit_with::<false, _>(phi, &mut b, |b, i, v| b[i] += v);
+                for (x, y) in a.iter().zip(&b) {
+                    let y = y / sum;
                     assert!((x - y).abs() < 1e-12, "n {n} h {h} phi {phi}: {x} vs {y}");
                 }
             }
