@@ -16,6 +16,7 @@ use std::f64::consts::{PI, TAU};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{PolicyError, Result, check_positive};
+use crate::fastmath::exp_nonpos;
 
 /// Kernels below `exp(-CUTOFF)` relative to the largest are treated as zero.
 const CUTOFF: f64 = 40.0;
@@ -162,9 +163,11 @@ impl KernelBank {
 /// activations follow a recurrence: with `δ` the distance to the nearest
 /// centre and `Δ` the spacing, `Ψ(δ − (m+1)Δ) = Ψ(δ − mΔ) · r_m` with
 /// `r_{m+1} = r_m · e^{−hΔ²}`, so one evaluation costs two exponentials
-/// instead of one per kernel. Images on both sides of the circle are
-/// summed, as in [`KernelBank::normalized`]. Other banks use the general
-/// path.
+/// instead of one per kernel (the policy's playback takes branch-free
+/// ones, within 4 ulp of `f64::exp`: `fastmath::exp_nonpos`; both forms
+/// agree with the general path to 1e-12, tested below). Images on both
+/// sides of the circle are summed, as in [`KernelBank::normalized`].
+/// Other banks use the general path.
 #[derive(Debug, Clone, PartialEq)]
 pub struct KernelEval {
     bank: KernelBank,
@@ -178,6 +181,8 @@ struct Grid {
     h: f64,
     /// `e^{−hΔ²}`.
     q: f64,
+    /// `1/Δ`, 1/rad.
+    inv_spacing: f64,
 }
 
 impl KernelEval {
@@ -200,6 +205,7 @@ impl KernelEval {
                 spacing,
                 h,
                 q: (-h * spacing * spacing).exp(),
+                inv_spacing: 1.0 / spacing,
             }),
         }
     }
@@ -234,13 +240,40 @@ impl KernelEval {
     /// and returns their sum; the normalised activation is `Ψ_i / sum`.
     /// Only for uniform grids ([`is_uniform`](Self::is_uniform)); others
     /// must use [`normalized`](Self::normalized). Allocation-free.
+    ///
+    /// This (and [`normalized`](Self::normalized), which the fit uses)
+    /// keeps the library `exp` and the division: the least-squares fit is
+    /// ill-conditioned enough that the fast recurrence's few-ulp
+    /// activations moved fitted weights by up to 3e-6 of the largest
+    /// (measured, 2026-12-21), so fitting keeps its bits and only the
+    /// policy's playback (`crate::forcing`) takes the fast form.
     #[inline(always)]
     pub fn visit<C: ?Sized>(
         &self,
         phi: f64,
         ctx: &mut C,
+        f: impl FnMut(&mut C, usize, f64),
+    ) -> f64 {
+        self.visit_with::<true, C>(phi, ctx, f)
+    }
+
+    /// [`visit`](Self::visit) with the library `exp` when `LIBRARY_EXP`
+    /// (the recurrence's bits as before 2026-12-21: the fit, and the
+    /// policy under [`PhaseCoupling::Paper`](crate::PhaseCoupling::Paper)),
+    /// else the branch-free one without division (the policy's playback
+    /// under time scaling).
+    #[inline(always)]
+    pub(crate) fn visit_with<const LIBRARY_EXP: bool, C: ?Sized>(
+        &self,
+        phi: f64,
+        ctx: &mut C,
         mut f: impl FnMut(&mut C, usize, f64),
     ) -> f64 {
+        // Both exponents of the recurrence are ≤ 0 (|δ| ≤ Δ/2, up to a
+        // rounding of 1e-16 that `exp_nonpos` takes too), and so is the
+        // far image's: the branch-free exponential serves them, within
+        // 4 ulp of the library's (tested in `fastmath`).
+        let exp = |a: f64| if LIBRARY_EXP { a.exp() } else { exp_nonpos(a) };
         let Some(g) = self.grid else {
             unreachable_general();
             return 0.0;
@@ -254,7 +287,14 @@ impl KernelEval {
         } else {
             offset.rem_euclid(TAU)
         };
-        let x = offset / g.spacing;
+        // (The fast path multiplies by 1/Δ: no division on the chain; it
+        // may round a tie the other way, which moves i0 by one and δ to
+        // the other ±Δ/2: the same kernels and values.)
+        let x = if LIBRARY_EXP {
+            offset / g.spacing
+        } else {
+            offset * g.inv_spacing
+        };
         let mut i0 = x.round() as usize;
         let delta = (x - i0 as f64) * g.spacing;
         while i0 >= n {
@@ -266,12 +306,16 @@ impl KernelEval {
         // multiplication chains overlap. Each kernel but i0 is met once
         // each way, i.e. at its two nearest images.
         let hd = g.h * g.spacing;
-        let up_ratio0 = (hd * delta - 0.5 * hd * g.spacing).exp();
-        // e^{−hΔδ − hΔ²/2} = q / e^{hΔδ − hΔ²/2}
-        let down_ratio0 = if up_ratio0 > 1e-150 {
+        let up_ratio0 = exp(hd * delta - 0.5 * hd * g.spacing);
+        // e^{−hΔδ − hΔ²/2} = q / e^{hΔδ − hΔ²/2}; the fast path takes its
+        // own exponential instead, beside the first (no division after
+        // it; both within 4 ulp).
+        let down_ratio0 = if !LIBRARY_EXP {
+            exp(-hd * delta - 0.5 * hd * g.spacing)
+        } else if up_ratio0 > 1e-150 {
             g.q / up_ratio0
         } else {
-            (-hd * delta - 0.5 * hd * g.spacing).exp()
+            exp(-hd * delta - 0.5 * hd * g.spacing)
         };
         let (mut up_value, mut up_ratio, mut up_i) = (1.0, up_ratio0, i0);
         let (mut down_value, mut down_ratio) = (down_ratio0, down_ratio0 * g.q);
@@ -309,7 +353,7 @@ impl KernelEval {
         // (relative value e^{−h((2π−|δ|)² − δ²)/2} = e^{−2πh(π−|δ|)}).
         let far = 2.0 * std::f64::consts::PI * g.h * (std::f64::consts::PI - delta.abs());
         if far < CUTOFF {
-            let v = (-far).exp();
+            let v = exp(-far);
             f(ctx, i0, v);
             sum += v;
         }
@@ -404,6 +448,23 @@ mod tests {
                 bank.normalized(phi, &mut a, &mut ia);
                 fast.normalized(phi, &mut b, &mut ib);
                 for (x, y) in a.iter().zip(&b) {
+                    assert!((x - y).abs() < 1e-12, "n {n} h {h} phi {phi}: {x} vs {y}");
+                }
+            }
+        }
+        // The playback's form (branch-free exp, no division) too.
+        for &(n, h) in &[(25, DEFAULT_WIDTH), (25, 4.0 * DEFAULT_WIDTH), (7, 0.3)] {
+            let bank = KernelBank::uniform(n, h).expect("valid bank");
+            let fast = KernelEval::new(&bank);
+            let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
+            let mut ia = vec![0; n];
+            for step in 0..1000 {
+                let phi = -PI + TAU * step as f64 / 1000.0;
+                bank.normalized(phi, &mut a, &mut ia);
+                b.fill(0.0);
+                let sum = fast.visit_with::<false, _>(phi, &mut b, |b, i, v| b[i] += v);
+                for (x, y) in a.iter().zip(&b) {
+                    let y = y / sum;
                     assert!((x - y).abs() < 1e-12, "n {n} h {h} phi {phi}: {x} vs {y}");
                 }
             }

@@ -32,7 +32,11 @@
 //! 2. the forcing term ([`crate::forcing`]) is evaluated at the start,
 //!    middle and end of the tick (the start value is reused from the
 //!    previous tick's end when nothing changed, so a tick costs two kernel
-//!    evaluations);
+//!    evaluations), at kernel phases that follow the start's by the angle
+//!    between the states (a division and a short series instead of an
+//!    `atan2` each; `atan2` again every 1024 ticks and after a reset or a
+//!    change of `k` or `E0`; under [`PhaseCoupling::Paper`] `atan2`
+//!    throughout, see `exact_forcing`);
 //! 3. each DOF's linear equation `ẏ = −λ y + g(t)` is integrated exactly for
 //!    its stiff part `λ = sβ + α_y` with `g` interpolated quadratically
 //!    through the three points ([`crate::etd`]).
@@ -55,7 +59,9 @@ use crate::error::{
 use crate::etd::{EtdWeights, SharedTick, step_shared, step_shared_exact};
 use crate::fastmath::PHI_SERIES_MAX;
 use crate::forcing::Forcing;
-use crate::oscillator::{OscillatorParams, OscillatorState, cycle_phase_from_kernel_phase};
+use crate::oscillator::{
+    OscillatorParams, OscillatorState, cycle_phase_from_kernel_phase, kernel_phase_from,
+};
 use crate::pattern::Pattern;
 use crate::ramp::Ramp;
 
@@ -84,6 +90,13 @@ pub struct Policy {
     /// Each member's rotation of the reference: `(cos δ_m, sin δ_m)` with
     /// `δ_m = 2π·offset_m`, `None` at offset 0 (the reference itself).
     rotations: Vec<Option<(f64, f64)>>,
+    /// `δ_m = 2π·offset_m`, rad: member `m`'s kernel phase is the
+    /// reference's minus `δ_m`.
+    deltas: Vec<f64>,
+    /// The reference's kernel phase `φ` at the end of the last tick (rad)
+    /// and how many ticks it has been tracked since the last `atan2`
+    /// (0: none to track from); see [`Policy::kernel_phases`].
+    phase_end: (f64, u32),
     /// The group's one integrated oscillator (offset 0).
     reference: OscillatorState,
     /// `(k, E0)` the oscillator state was last stepped at; see
@@ -95,6 +108,10 @@ pub struct Policy {
     e0: Ramp,
     k: Ramp,
     midpoint: Vec<Ramp>,
+    /// True while some midpoint ramp may be moving (set with the
+    /// targets, cleared by the tick that finds none moving), so that a
+    /// tick does not test every DOF's ramp when none moves.
+    midpoint_moving: bool,
     alpha_u: Ramp,
     alpha_y: Ramp,
 
@@ -188,7 +205,7 @@ impl Policy {
         let members = offsets.len();
         let n = members * pn;
         let k0 = pattern.k0();
-        let forcing = Forcing::new(pattern);
+        let forcing = Forcing::new(pattern).exact(exact_forcing(config.phase_coupling));
         let blocks = members * forcing.stride();
         let midpoint_fit: Vec<f64> = (0..n).map(|d| pattern.midpoint[d % pn]).collect();
         Self {
@@ -205,6 +222,8 @@ impl Policy {
             t: 0.0,
             ticks: 0,
             rotations: offsets.iter().map(|&o| rotation(o)).collect(),
+            deltas: offsets.iter().map(|&o| TAU * o).collect(),
+            phase_end: (0.0, 0),
             offsets: offsets.to_vec(),
             reference: OscillatorState::on_limit_cycle(theta, pattern.e0, k0),
             osc_at: (k0, pattern.e0),
@@ -213,6 +232,7 @@ impl Policy {
             e0: Ramp::new(pattern.e0),
             k: Ramp::new(k0),
             midpoint: midpoint_fit.iter().map(|&m| Ramp::new(m)).collect(),
+            midpoint_moving: false,
             alpha_u: Ramp::new(config.alpha_u),
             alpha_y: Ramp::new(config.alpha_y),
             f_start: vec![0.0; blocks],
@@ -477,6 +497,7 @@ impl Policy {
         }
         set(&mut self.alpha_u, p.alpha_u);
         set(&mut self.alpha_y, p.alpha_y);
+        self.midpoint_moving = self.midpoint.iter().any(Ramp::is_moving);
         for (ym, r) in self.ym.iter_mut().zip(&self.midpoint) {
             *ym = r.value();
         }
@@ -509,6 +530,7 @@ impl Policy {
         self.t = 0.0;
         self.ticks = 0;
         self.f_end_at = None;
+        self.phase_end = (0.0, 0);
         self.ydot = self.velocity_at_rest();
         Ok(())
     }
@@ -559,6 +581,42 @@ impl Policy {
         self.osc_at = (k, e0);
     }
 
+    /// The reference's kernel phases `φ = atan2(z, k u)` (rad) at the
+    /// tick's start, middle and end, for the kernels. The start is the
+    /// last tick's end when that is still the state's phase (no reset, no
+    /// change of `k` or `E0`, whose state scaling keeps the angle only up
+    /// to rounding) and was tracked fewer than [`PHASE_RESYNC_TICKS`]
+    /// ticks; otherwise `atan2`. The middle and the end follow from the
+    /// start by the angle between the states
+    /// ([`kernel_phase_from`]: a division and a short series instead of
+    /// two `atan2`, each within ~1.5e-15 rad of its `atan2`). Bound: at
+    /// most [`PHASE_RESYNC_TICKS`] such steps chain, so the phases stay
+    /// within ~2e-12 rad of `atan2`'s; measured against the oracle in
+    /// `tests/trajectory.rs`.
+    #[inline]
+    fn kernel_phases(
+        &mut self,
+        fresh_start: bool,
+        start: OscillatorState,
+        mid: OscillatorState,
+        end: OscillatorState,
+        k: f64,
+    ) -> [f64; 3] {
+        if exact_forcing(self.phase_coupling) {
+            return [start, mid, end].map(|s| s.kernel_phase(k));
+        }
+        let (last, age) = self.phase_end;
+        let (phi0, age) = if fresh_start || age == 0 || age >= PHASE_RESYNC_TICKS {
+            (start.kernel_phase(k), 1)
+        } else {
+            (last, age + 1)
+        };
+        let phi_mid = kernel_phase_from(start, phi0, mid, k);
+        let phi_end = kernel_phase_from(start, phi0, end, k);
+        self.phase_end = (phi_end, age);
+        [phi0, phi_mid, phi_end]
+    }
+
     fn step_inner(&mut self, measured: Option<&[f64]>) {
         let h = self.dt;
         let (k, e0) = (self.k.value(), self.e0.value());
@@ -588,18 +646,49 @@ impl Policy {
             std::mem::swap(&mut self.f_start, &mut self.f_end);
         }
         let start = self.reference;
-        let mid = osc_params.rk4(start, 0.5 * h);
-        let end = osc_params.rk4(mid, 0.5 * h);
-        for (m, rot) in self.rotations.iter().enumerate() {
+        // The time-scaled oscillator takes the shorter-latency RK4 (the
+        // same RK4 up to rounding); the literal coupling keeps the
+        // recording's bits (`exact_forcing`).
+        let (mid, end) = if exact_forcing(self.phase_coupling) {
+            osc_params.half_steps(start, h)
+        } else {
+            osc_params.half_steps_scaled(start, h)
+        };
+        let phases = self.kernel_phases(fresh_start, start, mid, end, k);
+        let sqrt_e0 = e0.sqrt();
+        let exact = exact_forcing(self.phase_coupling);
+        for (m, (rot, &delta)) in self.rotations.iter().zip(&self.deltas).enumerate() {
             let block = m * stride..(m + 1) * stride;
             let at = |s| at_member(*rot, s, k);
+            // (Under the literal coupling each member's phase is its own
+            // rotated state's `atan2`, as recorded.)
+            let phi = |p: f64, s: OscillatorState| {
+                if exact {
+                    at(s).kernel_phase(k)
+                } else {
+                    member_kernel_phase(p, delta)
+                }
+            };
             if fresh_start {
-                self.forcing
-                    .eval(at(start), k, e0, &mut self.f_start[block.clone()]);
+                self.forcing.eval_at(
+                    phi(phases[0], start),
+                    at(start).z,
+                    sqrt_e0,
+                    &mut self.f_start[block.clone()],
+                );
             }
-            self.forcing
-                .eval(at(mid), k, e0, &mut self.f_mid[block.clone()]);
-            self.forcing.eval(at(end), k, e0, &mut self.f_end[block]);
+            self.forcing.eval_at(
+                phi(phases[1], mid),
+                at(mid).z,
+                sqrt_e0,
+                &mut self.f_mid[block.clone()],
+            );
+            self.forcing.eval_at(
+                phi(phases[2], end),
+                at(end).z,
+                sqrt_e0,
+                &mut self.f_end[block],
+            );
         }
         self.reference = end;
         self.f_end_at = Some((k, e0));
@@ -669,16 +758,21 @@ impl Policy {
                     }
                 }
                 None => {
-                    let rows = y.iter_mut().zip(ydot.iter_mut()).zip(ym);
-                    for (j, ((y, yd), &ym)) in rows.enumerate() {
-                        let drive = sb * ym;
+                    // Equal-length slices, indexed: the compiler drops the
+                    // bounds checks and vectorises (same operations per
+                    // DOF, so the same bits as a scalar loop).
+                    let n = y.len();
+                    let (ydot, ym) = (&mut ydot[..n], &ym[..n]);
+                    let (f0, fm, f1) = (&f0[..n], &fm[..n], &f1[..n]);
+                    for j in 0..n {
+                        let drive = sb * ym[j];
                         let g1 = drive + s * f1[j];
-                        let next = w.decay * *y
+                        let next = w.decay * y[j]
                             + w.w0 * (drive + s * f0[j])
                             + w.wm * (drive + s * fm[j])
                             + w.w1 * g1;
-                        *y = next;
-                        *yd = g1 - lambda * next;
+                        y[j] = next;
+                        ydot[j] = g1 - lambda * next;
                     }
                 }
             }
@@ -690,12 +784,51 @@ impl Policy {
         self.k.advance(h);
         self.alpha_u.advance(h);
         self.alpha_y.advance(h);
-        for (r, ym) in self.midpoint.iter_mut().zip(&mut self.ym) {
-            if r.is_moving() {
-                r.advance(h);
-                *ym = r.value();
+        if self.midpoint_moving {
+            let mut moving = false;
+            for (r, ym) in self.midpoint.iter_mut().zip(&mut self.ym) {
+                if r.is_moving() {
+                    r.advance(h);
+                    *ym = r.value();
+                    moving |= r.is_moving();
+                }
             }
+            self.midpoint_moving = moving;
         }
+    }
+}
+
+/// True when the forcing keeps its bits as before the tick-speed work
+/// of 2026-12-21 (kernel phases by `atan2`, kernels with the library
+/// `exp`): under [`PhaseCoupling::Paper`]. Its perturbed dynamics amplify
+/// an ulp: on `tests/trajectory.rs`'s Fig 3 input (a tracking error
+/// `ỹ − y` of 0.02 rad at 7 rad/s from 10 s), a 1e-15 rad difference in
+/// `y` (the faster forcing's rounding) grew to 1e-8 rad of phase between
+/// 11 and 16 s before it decayed, ten times issue 10's bound, whereas
+/// the same input under [`PhaseCoupling::TimeScaling`] stays within
+/// 1e-12 rad. So the literal coupling keeps the recording's bits and
+/// the default one takes the faster forcing.
+#[inline]
+fn exact_forcing(coupling: PhaseCoupling) -> bool {
+    coupling == PhaseCoupling::Paper
+}
+
+/// Ticks the kernel phase is tracked by rotation before it is taken from
+/// `atan2` again (see `Policy::kernel_phases`): bounds the tracked
+/// phase's drift to ~1.5e-15 rad per tick × 1024 ≈ 2e-12 rad, for a cost
+/// of one `atan2` per second at 1 kHz.
+const PHASE_RESYNC_TICKS: u32 = 1024;
+
+/// Member kernel phase `φ − δ` (rad) from the reference's `φ ∈ (−π, π]`
+/// and the member's `δ ∈ [0, 2π)`, wrapped into `(−π, π]`. At `δ = 0`
+/// exactly `φ`.
+#[inline]
+fn member_kernel_phase(phi: f64, delta: f64) -> f64 {
+    let p = phi - delta;
+    if p <= -std::f64::consts::PI {
+        p + TAU
+    } else {
+        p
     }
 }
 
