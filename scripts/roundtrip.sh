@@ -24,7 +24,10 @@ done
 DIR=$(mktemp -d)
 export MOTION_SERVER=127.0.0.1:$PORT
 ctl() { "$BIN/motionctl" "$@"; }
-cleanup() { kill "${ROBOTS[@]:-}" "${DAEMON:-}" 2>/dev/null || true; }
+cleanup() {
+  kill "${ROBOTS[@]:-}" "${DAEMON:-}" 2>/dev/null || true
+  wait 2>/dev/null || true   # the port is free again when this returns
+}
 trap cleanup EXIT
 ROBOTS=()
 
