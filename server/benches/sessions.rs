@@ -149,6 +149,7 @@ async fn run(robots_rt: tokio::runtime::Handle, kind: &str, n: usize, seconds: f
     let mut p50 = Vec::new();
     let (mut p99, mut max, mut compute, mut missed, mut ticks, mut track) =
         (0.0f64, 0.0f64, 0.0f64, 0u64, 0u64, 0.0f64);
+    let (mut paced, mut stale) = (0u64, 0u64);
     let mut realtime = true;
     for id in &ids {
         let s = sessions
@@ -166,6 +167,8 @@ async fn run(robots_rt: tokio::runtime::Handle, kind: &str, n: usize, seconds: f
         compute = compute.max(s.compute_p99_us);
         missed += s.missed;
         ticks += s.ticks;
+        paced += s.paced_ticks;
+        stale += s.stale_ticks;
         track = track.max(s.tracking_error_rms_rad);
         realtime &= s.realtime;
     }
@@ -184,7 +187,7 @@ async fn run(robots_rt: tokio::runtime::Handle, kind: &str, n: usize, seconds: f
         trips.extend(p.await.unwrap_or_default());
     }
     println!(
-        "{kind} x{n}, 1 kHz, {seconds} s: lateness p50 {:.1} us (median over sessions), p99 {:.1} us (worst), max {:.1} us (worst); missed {missed} of {ticks} ticks; compute p99 {:.1} us (worst); tracking rms {:.4} rad (worst); SCHED_FIFO {realtime}",
+        "{kind} x{n}, 1 kHz, {seconds} s: lateness p50 {:.1} us (median over sessions), p99 {:.1} us (worst), max {:.1} us (worst); missed {missed} of {ticks} ticks, {paced} paced by the robot, {stale} stale; compute p99 {:.1} us (worst); tracking rms {:.4} rad (worst); SCHED_FIFO {realtime}",
         quantile(&mut p50, 0.5),
         p99,
         max,
