@@ -51,17 +51,6 @@ async fn healthy_watch(sc: &mut Sessions, id: &str, rate_hz: f64, seconds: f64) 
     (n, last - first.unwrap_or(last))
 }
 
-async fn stats(sc: &mut Sessions, id: &str) -> v1::TickStats {
-    sc.get_session(v1::GetSessionRequest { id: id.into() })
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap()
-        .stats
-        .unwrap()
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn stuck_watchers_and_dropped_connections_leave_sessions_and_other_clients_alone() {
     let (_dir, db) = temp_db();
@@ -86,9 +75,9 @@ async fn stuck_watchers_and_dropped_connections_leave_sessions_and_other_clients
         .unwrap()
         .id;
     // Without abuse: a 50 Hz watcher for 2 s.
-    let before = stats(&mut sc, &id).await;
+    let before = session_stats(&mut sc, &id).await;
     let (alone, _) = healthy_watch(&mut sc, &id, 50.0, 2.0).await;
-    let quiet = stats(&mut sc, &id).await;
+    let quiet = session_stats(&mut sc, &id).await;
     let rss_before = rss_bytes();
 
     // 30 watchers at the engine's full 250 Hz, each on its own
@@ -150,7 +139,7 @@ async fn stuck_watchers_and_dropped_connections_leave_sessions_and_other_clients
     let asked = Instant::now();
     d.demo_names().await;
     let answered = asked.elapsed();
-    let after = stats(&mut sc, &id).await;
+    let after = session_stats(&mut sc, &id).await;
     let rss_after = rss_bytes();
     let missed = |a: &v1::TickStats, b: &v1::TickStats| {
         let (t, m) = (b.ticks - a.ticks, b.missed - a.missed);

@@ -53,17 +53,7 @@ async fn sample(gc: &mut Groups, sc: &mut Sessions) -> Snapshot {
         .unwrap();
     // Read right after the group: the missed count moves by at most the
     // few deadlines missed in between, a negligible part of the windows.
-    let stats = sc
-        .get_session(v1::GetSessionRequest {
-            id: g.session_id.clone(),
-        })
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap()
-        .stats
-        .unwrap();
+    let stats = session_stats(sc, &g.session_id).await;
     Snapshot {
         tick: g.tick,
         executed: g.tick.saturating_sub(stats.missed),

@@ -69,15 +69,7 @@ async fn a_lost_link_holds_at_once_and_silence_after_the_watchdog() {
     assert!(flowed > 150, "setpoints flow at ~1 kHz: {flowed} in 0.3 s");
     // The robot's states pace the session's ticks (issue 10), and the
     // statistics say so.
-    let stats = sc
-        .get_session(v1::GetSessionRequest { id: s.id.clone() })
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap()
-        .stats
-        .unwrap();
+    let stats = session_stats(&mut sc, &s.id).await;
     assert!(
         stats.paced_ticks > 0 && stats.paced_ticks <= stats.ticks,
         "paced {} of {} ticks",

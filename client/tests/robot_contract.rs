@@ -28,6 +28,29 @@ fn at(states: &[(f64, Vec<f64>)], t: f64) -> f64 {
         .expect("states")
 }
 
+/// Runs `motion-robot` as `arm` against `server` with a slow servo
+/// (`--lag-s 0.5`, so a robot that did not hold would keep moving for
+/// seconds) and a 0.1 s hold timeout, plus `more` arguments.
+fn motion_robot(server: &Fake, more: &[&str]) -> std::process::Output {
+    let addr = server.addr.to_string();
+    let mut args = vec![
+        "--server",
+        addr.as_str(),
+        "--robot",
+        "arm",
+        "--lag-s",
+        "0.5",
+        "--hold-after",
+        "0.1",
+    ];
+    args.extend_from_slice(more);
+    Command::new(env!("CARGO_BIN_EXE_motion-robot"))
+        .args(args)
+        .env_remove("MOTION_TOKEN")
+        .output()
+        .expect("motion-robot runs")
+}
+
 #[test]
 fn motion_robot_holds_when_setpoints_stop_and_when_the_link_drops_then_links_again() {
     // Link 1: setpoints towards 0.8 rad for 0.4 s, none for 0.6 s (link
@@ -41,26 +64,10 @@ fn motion_robot_holds_when_setpoints_stop_and_when_the_link_drops_then_links_aga
         ]],
         ..Options::default()
     });
-    // A slow servo (0.5 s), so a robot that did not hold would keep
-    // moving towards the last setpoint for seconds.
-    let out = Command::new(env!("CARGO_BIN_EXE_motion-robot"))
-        .args([
-            "--server",
-            &server.addr.to_string(),
-            "--robot",
-            "arm",
-            "--lag-s",
-            "0.5",
-            "--hold-after",
-            "0.1",
-            "--reconnect-after",
-            "0.3",
-            "--exit-after",
-            "2.5",
-        ])
-        .env_remove("MOTION_TOKEN")
-        .output()
-        .expect("motion-robot runs");
+    let out = motion_robot(
+        &server,
+        &["--reconnect-after", "0.3", "--exit-after", "2.5"],
+    );
     let stderr = String::from_utf8_lossy(&out.stderr);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{stderr}");
@@ -128,22 +135,7 @@ fn motion_robot_ignores_setpoints_of_an_older_lease() {
         ]],
         ..Options::default()
     });
-    let out = Command::new(env!("CARGO_BIN_EXE_motion-robot"))
-        .args([
-            "--server",
-            &server.addr.to_string(),
-            "--robot",
-            "arm",
-            "--lag-s",
-            "0.5",
-            "--hold-after",
-            "0.1",
-            "--exit-after",
-            "1.3",
-        ])
-        .env_remove("MOTION_TOKEN")
-        .output()
-        .expect("motion-robot runs");
+    let out = motion_robot(&server, &["--exit-after", "1.3"]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     let seen = server.seen.lock().expect("lock");

@@ -111,29 +111,21 @@ impl Forcing {
             // construction (`is_x86_feature_detected!`).
             #[allow(unsafe_code)]
             unsafe {
-                if self.exact {
-                    forcing_avx2::<true>(
-                        &self.bank,
-                        &self.wz,
-                        &self.wb,
-                        phi,
-                        z,
-                        sqrt_e0,
-                        &mut self.visited,
-                        out,
-                    )
+                let wide: unsafe fn(_, _, _, _, _, _, _, _) = if self.exact {
+                    forcing_avx2::<true>
                 } else {
-                    forcing_avx2::<false>(
-                        &self.bank,
-                        &self.wz,
-                        &self.wb,
-                        phi,
-                        z,
-                        sqrt_e0,
-                        &mut self.visited,
-                        out,
-                    )
-                }
+                    forcing_avx2::<false>
+                };
+                wide(
+                    &self.bank,
+                    &self.wz,
+                    &self.wb,
+                    phi,
+                    z,
+                    sqrt_e0,
+                    &mut self.visited,
+                    out,
+                )
             };
             return;
         }

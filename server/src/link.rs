@@ -42,8 +42,6 @@ pub struct Accepted {
     pub joints: Vec<String>,
     /// This daemon's hold on the robot's lease while the link is open.
     pub lease: LeaseGuard,
-    /// The lease's epoch when the link was accepted.
-    pub lease_epoch: u64,
 }
 
 /// Reads and checks the hello: the robot must be a stored remote robot,
@@ -102,7 +100,6 @@ pub async fn accept(
         ));
     }
     let lease = node.hold(&def.name).await?;
-    let lease_epoch = node.epoch(&def.name).await.unwrap_or_default();
     if !slot.open_link() {
         return Err(ServiceError::FailedPrecondition(format!(
             "robot `{}` already has a link open",
@@ -114,7 +111,6 @@ pub async fn accept(
         slot: slot.clone(),
         joints: expected,
         lease,
-        lease_epoch,
     })
 }
 
@@ -169,7 +165,6 @@ pub async fn run(
         slot,
         joints,
         lease,
-        ..
     } = link;
     let joints = joints.len();
     let mut drivers = slot.drivers();

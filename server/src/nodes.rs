@@ -147,14 +147,14 @@ impl Node {
         self.settings.timeout.mul_f64(0.75)
     }
 
-    /// The fence of `robot` while this daemon holds its lease.
-    pub async fn fence(&self, robot: &str) -> Option<Arc<LeaseFence>> {
-        self.held.lock().await.get(robot).map(|h| h.fence.clone())
-    }
-
-    /// The epoch of this daemon's lease on `robot`, while it holds one.
-    pub async fn epoch(&self, robot: &str) -> Option<u64> {
-        self.held.lock().await.get(robot).map(|h| h.epoch)
+    /// The fence of `robot` and its lease's epoch while this daemon holds
+    /// its lease.
+    pub async fn lease(&self, robot: &str) -> Option<(Arc<LeaseFence>, u64)> {
+        self.held
+            .lock()
+            .await
+            .get(robot)
+            .map(|h| (h.fence.clone(), h.epoch))
     }
 
     /// Serves `robot` here: takes its lease unless this daemon holds it
@@ -162,10 +162,11 @@ impl Node {
     /// holds it and it has not expired.
     pub async fn hold(self: &Arc<Self>, robot: &str) -> ServiceResult<LeaseGuard> {
         let mut held = self.held.lock().await;
-        if let Some(h) = held.get_mut(robot)
+        let epoch = if let Some(h) = held.get_mut(robot)
             && !h.lost
         {
             h.count += 1;
+            h.epoch
         } else {
             let started = Instant::now();
             let now = unix_ms();
@@ -197,10 +198,12 @@ impl Node {
                     epoch,
                 },
             );
-        }
+            epoch
+        };
         Ok(LeaseGuard {
             node: self.clone(),
             robot: robot.to_owned(),
+            epoch,
         })
     }
 
@@ -397,6 +400,15 @@ impl Node {
 pub struct LeaseGuard {
     node: Arc<Node>,
     robot: String,
+    epoch: u64,
+}
+
+impl LeaseGuard {
+    /// The lease's epoch when this hold was taken (the fencing token
+    /// setpoints carry).
+    pub fn epoch(&self) -> u64 {
+        self.epoch
+    }
 }
 
 impl Drop for LeaseGuard {
@@ -456,7 +468,7 @@ mod tests {
         let storage = Storage::open(&dir.path().join("n.db")).await.expect("open");
         let a = node(&storage, "a").await;
         let guard = a.hold("arm").await.expect("a takes arm");
-        let fence = a.fence("arm").await.expect("a fence");
+        let (fence, _) = a.lease("arm").await.expect("a fence");
         assert!(fence.is_open());
         a.beat(&[]).await.expect("beat");
         assert!(fence.is_open(), "renewed");
@@ -481,7 +493,7 @@ mod tests {
         // stays closed for the sessions that had it).
         assert!(storage.release_lease("arm", "b").await.expect("release"));
         let again = a.hold("arm").await.expect("a takes arm again");
-        let renewed = a.fence("arm").await.expect("fence");
+        let (renewed, _) = a.lease("arm").await.expect("fence");
         assert!(renewed.is_open() && !fence.is_open());
         assert!(!Arc::ptr_eq(&renewed, &fence));
         drop((guard, again));

@@ -114,7 +114,7 @@ impl RobotService for RobotApi {
             msg: Some(v1::link_response::Msg::Accepted(v1::LinkAccepted {
                 joints: accepted.joints.clone(),
                 watchdog_s: self.state.config.link_watchdog_s,
-                lease_epoch: accepted.lease_epoch,
+                lease_epoch: accepted.lease.epoch(),
             })),
         };
         if tx.send(Ok(hello)).await.is_err() {

@@ -585,6 +585,21 @@ impl Daemon {
     }
 }
 
+/// The session's tick statistics as `GetSession` answers them now.
+pub async fn session_stats(
+    sc: &mut v1::session_service_client::SessionServiceClient<Channel>,
+    id: &str,
+) -> v1::TickStats {
+    sc.get_session(v1::GetSessionRequest { id: id.into() })
+        .await
+        .unwrap()
+        .into_inner()
+        .session
+        .unwrap()
+        .stats
+        .unwrap()
+}
+
 /// Waits (up to `within`) until the session's state is `want`.
 pub async fn wait_state(
     sc: &mut v1::session_service_client::SessionServiceClient<Channel>,

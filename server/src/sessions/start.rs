@@ -713,14 +713,13 @@ impl Sessions {
                 let (mut be, ends) = remote_backend(limits.to_vec(), pose);
                 // Driven only while this daemon's lease on it is known held
                 // (the start took it above).
-                let fence = self.node.fence(&robot.name).await.ok_or_else(|| {
+                let (fence, epoch) = self.node.lease(&robot.name).await.ok_or_else(|| {
                     ServiceError::Internal(format!(
                         "robot `{}`: no lease fence after taking its lease",
                         robot.name
                     ))
                 })?;
                 be.fence_with(fence);
-                let epoch = self.node.epoch(&robot.name).await.unwrap_or_default();
                 Ok((
                     Box::new(be),
                     Some((slot.clone(), robot.name.clone(), ends, epoch)),
