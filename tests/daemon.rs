@@ -662,9 +662,11 @@ async fn python_client_uploads_fits_and_reads_back() {
 async fn out_of_range_configuration_is_refused_before_anything_is_written() {
     let (_dir, db) = temp_db();
     type Edit = fn(&mut motion_server::Config);
-    let cases: [(Edit, &str); 3] = [
+    let cases: [(Edit, &str); 5] = [
         (|c| c.rt_cpus = vec![4096], "CPU 4096"),
         (|c| c.link_watchdog_s = 0.0, "link_watchdog_s"),
+        (|c| c.pace_early = 0.95, "pace_early"),
+        (|c| c.pace_early = f64::NAN, "pace_early"),
         // Checked also without the built-in sim robot.
         (
             |c| {

@@ -470,6 +470,7 @@ fn seeds(anchor: &str) -> Vec<(&'static str, Vec<Vec<u8>>)> {
                 take_over: false,
                 keepalive_s: 0.0,
                 record: true,
+                pace_early: Some(0.5),
             })],
         ),
         (

@@ -122,6 +122,89 @@ async fn a_lost_link_holds_at_once_and_silence_after_the_watchdog() {
     d.stop().await;
 }
 
+/// Pacing is the daemon's setting (`--pace-early`) unless a start asks for
+/// its own (`StartSessionRequest.pace_early`), which is checked at the
+/// boundary; the session's `started` event says which it runs with.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn pacing_follows_the_daemon_flag_and_the_start_request() {
+    let (_dir, db) = temp_db();
+    let mut config = motion_server::Config::with_database(db.clone());
+    config.pace_early = 0.0;
+    let d = Daemon::start_with(config).await;
+    d.add_robot(remote_knee_robot("arm")).await;
+    d.import("knee", knee_pattern_json()).await;
+    let robot = d.link_knee_robot("arm").await;
+    let mut sc = v1::session_service_client::SessionServiceClient::new(d.channel().await);
+    let start = |pace_early: Option<f64>| v1::StartSessionRequest {
+        robot: "arm".into(),
+        pattern: Some(v1::PatternRef {
+            library: "knee".into(),
+            version: 0,
+        }),
+        soft_start_s: Some(0.2),
+        pace_early,
+        ..Default::default()
+    };
+    for bad in [0.95, -0.1, f64::NAN, f64::INFINITY] {
+        let e = sc.start_session(start(Some(bad))).await.unwrap_err();
+        assert_eq!(e.code(), tonic::Code::InvalidArgument, "{bad}: {e:?}");
+        assert!(e.message().contains("pace_early"), "{bad}: {e:?}");
+    }
+    // (the daemon's 0, then the request's 0.9)
+    for (asked, paces) in [(None, false), (Some(0.9), true)] {
+        let s = sc
+            .start_session(start(asked))
+            .await
+            .unwrap()
+            .into_inner()
+            .session
+            .unwrap();
+        wait_state(
+            &mut sc,
+            &s.id,
+            v1::SessionState::Running,
+            Duration::from_secs(5),
+        )
+        .await;
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let stats = session_stats(&mut sc, &s.id).await;
+        assert!(stats.ticks > 150, "{} ticks", stats.ticks);
+        if paces {
+            assert!(
+                stats.paced_ticks > 0,
+                "{asked:?}: paced 0 of {}",
+                stats.ticks
+            );
+        } else {
+            assert_eq!(stats.paced_ticks, 0, "{asked:?}: of {}", stats.ticks);
+        }
+        let events = sc
+            .list_session_events(v1::ListSessionEventsRequest { id: s.id.clone() })
+            .await
+            .unwrap()
+            .into_inner()
+            .events;
+        let started = events.iter().find(|e| e.kind == "started").unwrap();
+        let detail: serde_json::Value = serde_json::from_str(&started.detail_json).unwrap();
+        assert_eq!(detail["pace_early"], asked.unwrap_or(0.0), "{detail}");
+        sc.stop_session(v1::StopSessionRequest {
+            id: s.id.clone(),
+            ..Default::default()
+        })
+        .await
+        .unwrap();
+        wait_state(
+            &mut sc,
+            &s.id,
+            v1::SessionState::Stopped,
+            Duration::from_secs(5),
+        )
+        .await;
+    }
+    drop(robot);
+    d.stop().await;
+}
+
 /// One scripted fault of [`a_faulty_robot_stream_stays_inside_the_limits_and_is_reported`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Fault {

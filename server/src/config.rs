@@ -99,6 +99,15 @@ pub struct Config {
     /// long, seconds.
     #[arg(long, env = "MOTION_LINK_WATCHDOG_S", default_value_t = 0.1)]
     pub link_watchdog_s: f64,
+    /// Robot-paced ticks for remote robots, as a fraction of the tick
+    /// period in [0, 0.9]: a joint state that arrives up to this much of a
+    /// period before a tick's deadline starts that tick at once, so its
+    /// setpoint goes back without waiting out the deadline (the round
+    /// trip); with no state the tick keeps its deadline. 0 turns pacing
+    /// off (every tick at its deadline). A session's `pace_early` field
+    /// overrides it. Groups and simulated robots always keep deadlines.
+    #[arg(long, env = "MOTION_PACE_EARLY", default_value_t = motion_engine::MAX_PACE_EARLY)]
+    pub pace_early: f64,
     /// Longest stretch of a session its recording keeps, seconds, in
     /// (0, 86400] (sessions on simulated robots are always recorded; the
     /// 29-joint humanoid at 1 kHz stores ≈ 28 MB a minute). A longer
@@ -345,6 +354,18 @@ impl Config {
             return invalid(
                 "link_watchdog_s",
                 format!("= {} must lie in [0.001, 60] s", self.link_watchdog_s),
+            );
+        }
+        if !(self.pace_early.is_finite()
+            && (0.0..=motion_engine::MAX_PACE_EARLY).contains(&self.pace_early))
+        {
+            return invalid(
+                "pace_early",
+                format!(
+                    "= {} must lie in [0, {}] of a tick period",
+                    self.pace_early,
+                    motion_engine::MAX_PACE_EARLY
+                ),
             );
         }
         if !(self.rt_load_limit > 0.0 && self.rt_load_limit <= 1.0) {

@@ -284,6 +284,7 @@ pub async fn serve_with_listeners(
             sessions::SessionSettings {
                 watchdog_s: config.link_watchdog_s,
                 record_max_s: config.record_max_s,
+                pace_early: config.pace_early,
                 rt_cpus: config.rt_cpus.clone(),
                 rt_load_limit: config.rt_load_limit,
                 rt_cpu_count: if config.rt_cpus.is_empty() {

@@ -136,6 +136,7 @@ pub fn group_spec(req: &v1::StartGroupRequest, owner: &str) -> ServiceResult<Sta
         take_over: req.take_over,
         keepalive_s: keepalive(req.keepalive_s)?,
         record: false,
+        pace_early: None,
     })
 }
 
@@ -163,6 +164,13 @@ pub fn start_spec(req: &v1::StartSessionRequest, owner: &str) -> ServiceResult<S
         take_over: req.take_over,
         keepalive_s: keepalive(req.keepalive_s)?,
         record: req.record,
+        pace_early: in_range_opt(
+            "pace_early",
+            req.pace_early,
+            0.0,
+            motion_engine::MAX_PACE_EARLY,
+            "periods",
+        )?,
     })
 }
 

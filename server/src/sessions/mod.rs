@@ -62,6 +62,10 @@ pub struct SessionSettings {
     /// Longest stretch of a session its recording keeps, s (the rest is
     /// counted as lost: its replay says incomplete).
     pub record_max_s: f64,
+    /// Robot-paced ticks of remote single-robot sessions, fraction of a
+    /// period in [0, 0.9] (`--pace-early`; 0: off), unless the start asks
+    /// for its own.
+    pub pace_early: f64,
 }
 
 /// Which sessions a listing shows.

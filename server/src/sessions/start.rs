@@ -101,6 +101,9 @@ pub struct StartSpec {
     /// Record the session for replay (always on when a member is
     /// simulated).
     pub record: bool,
+    /// Robot-paced ticks, fraction of a period in [0, 0.9] (validated;
+    /// `None`: the daemon's setting). Only a single remote robot paces.
+    pub pace_early: Option<f64>,
 }
 
 /// One member, resolved.
@@ -455,6 +458,7 @@ impl Sessions {
             || members
                 .iter()
                 .any(|m| matches!(m.def.kind, RobotKind::Simulated(_)));
+        let pace_early = spec.pace_early.unwrap_or(self.settings.pace_early);
         let session_config = SessionConfig {
             record: recorded,
             name: id.clone(),
@@ -464,6 +468,7 @@ impl Sessions {
             realtime: true,
             watchdog: self.settings.watchdog_s,
             cpu: self.next_cpu(),
+            pace_early,
             ..SessionConfig::default()
         };
         let pinned_to = session_config.cpu;
@@ -582,6 +587,7 @@ impl Sessions {
                 "took_over": took_over,
                 "e0": prepared.targets.e0,
                 "frequency_hz": prepared.targets.k / std::f64::consts::TAU,
+                "pace_early": pace_early,
             }),
         );
         let actor = Actor {

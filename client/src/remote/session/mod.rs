@@ -203,6 +203,13 @@ pub(crate) struct StartArgs {
     /// sessions on simulated robots are always recorded).
     #[arg(long)]
     record: bool,
+    /// Robot-paced ticks on a remote robot, fraction of a tick period (0
+    /// to 0.9): a joint state arriving up to this much of a period before
+    /// a tick's deadline starts the tick at once, so the setpoint returns
+    /// sooner; 0 keeps every tick at its deadline [default: the daemon's
+    /// --pace-early, 0.9 unless set]
+    #[arg(long, value_name = "FRACTION")]
+    pace_early: Option<f64>,
     #[command(flatten)]
     knobs: Knobs,
 }
@@ -478,6 +485,7 @@ fn start_request(a: &StartArgs) -> Result<v1::StartSessionRequest> {
         take_over: a.take_over,
         keepalive_s,
         record: a.record,
+        pace_early: a.pace_early,
     })
 }
 
@@ -670,7 +678,23 @@ async fn perturb(ctx: &Ctx, a: &PerturbArgs) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
+    use clap::Parser;
+
     use super::*;
+
+    #[derive(Debug, Parser)]
+    struct Wrap {
+        #[command(flatten)]
+        a: StartArgs,
+    }
+
+    #[test]
+    fn pace_early_is_the_daemons_unless_asked() {
+        let w = Wrap::try_parse_from(["start", "knee", "--robot", "arm"]).expect("parses");
+        assert_eq!(start_request(&w.a).expect("request").pace_early, None);
+        let w = Wrap::try_parse_from(["start", "knee", "--pace-early", "0"]).expect("parses");
+        assert_eq!(start_request(&w.a).expect("request").pace_early, Some(0.0));
+    }
 
     #[test]
     fn perturbations_start_now_or_in_a_while() {
