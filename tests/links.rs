@@ -124,7 +124,9 @@ async fn a_lost_link_holds_at_once_and_silence_after_the_watchdog() {
 
 /// Pacing is the daemon's setting (`--pace-early`) unless a start asks for
 /// its own (`StartSessionRequest.pace_early`), which is checked at the
-/// boundary; the session's `started` event says which it runs with.
+/// boundary; the session's `started` event says which it runs with. The
+/// link's dwell (the daemon's share of the round trip) is shown while a
+/// session drives the robot.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn pacing_follows_the_daemon_flag_and_the_start_request() {
     let (_dir, db) = temp_db();
@@ -166,9 +168,16 @@ async fn pacing_follows_the_daemon_flag_and_the_start_request() {
             Duration::from_secs(5),
         )
         .await;
-        tokio::time::sleep(Duration::from_millis(300)).await;
+        // Over a second: the link publishes its dwell once a second.
+        tokio::time::sleep(Duration::from_millis(1300)).await;
         let stats = session_stats(&mut sc, &s.id).await;
-        assert!(stats.ticks > 150, "{} ticks", stats.ticks);
+        assert!(stats.ticks > 650, "{} ticks", stats.ticks);
+        let link = link_status(&d, "arm").await;
+        let (p50, p99) = (link.dwell_p50_us.unwrap(), link.dwell_p99_us.unwrap());
+        assert!(
+            0.0 < p50 && p50 <= p99 && p99 < 100_000.0,
+            "{asked:?}: dwell p50 {p50} us, p99 {p99} us"
+        );
         if paces {
             assert!(
                 stats.paced_ticks > 0,
@@ -201,8 +210,26 @@ async fn pacing_follows_the_daemon_flag_and_the_start_request() {
         )
         .await;
     }
+    // No session drives the robot: its dwell figures go within two
+    // windows.
+    let t0 = Instant::now();
+    while link_status(&d, "arm").await.dwell_p50_us.is_some() {
+        assert!(t0.elapsed() < Duration::from_secs(5), "dwell still shown");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
     drop(robot);
     d.stop().await;
+}
+
+async fn link_status(d: &Daemon, robot: &str) -> v1::LinkStatus {
+    let mut fc = v1::fleet_service_client::FleetServiceClient::new(d.channel().await);
+    let fleet = fc
+        .get_fleet(v1::GetFleetRequest {})
+        .await
+        .unwrap()
+        .into_inner();
+    let r = fleet.robots.into_iter().find(|r| r.name == robot).unwrap();
+    r.link.unwrap()
 }
 
 /// One scripted fault of [`a_faulty_robot_stream_stays_inside_the_limits_and_is_reported`].

@@ -27,6 +27,7 @@ use std::time::{Duration, Instant};
 
 use common::{gait_pattern_json, play_robot, quantile};
 use motion_proto::v1;
+use motion_proto::v1::fleet_service_client::FleetServiceClient;
 use motion_proto::v1::pattern_service_client::PatternServiceClient;
 use motion_proto::v1::robot_service_client::RobotServiceClient;
 use motion_proto::v1::session_service_client::SessionServiceClient;
@@ -172,6 +173,22 @@ async fn run(robots_rt: tokio::runtime::Handle, kind: &str, n: usize, seconds: f
         track = track.max(s.tracking_error_rms_rad);
         realtime &= s.realtime;
     }
+    // The daemon's share of the round trip, as each link measured it over
+    // its last second (before the sessions stop).
+    let (mut dwell50, mut dwell99) = (Vec::new(), 0.0f64);
+    if kind == "remote" {
+        let fleet = FleetServiceClient::new(channel.clone())
+            .get_fleet(v1::GetFleetRequest {})
+            .await
+            .expect("fleet")
+            .into_inner();
+        for link in fleet.robots.iter().filter_map(|r| r.link.as_ref()) {
+            if let (Some(m), Some(q)) = (link.dwell_p50_us, link.dwell_p99_us) {
+                dwell50.push(m);
+                dwell99 = dwell99.max(q);
+            }
+        }
+    }
     for id in &ids {
         let _ = sessions
             .stop_session(v1::StopSessionRequest {
@@ -215,6 +232,11 @@ async fn run(robots_rt: tokio::runtime::Handle, kind: &str, n: usize, seconds: f
         println!(
             "  round trip joint state -> setpoint over gRPC loopback: median {m:.0} us, p99 {q99:.0} us ({} samples)",
             trips.len()
+        );
+        println!(
+            "  of which in the daemon (a state's receipt by its link task -> the first setpoint from it handed to the stream, last second): median {:.0} us (median over robots), p99 {dwell99:.0} us (worst; {} robots reporting)",
+            quantile(&mut dwell50, 0.5),
+            dwell50.len()
         );
         let mut gaps = common::SEND_AFTER_SETPOINT
             .lock()

@@ -8,7 +8,7 @@
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use motion_engine::Setpoint;
 use motion_proto::v1;
@@ -135,6 +135,75 @@ pub(crate) fn watch_signal(
     .ok()
 }
 
+/// States remembered for the dwell: more than a robot can send between
+/// two ticks, however bursty.
+const DWELL_STATES: usize = 64;
+/// Dwell samples kept per window (one per tick at 1 kHz for one second).
+const DWELL_SAMPLES: usize = 1024;
+/// How often the dwell figures are published, about.
+const DWELL_WINDOW: Duration = Duration::from_secs(1);
+
+/// The daemon's share of the round trip, measured where the link task
+/// sees both ends: the receipt of a joint state and the hand-off of the
+/// first setpoint computed from it (`Setpoint::measurement_seq`). Its
+/// median and p99 over about a second go to the slot's link quality.
+/// Everything here is the tokio side; the RT thread is not involved.
+struct Dwell {
+    /// `(seq, received)` of recent states, oldest first.
+    states: std::collections::VecDeque<(u64, Instant)>,
+    /// Dwell samples of this window, µs.
+    samples: Vec<f64>,
+    window_start: Instant,
+}
+
+impl Dwell {
+    fn new() -> Self {
+        Self {
+            states: std::collections::VecDeque::with_capacity(DWELL_STATES),
+            samples: Vec::with_capacity(DWELL_SAMPLES),
+            window_start: Instant::now(),
+        }
+    }
+
+    /// A state was taken at `at`.
+    fn received(&mut self, seq: u64, at: Instant) {
+        if self.states.len() == DWELL_STATES {
+            self.states.pop_front();
+        }
+        self.states.push_back((seq, at));
+    }
+
+    /// A setpoint computed from state `seq` was handed to the stream at
+    /// `at`: the first for that state is a sample.
+    fn handed_off(&mut self, seq: u64, at: Instant) {
+        while let Some(&(q, received)) = self.states.front() {
+            if q > seq {
+                break;
+            }
+            self.states.pop_front();
+            if q == seq && self.samples.len() < DWELL_SAMPLES {
+                self.samples
+                    .push(at.saturating_duration_since(received).as_secs_f64() * 1e6);
+            }
+        }
+    }
+
+    /// Publishes the window's median and p99 once it is over.
+    fn publish(&mut self, slot: &RemoteSlot, now: Instant) {
+        if now.saturating_duration_since(self.window_start) < DWELL_WINDOW {
+            return;
+        }
+        self.window_start = now;
+        if self.samples.is_empty() {
+            return;
+        }
+        self.samples.sort_by(f64::total_cmp);
+        let at = |q: f64| self.samples[((self.samples.len() - 1) as f64 * q).round() as usize];
+        slot.publish_dwell(at(0.5), at(0.99));
+        self.samples.clear();
+    }
+}
+
 /// What woke the link task.
 enum Wake {
     /// A message (or the end) of the robot's stream.
@@ -171,6 +240,7 @@ pub async fn run(
     let mut poll = tokio::time::interval(FORWARD_PERIOD);
     poll.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut scratch = Setpoint::default();
+    let mut dwell = Dwell::new();
     let reason = 'link: loop {
         drivers.mark_unchanged();
         let signal = slot.signal();
@@ -208,7 +278,9 @@ pub async fn run(
                         let _ = out.send(Err(e.into())).await;
                         break 'link "invalid state";
                     }
-                    slot.push_measurement(s.seq, &s.position);
+                    if slot.push_measurement(s.seq, &s.position) {
+                        dwell.received(s.seq, Instant::now());
+                    }
                 }
                 Wake::Inbound(Ok(Some(_))) => {
                     let e = ServiceError::invalid("msg", "after the hello, send only joint states");
@@ -232,9 +304,15 @@ pub async fn run(
                         s.drain();
                     }
                     slot.take_setpoints(&mut scratch, |session, epoch, s| {
-                        out.try_send(Ok(setpoint_to_wire(session, epoch, s)))
-                            .is_ok()
+                        let sent = out
+                            .try_send(Ok(setpoint_to_wire(session, epoch, s)))
+                            .is_ok();
+                        if sent {
+                            dwell.handed_off(s.measurement_seq, Instant::now());
+                        }
+                        sent
                     });
+                    dwell.publish(&slot, Instant::now());
                 }
                 Wake::Driver => continue 'link,
                 Wake::Closed => break 'link "robot went away",

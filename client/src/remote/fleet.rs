@@ -161,6 +161,7 @@ impl View for v1::RobotStatus {
                 "states_per_s": l.states_per_s, "last_state_age_s": l.last_state_age_s,
                 "states": l.states, "sequence_gaps": l.sequence_gaps,
                 "stale_states": l.stale_states, "setpoints_dropped": l.setpoints_dropped,
+                "dwell_p50_us": l.dwell_p50_us, "dwell_p99_us": l.dwell_p99_us,
             })
         });
         serde_json::json!({
@@ -375,6 +376,8 @@ mod tests {
                 sequence_gaps: 3,
                 stale_states: 0,
                 setpoints_dropped: 7,
+                dwell_p50_us: Some(61.0),
+                dwell_p99_us: None,
             }),
             sessions: vec![v1::FleetSession {
                 id: "s4".into(),
@@ -437,6 +440,8 @@ mod tests {
         assert_eq!(v["kind"], "remote");
         assert_eq!(v["link"]["sequence_gaps"], 3);
         assert_eq!(v["link"]["setpoints_dropped"], 7);
+        assert_eq!(v["link"]["dwell_p50_us"], 61.0);
+        assert!(v["link"]["dwell_p99_us"].is_null());
         assert_eq!(v["session"]["owner"], "alice");
         assert_eq!(v["session"]["pattern"], "walk@2");
         assert_eq!(v["session"]["frequency_hz"], 0.9);

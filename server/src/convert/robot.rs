@@ -114,6 +114,8 @@ impl From<&RobotStatus> for v1::RobotStatus {
                 sequence_gaps: l.sequence_gaps,
                 stale_states: l.stale_states,
                 setpoints_dropped: l.setpoints_dropped,
+                dwell_p50_us: l.dwell_p50_us,
+                dwell_p99_us: l.dwell_p99_us,
             }),
             sessions: r
                 .sessions

@@ -141,6 +141,10 @@ async fn refresh(state: &AppState) {
             metrics::counter!(LINK_GAPS, &label()).absolute(q.sequence_gaps);
             metrics::counter!(LINK_STALE, &label()).absolute(q.stale_states);
             metrics::counter!(LINK_DROPPED, &label()).absolute(q.setpoints_dropped);
+            for (quantile, v) in [("0.5", q.dwell_p50_us), ("0.99", q.dwell_p99_us)] {
+                metrics::gauge!(LINK_DWELL, "robot" => name.clone(), "quantile" => quantile)
+                    .set(v.map_or(f64::NAN, |us| us * 1e-6));
+            }
         }
     }
 }

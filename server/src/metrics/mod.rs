@@ -88,6 +88,11 @@ pub const LINK_STALE: &str = "motion_link_stale_states_total";
 pub const LINK_DROPPED: &str = "motion_link_setpoints_dropped_total";
 /// Joint states per second over the last second, by `robot`; gauge.
 pub const LINK_RATE: &str = "motion_link_states_per_second";
+/// The daemon's share of a remote robot's round trip (a joint state's
+/// receipt to the hand-off of the first setpoint computed from it) over
+/// the last second, seconds, by `robot` and `quantile` (`0.5`, `0.99`);
+/// gauge, NaN while no session drives the robot.
+pub const LINK_DWELL: &str = "motion_link_dwell_seconds";
 /// Fits finished, by `method` (`batch`, `lwr`, `rls`) and `result` (`ok`,
 /// `error`, `cancelled`).
 pub const FITS: &str = "motion_fits_total";
@@ -211,6 +216,11 @@ fn describe() {
         "setpoints dropped because the robot did not take them fast enough"
     );
     describe_gauge!(LINK_RATE, "joint states per second over the last second");
+    describe_gauge!(
+        LINK_DWELL,
+        Unit::Seconds,
+        "a joint state's receipt to the hand-off of the first setpoint computed from it, over the last second"
+    );
     describe_counter!(FITS, "fits finished, by method and result");
     describe_histogram!(
         FIT_DURATION,

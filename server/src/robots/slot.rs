@@ -52,6 +52,9 @@ struct SlotState {
     window_states: u64,
     /// States per second over the last full window (about 1 s).
     rate_hz: f64,
+    /// The link task's last dwell figures: when, and the median and p99
+    /// in µs (see [`RemoteSlot::publish_dwell`]).
+    dwell: Option<(Instant, f64, f64)>,
 }
 
 /// How well a remote robot's link is doing (for the fleet view; the web
@@ -73,6 +76,13 @@ pub struct LinkQuality {
     pub stale_states: u64,
     /// Setpoints dropped: the robot did not take them fast enough.
     pub setpoints_dropped: u64,
+    /// The daemon's share of the robot's round trip, µs: from the link
+    /// task's receipt of a joint state to its hand-off (to the robot's
+    /// stream) of the first setpoint computed from it; median over the
+    /// last second (`None`: no session drove the robot then).
+    pub dwell_p50_us: Option<f64>,
+    /// 99th percentile of the same, µs.
+    pub dwell_p99_us: Option<f64>,
 }
 
 /// Live state of one remote robot.
@@ -273,6 +283,13 @@ impl RemoteSlot {
         n
     }
 
+    /// Publishes the link task's dwell figures of its last window
+    /// (median and p99, µs), shown by [`quality`](Self::quality) for two
+    /// windows.
+    pub fn publish_dwell(&self, p50_us: f64, p99_us: f64) {
+        self.state.locked().dwell = Some((Instant::now(), p50_us, p99_us));
+    }
+
     /// The newest measured pose, if any arrived.
     pub fn pose(&self) -> Option<Vec<f64>> {
         self.state.locked().pose.clone()
@@ -317,7 +334,13 @@ impl RemoteSlot {
             Some(a) if a < 2.0 * RATE_WINDOW.as_secs_f64() => s.rate_hz,
             _ => 0.0,
         };
+        let dwell = s
+            .dwell
+            .filter(|(at, ..)| at.elapsed() < 2 * RATE_WINDOW)
+            .map(|(_, p50, p99)| (p50, p99));
         LinkQuality {
+            dwell_p50_us: dwell.map(|d| d.0),
+            dwell_p99_us: dwell.map(|d| d.1),
             connected: self.connected(),
             states_per_s: rate,
             last_state_age_s: age,
