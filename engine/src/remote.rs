@@ -182,17 +182,17 @@ impl RemoteBackend {
 /// queued is waiting in the measurement ring, and its arrival signal (an
 /// eventfd) wakes the RT thread blocked in `poll(2)` between ticks.
 impl Arrivals for RemoteBackend {
-    fn pending(&self) -> bool {
-        self.measurements.slots() > self.joints.len()
+    fn pending(&self) -> usize {
+        self.measurements.slots() / (1 + self.joints.len())
     }
 
-    fn wait(&mut self, timeout: std::time::Duration) {
+    fn wait(&mut self, timeout: std::time::Duration, seen: usize) {
         let Some(arrival) = &self.arrival else {
             std::thread::sleep(timeout);
             return;
         };
         arrival.drain();
-        if self.pending() {
+        if self.pending() > seen {
             return;
         }
         // An error (EINTR, or none left to report) only ends this wait

@@ -12,7 +12,7 @@ use motion_policy::Policy;
 use rtrb::{Consumer, Producer};
 
 use crate::backend::Backend;
-use crate::clock::Clock;
+use crate::clock::{Clock, PaceWindow};
 use crate::command::Command;
 use crate::config::SessionConfig;
 use crate::frame::{FrameLayout, FrameSource};
@@ -238,8 +238,12 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
         let early = Duration::from_nanos(self.pace_early_ns);
         let paced = match self.backend.arrivals() {
             Some(arrivals) if !early.is_zero() => {
-                let earliest = deadline.saturating_sub(early);
-                self.clock.wait_paced(earliest, deadline, arrivals)
+                let window = PaceWindow {
+                    previous: deadline.saturating_sub(Duration::from_nanos(self.dt_ns)),
+                    earliest: deadline.saturating_sub(early),
+                    deadline,
+                };
+                self.clock.wait_paced(window, arrivals)
             }
             _ => {
                 self.clock.sleep_until(deadline);

@@ -38,6 +38,9 @@ struct FakeRobotClock {
     period: Duration,
     phase: Duration,
     silent: std::ops::Range<Duration>,
+    /// One state sent out of schedule: `(seq, when)`, between its
+    /// neighbours (the later states keep their times, one number up).
+    early: Option<(u64, Duration)>,
     /// The next state's sequence number.
     next: u64,
     /// When the tick now running started.
@@ -48,7 +51,7 @@ struct FakeRobotClock {
 
 impl FakeRobotClock {
     fn arrival(&self, seq: u64) -> Duration {
-        self.period * (seq - 1) as u32 + self.phase
+        extra_arrival(self.period, self.phase, self.early, seq)
     }
 
     /// Delivers every state due by `t`; true when one was pushed.
@@ -90,34 +93,53 @@ impl Clock for FakeRobotClock {
         self.started = self.now;
     }
 
-    fn wait_paced(
-        &mut self,
-        earliest: Duration,
-        deadline: Duration,
-        arrivals: &mut dyn Arrivals,
-    ) -> bool {
+    /// Steps the engine's [`Pacer`] (the rule the real clock runs) at
+    /// every scripted arrival and at every time it asks to be woken.
+    fn wait_paced(&mut self, window: PaceWindow, arrivals: &mut dyn Arrivals) -> bool {
         self.collect();
-        self.now = self.now.max(earliest);
         self.deliver_until(self.now);
-        if arrivals.pending() {
-            self.started = self.now;
-            return true;
-        }
-        // Step through the states due before the deadline; the first one
-        // the robot really sends starts the tick.
-        while self.arrival(self.next) <= deadline {
-            let at = self.arrival(self.next);
-            self.now = self.now.max(at);
-            if self.deliver_until(at) {
-                self.started = self.now;
-                assert!(arrivals.pending(), "a pushed state is pending");
-                return true;
+        let mut pacer = Pacer::new(window);
+        loop {
+            match pacer.step(self.now, arrivals.pending()) {
+                PaceStep::Start => {
+                    self.now = self.now.max(window.earliest);
+                    self.deliver_until(self.now);
+                    self.started = self.now;
+                    return true;
+                }
+                PaceStep::Deadline => {
+                    self.deliver_until(self.now);
+                    self.started = self.now;
+                    return false;
+                }
+                PaceStep::Until(t) => {
+                    let next = self.arrival(self.next);
+                    if next <= t {
+                        self.now = self.now.max(next);
+                        self.deliver_until(next);
+                    } else {
+                        self.now = t;
+                    }
+                }
             }
         }
-        self.now = self.now.max(deadline);
-        self.deliver_until(self.now);
-        self.started = self.now;
-        false
+    }
+}
+
+/// When state `seq` arrives: the scripted schedule (`(seq − 1) · period +
+/// phase`), with an extra state `e` sent at `at` (the states after it
+/// keep their times, numbered one up).
+fn extra_arrival(
+    period: Duration,
+    phase: Duration,
+    extra: Option<(u64, Duration)>,
+    seq: u64,
+) -> Duration {
+    let on_schedule = |n: u64| period * (n - 1) as u32 + phase;
+    match extra {
+        Some((e, at)) if seq == e => at,
+        Some((e, _)) if seq > e => on_schedule(seq - 1),
+        _ => on_schedule(seq),
     }
 }
 
@@ -129,6 +151,17 @@ fn paced_session(
     silent: std::ops::Range<Duration>,
     ticks: u64,
 ) -> (Seen, Vec<Frame>, SessionStats, FakeRobotTiming) {
+    paced_session_with(phase_ns, pace_early, silent, None, ticks)
+}
+
+/// [`paced_session`] with one extra state (see [`extra_arrival`]).
+fn paced_session_with(
+    phase_ns: u64,
+    pace_early: f64,
+    silent: std::ops::Range<Duration>,
+    early: Option<(u64, Duration)>,
+    ticks: u64,
+) -> (Seen, Vec<Frame>, SessionStats, FakeRobotTiming) {
     let p = pattern();
     let (backend, ends) = remote_backend(joints(3, 50.0), vec![0.0; 3]);
     let seen = Arc::new(Mutex::new(Seen::default()));
@@ -138,6 +171,7 @@ fn paced_session(
         period: Duration::from_nanos(T_NS),
         phase: Duration::from_nanos(phase_ns),
         silent,
+        early,
         next: 1,
         started: Duration::ZERO,
         setpoint: Setpoint::default(),
@@ -146,6 +180,7 @@ fn paced_session(
     let timing = FakeRobotTiming {
         period: clock.period,
         phase: clock.phase,
+        early,
     };
     let mut c = config(ticks);
     c.pace_early = pace_early;
@@ -158,11 +193,12 @@ fn paced_session(
 struct FakeRobotTiming {
     period: Duration,
     phase: Duration,
+    early: Option<(u64, Duration)>,
 }
 
 impl FakeRobotTiming {
     fn arrival(&self, seq: u64) -> Duration {
-        self.period * (seq - 1) as u32 + self.phase
+        extra_arrival(self.period, self.phase, self.early, seq)
     }
 }
 
@@ -233,14 +269,79 @@ fn a_paced_tick_starts_on_the_robots_state_whatever_the_phase() {
                 w[0].0
             );
         }
-        assert!(
-            stats.paced_ticks >= ticks - 2,
-            "phase {phase_pct} %: {} paced",
-            stats.paced_ticks
-        );
+        if phase_pct == 0 {
+            // A state on the deadline itself meets the clock's tick there.
+            assert_eq!(stats.paced_ticks, 0, "phase 0 %");
+        } else {
+            assert!(
+                stats.paced_ticks >= ticks - 2,
+                "phase {phase_pct} %: {} paced",
+                stats.paced_ticks
+            );
+        }
         assert_eq!(
             stats.lateness.max_ns, 0,
             "a tick in simulated time is never late"
+        );
+    }
+}
+
+/// One state sent early (two in one window, as a robot's jitter or a
+/// burst makes them) must not leave the session a state ahead of the
+/// robot: starting each tick at its window's opening on the state that
+/// came during the previous window would keep every later state waiting
+/// most of a period (the ~1 ms mode the sessions bench measured). The
+/// early state only starts a tick if the next one does not come a period
+/// after it; here it does, the session locks to the robot again, and from
+/// then on every tick starts on its state.
+#[test]
+fn a_state_sent_early_does_not_leave_the_ticks_a_state_ahead() {
+    let ticks = 1000;
+    // States arrive a quarter period after each deadline; an extra one
+    // (number 500) comes half a period after state 499: after the tick on
+    // state 499 and before that tick's deadline.
+    let phase_ns = T_NS / 4;
+    let at = Duration::from_nanos(498 * T_NS + phase_ns + T_NS / 2);
+    let (seen, frames, stats, timing) = paced_session_with(
+        phase_ns,
+        MAX_PACE_EARLY,
+        Duration::MAX..Duration::MAX,
+        Some((500, at)),
+        ticks,
+    );
+    assert_eq!(stats.ticks, ticks, "no tick added or lost");
+    assert_eq!(frames.len() as u64, ticks);
+    let trips: Vec<(u64, Duration)> = {
+        let mut last = 0;
+        let mut v = Vec::new();
+        for &(_, seq, start) in &seen.ticks {
+            if seq != last && seq != 0 {
+                v.push((seq, start - timing.arrival(seq)));
+                last = seq;
+            }
+        }
+        v
+    };
+    let late: Vec<_> = trips
+        .iter()
+        .filter(|(seq, d)| *seq > 500 && !d.is_zero())
+        .collect();
+    assert!(
+        late.is_empty(),
+        "after the early state every tick starts on its own state; these waited: {:?} (of {})",
+        &late[..late.len().min(5)],
+        late.len()
+    );
+    // The early state itself never waits longer than until the next
+    // state's arrival, and the ticks stay in their windows.
+    for w in seen.ticks.windows(2) {
+        let (k, _, start) = w[1];
+        let deadline = Duration::from_nanos(k * T_NS);
+        assert!(start <= deadline, "tick {k} started after its deadline");
+        assert!(
+            start - w[0].2 >= Duration::from_nanos(T_NS / 10),
+            "ticks {} and {k} closer than a tenth of a period",
+            w[0].0
         );
     }
 }
@@ -330,7 +431,9 @@ fn pace_early_outside_its_range_is_refused() {
 /// a loaded host: the medians are judged, 8 ms against 12 ms.
 #[test]
 fn in_real_time_the_state_wakes_the_tick() {
-    let median = |pace_early: f64, after_ms: u64| -> Duration {
+    // `extra`: right after the answer to state 10 the robot sends one
+    // more (two states in one window); the later states keep their times.
+    let median = |pace_early: f64, after_ms: u64, extra: bool| -> Duration {
         let p = pattern();
         let dt = 0.02;
         let policy = motion_policy::Policy::new(
@@ -354,8 +457,9 @@ fn in_real_time_the_state_wakes_the_tick() {
             let signal = ends.signal().expect("eventfd on Linux").clone();
             let mut sp = Setpoint::default();
             let mut trips = Vec::new();
-            for seq in 1..=states {
-                let at = origin + Duration::from_millis(20 * seq + after_ms);
+            for i in 1..=states {
+                let seq = if extra && i > 10 { i + 1 } else { i };
+                let at = origin + Duration::from_millis(20 * i + after_ms);
                 std::thread::sleep(at.saturating_duration_since(Instant::now()));
                 let sent = Instant::now();
                 ends.push_measurement(seq, &[0.0; 3]);
@@ -369,6 +473,9 @@ fn in_real_time_the_state_wakes_the_tick() {
                         }
                     }
                     let _ = signal.wait(Duration::from_millis(5));
+                }
+                if extra && i == 10 {
+                    ends.push_measurement(11, &[0.0; 3]);
                 }
             }
             trips
@@ -386,22 +493,29 @@ fn in_real_time_the_state_wakes_the_tick() {
         trips.sort();
         trips[trips.len() / 2]
     };
-    let paced = median(MAX_PACE_EARLY, 3);
+    let paced = median(MAX_PACE_EARLY, 3, false);
     assert!(
         paced < Duration::from_millis(8),
         "paced median round trip {paced:?}"
     );
-    let unpaced = median(0.0, 3);
+    // Two states in one window do not leave the ticks a state ahead (which
+    // would make every later state wait ~19 ms here).
+    let after_extra = median(MAX_PACE_EARLY, 3, true);
+    assert!(
+        after_extra < Duration::from_millis(8),
+        "paced median round trip after an extra state {after_extra:?}"
+    );
+    let unpaced = median(0.0, 3, false);
     assert!(
         unpaced > Duration::from_millis(12),
         "unpaced median round trip {unpaced:?}"
     );
-    let before_window = median(MAX_PACE_EARLY, 1);
+    let before_window = median(MAX_PACE_EARLY, 1, false);
     assert!(
         before_window >= Duration::from_micros(900) && before_window < Duration::from_millis(8),
         "a state before the window waits for the window: {before_window:?}"
     );
     println!(
-        "20 ms ticks: round trip median {paced:?} paced, {unpaced:?} unpaced (state 3 ms after a deadline); {before_window:?} for a state 1 ms after it"
+        "20 ms ticks: round trip median {paced:?} paced, {after_extra:?} paced after an extra state, {unpaced:?} unpaced (state 3 ms after a deadline); {before_window:?} for a state 1 ms after it"
     );
 }

@@ -408,8 +408,7 @@ impl Robot {
         }
         self.stats.sent.clear();
         let dt = 1.0 / self.args.rate_hz;
-        let mut tick = tokio::time::interval(Duration::from_secs_f64(dt));
-        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        let mut tick = servo_clock(Duration::from_secs_f64(dt));
         let mut stop = self.stop.clone();
         loop {
             tokio::select! {
@@ -435,7 +434,7 @@ impl Robot {
                     None => return End::Lost("the daemon closed the link".into()),
                 },
                 _ = stop.changed() => return End::Exit,
-                _ = tick.tick() => {
+                Some(_) = tick.recv() => {
                     let now = self.start.elapsed().as_secs_f64();
                     if self.args.exit_after.is_some_and(|e| now >= e) {
                         return End::Exit;
@@ -583,4 +582,32 @@ async fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// The servo loop's clock: a thread of its own wakes at absolute
+/// deadlines `period` apart, as a robot controller's fixed-rate loop does,
+/// and hands each to the link task. (tokio's timer has a 1 ms resolution,
+/// so a 1 kHz interval fires late and then in pairs: the daemon would see
+/// the states in bursts.) A tick the task has not taken yet is skipped;
+/// the thread ends with the receiver.
+fn servo_clock(period: Duration) -> tokio::sync::mpsc::Receiver<Instant> {
+    let (tx, rx) = tokio::sync::mpsc::channel(1);
+    let spawned = std::thread::Builder::new()
+        .name("servo-clock".into())
+        .spawn(move || {
+            let start = Instant::now();
+            let mut next = start;
+            loop {
+                next += period;
+                std::thread::sleep(next.saturating_duration_since(Instant::now()));
+                match tx.try_send(next) {
+                    Err(tokio::sync::mpsc::error::TrySendError::Closed(_)) => return,
+                    _ => continue,
+                }
+            }
+        });
+    if let Err(e) = spawned {
+        eprintln!("cannot start the servo clock thread: {e}");
+    }
+    rx
 }

@@ -240,12 +240,12 @@ impl Backend for FakeLoopbackRobot {
 
 /// The real backend's arrivals, with the waits counted.
 impl Arrivals for FakeLoopbackRobot {
-    fn pending(&self) -> bool {
+    fn pending(&self) -> usize {
         self.backend.pending()
     }
 
-    fn wait(&mut self, timeout: std::time::Duration) {
+    fn wait(&mut self, timeout: std::time::Duration, seen: usize) {
         self.arrival_waits.fetch_add(1, Ordering::Relaxed);
-        self.backend.wait(timeout);
+        self.backend.wait(timeout, seen);
     }
 }

@@ -45,6 +45,30 @@ pub(crate) fn gait_pattern_json() -> String {
         .to_json()
 }
 
+/// A robot's servo clock: a thread of its own that wakes at absolute
+/// deadlines `period` apart and sends the deadline, as a robot controller's
+/// fixed-rate loop would. (A tokio interval is not one: the runtime's timer
+/// has a 1 ms resolution, so at 1 kHz its ticks fire late, then in pairs,
+/// and a robot's states would arrive in bursts.) A tick the task has not
+/// taken yet is skipped; the thread ends with the receiver.
+pub(crate) fn servo_clock(period: Duration) -> tokio::sync::mpsc::Receiver<Instant> {
+    let (tx, rx) = tokio::sync::mpsc::channel(1);
+    std::thread::Builder::new()
+        .name("servo-clock".into())
+        .spawn(move || {
+            let start = Instant::now();
+            for n in 1u32.. {
+                let at = start + period * n;
+                std::thread::sleep(at.saturating_duration_since(Instant::now()));
+                if let Err(tokio::sync::mpsc::error::TrySendError::Closed(_)) = tx.try_send(at) {
+                    return;
+                }
+            }
+        })
+        .expect("servo clock thread");
+    rx
+}
+
 /// Time from a robot's newest setpoint arrival to its next state send, µs
 /// (the first [`TRIPS_KEPT`] of all robots): near zero means the robot's
 /// sends ride on the wake-up that delivered the setpoint, so its phase is
@@ -79,7 +103,7 @@ pub(crate) async fn play_robot(channel: Channel, name: String, until: Instant) -
     let mut sent = std::collections::VecDeque::<(u64, Instant)>::new();
     let mut trips = Vec::with_capacity(TRIPS_KEPT);
     let (mut seen, mut lcg) = (0u64, 0x2545_f491_4f6c_dd1du64);
-    let mut tick = tokio::time::interval(Duration::from_millis(1));
+    let mut tick = servo_clock(Duration::from_millis(1));
     let mut last_setpoint: Option<Instant> = None;
     let a = 1.0 - (-1e-3f64 / 5e-3).exp();
     loop {
@@ -109,7 +133,7 @@ pub(crate) async fn play_robot(channel: Channel, name: String, until: Instant) -
                 Some(Ok(_)) => {}
                 _ => break,
             },
-            _ = tick.tick() => {
+            Some(_) = tick.recv() => {
                 if Instant::now() >= until { break; }
                 for (p, t) in pos.iter_mut().zip(&target) { *p += a * (t - *p); }
                 seq += 1;
