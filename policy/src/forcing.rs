@@ -10,7 +10,7 @@
 //! the same loop is selected at run time when the CPU has it. Other banks
 //! take the general path over [`KernelEval::normalized`].
 
-use crate::kernels::KernelEval;
+use crate::kernels::{FIXED_CAP, KernelEval};
 use crate::oscillator::OscillatorState;
 use crate::pattern::Pattern;
 
@@ -130,9 +130,9 @@ impl Forcing {
             return;
         }
         let uniform = if self.exact {
-            forcing_uniform::<true>
+            forcing_uniform::<true, 16>
         } else {
-            forcing_uniform::<false>
+            forcing_uniform::<false, 16>
         };
         uniform(
             &self.bank,
@@ -174,6 +174,16 @@ struct Visited {
     index: Vec<usize>,
     pz: Vec<f64>,
     pb: Vec<f64>,
+    /// The same for [`KernelEval::visit_fixed`], in arrays of its fixed
+    /// capacity (its writes need no bounds check).
+    fixed: FixedVisited,
+}
+
+#[derive(Debug, Clone)]
+struct FixedVisited {
+    index: [usize; FIXED_CAP],
+    pz: [f64; FIXED_CAP],
+    pb: [f64; FIXED_CAP],
 }
 
 impl Visited {
@@ -183,6 +193,11 @@ impl Visited {
             index: vec![0; cap],
             pz: vec![0.0; cap],
             pb: vec![0.0; cap],
+            fixed: FixedVisited {
+                index: [0; FIXED_CAP],
+                pz: [0.0; FIXED_CAP],
+                pb: [0.0; FIXED_CAP],
+            },
         }
     }
 }
@@ -191,7 +206,7 @@ impl Visited {
 /// first, then each block of DOFs accumulates over them in registers.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn forcing_uniform<const LIBRARY_EXP: bool>(
+fn forcing_uniform<const LIBRARY_EXP: bool, const WIDE: usize>(
     bank: &KernelEval,
     wz: &[f64],
     wb: &[f64],
@@ -203,22 +218,52 @@ fn forcing_uniform<const LIBRARY_EXP: bool>(
 ) {
     let n = out.len();
     let mut count = 0usize;
-    let sum = bank.visit_with::<LIBRARY_EXP, _>(phi, visited, |v, i, psi| {
-        v.index[count] = i * n;
-        v.pz[count] = psi * z;
-        v.pb[count] = psi * sqrt_e0;
-        count += 1;
-    });
+    // The playback's kernels by the branch-free visit where it serves the
+    // grid (the same kernels, values, order and sum: the same bits).
+    let fixed = if LIBRARY_EXP {
+        None
+    } else {
+        let v = &mut visited.fixed;
+        bank.visit_fixed(phi, |i, psi, live| {
+            // Every candidate is written, the position advances only
+            // for the live ones (`count ≤ FIXED_CAP` by construction;
+            // the `min` lets the compiler drop the bounds checks).
+            let c = count.min(FIXED_CAP - 1);
+            v.index[c] = i * n;
+            v.pz[c] = psi * z;
+            v.pb[c] = psi * sqrt_e0;
+            count = c + usize::from(live);
+        })
+    };
+    let (sum, index, pz, pb) = match fixed {
+        Some(sum) => {
+            let v = &visited.fixed;
+            (sum, &v.index[..count], &v.pz[..count], &v.pb[..count])
+        }
+        None => {
+            let sum = bank.visit_with::<LIBRARY_EXP, _>(phi, visited, |v, i, psi| {
+                v.index[count] = i * n;
+                v.pz[count] = psi * z;
+                v.pb[count] = psi * sqrt_e0;
+                count += 1;
+            });
+            let v = &*visited;
+            (sum, &v.index[..count], &v.pz[..count], &v.pb[..count])
+        }
+    };
     let inv = 1.0 / sum;
-    let (index, pz, pb) = (
-        &visited.index[..count],
-        &visited.pz[..count],
-        &visited.pb[..count],
-    );
-    // Blocks of 16 DOFs keep four independent vector accumulators in
-    // flight (the sum over kernels is a dependency chain), then blocks of
-    // 4 (`n` is a multiple of 4).
+    // Blocks of `WIDE` DOFs (32 with AVX2: eight independent 4-wide
+    // accumulators, which amortise the per-kernel loads, bounds checks
+    // and loop overhead over twice the lanes; 16 with SSE2, whose 16
+    // registers hold eight 2-wide accumulators), then 16, then blocks of
+    // 4 (`n` is a multiple of 4). The sum over kernels is a dependency
+    // chain per accumulator; every DOF sums its kernels in the same order
+    // whatever its block, so the block widths do not change any bit.
     let mut j = 0;
+    while WIDE > 16 && j + WIDE <= n {
+        accumulate_block::<WIDE>(index, pz, pb, wz, wb, j, inv, out);
+        j += WIDE;
+    }
     while j + 16 <= n {
         accumulate_block::<16>(index, pz, pb, wz, wb, j, inv, out);
         j += 16;
@@ -261,7 +306,8 @@ fn accumulate_block<const B: usize>(
     }
 }
 
-/// [`forcing_uniform`] compiled for AVX2 (4-wide lanes; same results).
+/// [`forcing_uniform`] compiled for AVX2 (4-wide lanes, blocks of 32
+/// DOFs; the same bits as the SSE2 build).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[allow(clippy::too_many_arguments)]
@@ -275,7 +321,7 @@ fn forcing_avx2<const LIBRARY_EXP: bool>(
     visited: &mut Visited,
     out: &mut [f64],
 ) {
-    forcing_uniform::<LIBRARY_EXP>(bank, wz, wb, phi, z, sqrt_e0, visited, out);
+    forcing_uniform::<LIBRARY_EXP, 32>(bank, wz, wb, phi, z, sqrt_e0, visited, out);
 }
 
 #[cfg(test)]
@@ -309,8 +355,8 @@ mod tests {
         let mut v = Visited::new(25);
         for step in 0..500 {
             let phi = -3.2 + step as f64 * 0.013;
-            forcing_uniform::<false>(&bank, &wz, &wb, phi, 0.7, 0.9, &mut v, &mut a);
-            forcing_uniform::<true>(&bank, &wz, &wb, phi, 0.7, 0.9, &mut v, &mut c);
+            forcing_uniform::<false, 16>(&bank, &wz, &wb, phi, 0.7, 0.9, &mut v, &mut a);
+            forcing_uniform::<true, 16>(&bank, &wz, &wb, phi, 0.7, 0.9, &mut v, &mut c);
             #[allow(unsafe_code)]
             // SAFETY: AVX2 was detected above.
             unsafe {
@@ -332,7 +378,7 @@ mod tests {
         let (mut psi, mut act) = (vec![0.0; 25], vec![0; 25]);
         for step in 0..500 {
             let phi = -3.2 + step as f64 * 0.013;
-            forcing_uniform::<false>(&bank, &wz, &wb, phi, 0.7, 0.9, &mut v, &mut a);
+            forcing_uniform::<false, 16>(&bank, &wz, &wb, phi, 0.7, 0.9, &mut v, &mut a);
             c.fill(0.0);
             let count = bank.bank().normalized(phi, &mut psi, &mut act);
             for &i in &act[..count] {

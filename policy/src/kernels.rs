@@ -183,6 +183,35 @@ struct Grid {
     q: f64,
     /// `1/Δ`, 1/rad.
     inv_spacing: f64,
+    /// Recurrence steps per side that can reach the floor (see
+    /// [`KernelEval::visit_fixed`]); 0 when the fixed-count visit does
+    /// not serve this grid.
+    steps: usize,
+}
+
+/// Most recurrence steps per side [`KernelEval::visit_fixed`] serves.
+const FIXED_STEPS_MAX: usize = 12;
+
+/// Most kernels [`KernelEval::visit_fixed`] emits: both sides' steps and
+/// the nearest kernel's far image.
+pub(crate) const FIXED_CAP: usize = 2 * FIXED_STEPS_MAX + 1;
+
+/// The recurrence steps per side after which every kernel of a uniform
+/// grid (`n` kernels of width `h`, 1/rad², spacing `spacing`, rad) is
+/// below the floor, whatever the phase: 0 when more than
+/// [`FIXED_STEPS_MAX`] or more than `n − 1` would be needed.
+///
+/// Step `m` upwards meets the kernel at distance `mΔ − δ` from the phase,
+/// with value (relative to the nearest) `e^{−h((mΔ−δ)² − δ²)/2}`, largest
+/// at `δ = Δ/2`: `e^{−h m(m−1) Δ²/2}`; downwards (distance `(m+1)Δ + δ`)
+/// it is at most `e^{−h m(m+1) Δ²/2}`, smaller. So every step `m ≥ K`
+/// is below `e^{−CUTOFF}` when `h K(K−1) Δ²/2 ≥ CUTOFF + 1` (the 1 is a
+/// margin of a factor e over the recurrence's rounding, ~1e-15).
+fn fixed_steps(n: usize, h: f64, spacing: f64) -> usize {
+    let a = 0.5 * h * spacing * spacing;
+    (1..=FIXED_STEPS_MAX.min(n.saturating_sub(1)))
+        .find(|&k| a * (k * (k - 1)) as f64 >= CUTOFF + 1.0)
+        .unwrap_or(0)
 }
 
 impl KernelEval {
@@ -206,6 +235,7 @@ impl KernelEval {
                 h,
                 q: (-h * spacing * spacing).exp(),
                 inv_spacing: 1.0 / spacing,
+                steps: fixed_steps(n, h, spacing),
             }),
         }
     }
@@ -364,6 +394,81 @@ impl KernelEval {
     pub fn is_uniform(&self) -> bool {
         self.grid.is_some()
     }
+
+    /// The playback's visit (`visit_with::<false, _>`) without a
+    /// data-dependent branch: calls `f(i, Ψ_i, live)` for a fixed number
+    /// of candidates per grid, in the same interleaved order as the loop
+    /// of [`visit_with`](Self::visit_with) (up 0, down 0, up 1, down 1, …,
+    /// then the far image), with `live` false for the candidates that
+    /// loop would not emit (below the floor); returns the same sum, bit
+    /// for bit (a dead candidate adds `+0.0`). The caller keeps the live
+    /// ones by advancing its write position by `live`, so the emitted
+    /// sequence is that of [`visit_with`](Self::visit_with) exactly.
+    ///
+    /// Why it is the same sequence: along each side the values never
+    /// increase after the first step (each step multiplies by a ratio
+    /// `r_0 q^m < 1`), so the loop's "stop at the first value below the
+    /// floor" keeps exactly the values at or above it, and
+    /// [`fixed_steps`] bounds the steps that can reach it. Returns `None`
+    /// when the grid is not uniform or needs more steps than
+    /// [`FIXED_STEPS_MAX`] (then use [`visit_with`](Self::visit_with)).
+    /// The loop's branches on the floor mispredict whenever the phase
+    /// moves a kernel across it (~1–2 times per visit at the default
+    /// width): ~10 ns per visit on the 2026-12-21 host.
+    #[inline(always)]
+    pub(crate) fn visit_fixed(&self, phi: f64, mut f: impl FnMut(usize, f64, bool)) -> Option<f64> {
+        let g = self.grid?;
+        if g.steps == 0 {
+            return None;
+        }
+        let n = self.bank.len();
+        // The index arithmetic of `visit_with::<false, _>`, unchanged.
+        let offset = phi - g.c0;
+        let offset = if (0.0..=TAU).contains(&offset) {
+            offset
+        } else {
+            offset.rem_euclid(TAU)
+        };
+        let x = offset * g.inv_spacing;
+        let mut i0 = x.round() as usize;
+        let delta = (x - i0 as f64) * g.spacing;
+        // (`offset ≤ 2π` gives `x ≤ n` up to rounding: one subtraction.)
+        if i0 >= n {
+            i0 -= n;
+            if i0 >= n {
+                i0 %= n;
+            }
+        }
+        let hd = g.h * g.spacing;
+        let up_ratio0 = exp_nonpos(hd * delta - 0.5 * hd * g.spacing);
+        let down_ratio0 = exp_nonpos(-hd * delta - 0.5 * hd * g.spacing);
+        let (mut up_value, mut up_ratio) = (1.0, up_ratio0);
+        let (mut down_value, mut down_ratio) = (down_ratio0, down_ratio0 * g.q);
+        let mut sum = 0.0;
+        // `steps ≤ n − 1`: up indices stay below 2n, down ones above −n.
+        for m in 0..g.steps {
+            let up_i = if i0 + m >= n { i0 + m - n } else { i0 + m };
+            // (As the loop's `< FLOOR` test: NaN stays live.)
+            let live = up_value >= FLOOR || up_value.is_nan();
+            f(up_i, up_value, live);
+            sum += if live { up_value } else { 0.0 };
+            up_value *= up_ratio;
+            up_ratio *= g.q;
+            let down_i = if i0 > m { i0 - 1 - m } else { i0 + n - 1 - m };
+            let live = down_value >= FLOOR || down_value.is_nan();
+            f(down_i, down_value, live);
+            sum += if live { down_value } else { 0.0 };
+            down_value *= down_ratio;
+            down_ratio *= g.q;
+        }
+        let far = 2.0 * std::f64::consts::PI * g.h * (std::f64::consts::PI - delta.abs());
+        if far < CUTOFF {
+            let v = exp_nonpos(-far);
+            f(i0, v, true);
+            sum += v;
+        }
+        Some(sum)
+    }
 }
 
 #[inline(never)]
@@ -473,6 +578,60 @@ mod tests {
         let mut bank = KernelBank::uniform(10, 5.0).expect("valid bank");
         bank.widths[3] = 6.0;
         assert!(KernelEval::new(&bank).grid.is_none());
+    }
+
+    #[test]
+    fn the_fixed_visit_emits_the_loops_sequence_bit_for_bit() {
+        let mut served = 0;
+        for &(n, h) in &[
+            (25, DEFAULT_WIDTH),
+            (25, 4.0 * DEFAULT_WIDTH),
+            (25, 0.25 * DEFAULT_WIDTH),
+            (10, 1.0),
+            (50, 400.0),
+            (7, 0.3),
+            (100, DEFAULT_WIDTH),
+            (3, 5000.0),
+        ] {
+            let fast = KernelEval::new(&KernelBank::uniform(n, h).expect("valid bank"));
+            let steps = fast.grid.expect("uniform").steps;
+            for step in 0..20_000 {
+                // Dense over the circle, exact centres and midpoints
+                // between them, outside (−π, π], and a NaN.
+                let phi = match step {
+                    0 => f64::NAN,
+                    1..=200 => fast.bank.centers[step % n] + (step % 3) as f64 * PI / n as f64,
+                    _ => -7.0 + 14.0 * step as f64 / 20_000.0,
+                };
+                let mut looped = Vec::new();
+                let sum = fast.visit_with::<false, _>(phi, &mut looped, |l, i, v| l.push((i, v)));
+                let mut fixed = Vec::new();
+                let got = fast.visit_fixed(phi, |i, v, live| {
+                    if live {
+                        fixed.push((i, v));
+                    }
+                });
+                let Some(got) = got else {
+                    assert_eq!(steps, 0, "n {n} h {h}");
+                    continue;
+                };
+                served += 1;
+                if phi.is_nan() {
+                    // (The loop emits every step of NaN; both sums are NaN.)
+                    assert!(got.is_nan() && sum.is_nan());
+                    continue;
+                }
+                assert_eq!(got.to_bits(), sum.to_bits(), "n {n} h {h} phi {phi}");
+                assert_eq!(fixed.len(), looped.len(), "n {n} h {h} phi {phi}");
+                for (a, b) in fixed.iter().zip(&looped) {
+                    assert_eq!((a.0, a.1.to_bits()), (b.0, b.1.to_bits()), "phi {phi}");
+                }
+            }
+        }
+        assert!(served > 50_000, "{served}");
+        // The default bank is served, in 8 steps per side.
+        let default = KernelEval::new(&KernelBank::uniform(25, DEFAULT_WIDTH).expect("bank"));
+        assert_eq!(default.grid.expect("uniform").steps, 8);
     }
 
     #[test]
