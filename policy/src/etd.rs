@@ -8,7 +8,10 @@
 //! from the `φ` functions of exponential integrators. It reduces to
 //! Simpson's rule when `λh → 0` and stays accurate when `λh` is large.
 
-use crate::fastmath::{PHI_SERIES_MAX, exp_nonpos, phi123};
+use crate::fastmath::{
+    EXP2_SHORT_MAX, PHI_SERIES_MAX, PHI3_LOCAL4_MAX, PHI3_LOCAL6_MAX, Phi3Local, ScaledExp2,
+    phi123, scaled_exp2, scaled_exp2_short,
+};
 
 /// Precomputed exponential-integrator weights for one `(λ, h)`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,8 +50,9 @@ impl EtdWeights {
 pub(crate) struct SharedTick {
     /// `1/Σe²` (the total squared error is > 0 when DOFs share).
     pub(crate) inv_e2: f64,
-    /// ln of the oscillator's slow-down (≤ 0).
-    pub(crate) ln_slowdown: f64,
+    /// `log₂` of the oscillator's slow-down, clamped to
+    /// [`EXP2_MIN`](crate::fastmath::EXP2_MIN) (≤ 0; NaN stays NaN).
+    pub(crate) log2_slowdown: f64,
     /// The tempo factor `s`.
     pub(crate) s: f64,
     /// `β`, 1/s.
@@ -59,17 +63,76 @@ pub(crate) struct SharedTick {
     pub(crate) h: f64,
 }
 
+/// The constants of [`step_shared`] for one `(s, β, α_y, h)`, computed
+/// when one of them changes (not per tick).
+///
+/// Every DOF's `λ_j h = (s_j β + α_y) h` with `s_j = s·slowdown^(1−share)
+/// ∈ (0, s]` lies in `[α_y h, α_y h + sβh]`, whatever the errors: so the
+/// weights' `φ3(−λ_j h)` can come from its Taylor polynomial about the
+/// centre `x_c = α_y h + sβh/2` of that interval, of degree 4 or 6 by its
+/// half-width `ρ = sβh/2` ([`Phi3Local`]: truncation ≤ 2e-18, a tenth of
+/// an ulp) instead of the degree-13 series about 0. At the defaults
+/// (`β = 3`/s, 1 kHz) `ρ = 0.0015`: degree 4.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct SharedConsts {
+    /// `(s, β, α_y, h)` these are for.
+    key: (f64, f64, f64, f64),
+    /// `x_c`, the interval's centre (dimensionless).
+    xc: f64,
+    /// 4 or 6 (the degree of [`Phi3Local`]) or 0 (`ρ` too large:
+    /// [`phi123`]).
+    degree: usize,
+    phi: Phi3Local,
+    /// `s·2^y`'s coefficients.
+    exp2: ScaledExp2,
+}
+
+impl SharedConsts {
+    pub(crate) fn new(s: f64, beta: f64, alpha_y: f64, h: f64) -> Self {
+        let (a, b) = (alpha_y * h, s * beta * h);
+        let xc = a + 0.5 * b;
+        // (A margin for `s_j`, a few ulp above `s` at most.)
+        let rho = 0.5 * b * (1.0 + 1e-12);
+        let degree = if xc.is_nan() || xc >= PHI_SERIES_MAX {
+            0
+        } else if rho <= PHI3_LOCAL4_MAX {
+            4
+        } else if rho <= PHI3_LOCAL6_MAX {
+            6
+        } else {
+            0
+        };
+        Self {
+            key: (s, beta, alpha_y, h),
+            xc,
+            degree,
+            phi: Phi3Local::new(xc.clamp(0.0, PHI_SERIES_MAX)),
+            exp2: ScaledExp2::new(s),
+        }
+    }
+
+    /// True when these are for `(s, β, α_y, h)`.
+    pub(crate) fn is_for(&self, s: f64, beta: f64, alpha_y: f64, h: f64) -> bool {
+        self.key == (s, beta, alpha_y, h)
+    }
+}
+
 /// One member block's DOF update when each DOF takes its own share of the
 /// perturbation slow-down: DOF `j` with error `e_j = ỹ_j − y_j` takes
 /// `s_j = s · slowdown^(1 − e_j²/Σe²)`, `λ_j = s_j β + α_y`, the weights
 /// of [`EtdWeights::new`] for `(λ_j, h)`, and advances `y_j`, `ẏ_j`.
 ///
 /// The same result as `EtdWeights::new` per DOF to a few ulp, without a
-/// library call, branch or division per DOF (a branch-free `e^x` and one
-/// polynomial for the `φ` functions, [`crate::fastmath`]), so the loop
-/// runs 4-wide with AVX2. Requires `(s β + α_y) h < 0.5`, which bounds
-/// every `λ_j h` since `s_j ≤ s`; the caller takes [`step_shared_exact`]
-/// otherwise.
+/// library call, branch or division per DOF, so the loop runs 4-wide
+/// with AVX2: `s_j = s·2^{(1−share) log₂ slowdown}` by a branch-free
+/// `2^y` ([`scaled_exp2`]; by its short Taylor polynomial
+/// [`scaled_exp2_short`] when `|log₂ slowdown| ≤` [`EXP2_SHORT_MAX`], the
+/// small errors of real tracking), and `φ3(−λ_j h)` by the short
+/// expansion of [`SharedConsts`] (or [`phi123`]), then `φ2`, `φ1` and
+/// `e^{−λ_j h}` by the recurrence `φ_k(z) = 1/k! + z φ_{k+1}(z)`.
+/// Requires `(s β + α_y) h < 0.5`, which bounds every `λ_j h` since
+/// `s_j ≤ s`; the caller takes [`step_shared_exact`] otherwise. `c` must
+/// be for this tick's `(s, β, α_y, h)`.
 #[allow(clippy::too_many_arguments)]
 #[inline]
 pub(crate) fn step_shared(
@@ -81,25 +144,52 @@ pub(crate) fn step_shared(
     fm: &[f64],
     f1: &[f64],
     p: SharedTick,
+    c: &SharedConsts,
 ) {
+    debug_assert!(c.is_for(p.s, p.beta, p.alpha_y, p.h));
+    let short = p.log2_slowdown >= -EXP2_SHORT_MAX;
+    // One monomorphised loop per (exp form, φ3 degree), chosen per tick.
+    type Block = fn(
+        &mut [f64],
+        &mut [f64],
+        &[f64],
+        &[f64],
+        &[f64],
+        &[f64],
+        &[f64],
+        SharedTick,
+        &SharedConsts,
+    );
+    macro_rules! pick {
+        ($f:ident) => {
+            match (short, c.degree) {
+                (true, 4) => $f::<true, 4> as Block,
+                (true, 6) => $f::<true, 6>,
+                (true, _) => $f::<true, 0>,
+                (false, 4) => $f::<false, 4>,
+                (false, 6) => $f::<false, 6>,
+                (false, _) => $f::<false, 0>,
+            }
+        };
+    }
     #[cfg(target_arch = "x86_64")]
     // (`is_x86_feature_detected!` caches the CPU's answer: one atomic load.)
     if crate::forcing::has_avx2() {
-        // SAFETY: the CPU reported AVX2 (`is_x86_feature_detected!`).
-        #[allow(unsafe_code)]
-        unsafe {
-            step_shared_avx2(y, ydot, measured, ym, f0, fm, f1, p)
-        };
+        let wide = pick!(step_shared_avx2);
+        wide(y, ydot, measured, ym, f0, fm, f1, p, c);
         return;
     }
-    step_shared_block(y, ydot, measured, ym, f0, fm, f1, p);
+    let portable = pick!(step_shared_block);
+    portable(y, ydot, measured, ym, f0, fm, f1, p, c);
 }
 
 /// The loop of [`step_shared`] over equal-length slices (separate `&mut`
-/// arguments, so the compiler knows they do not overlap and vectorises).
+/// arguments, so the compiler knows they do not overlap and vectorises),
+/// with `s·2^y` by the short polynomial when `SHORT` and `φ3` by the local
+/// expansion of degree `D` (0: [`phi123`]).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn step_shared_block(
+fn step_shared_block<const SHORT: bool, const D: usize>(
     y: &mut [f64],
     ydot: &mut [f64],
     measured: &[f64],
@@ -108,17 +198,34 @@ fn step_shared_block(
     fm: &[f64],
     f1: &[f64],
     p: SharedTick,
+    c: &SharedConsts,
 ) {
     let n = y.len();
     let (ydot, m, ym) = (&mut ydot[..n], &measured[..n], &ym[..n]);
     let (f0, fm, f1) = (&f0[..n], &fm[..n], &f1[..n]);
     let h = p.h;
+    let (exp2, phi, xc) = (&c.exp2, &c.phi, c.xc);
     for j in 0..n {
         let e = m[j] - y[j];
         let share = (e * e * p.inv_e2).min(1.0);
-        let sj = p.s * exp_nonpos(p.ln_slowdown * (1.0 - share));
+        // `y ∈ [log₂ slowdown, 0]`, so within `scaled_exp2`'s range.
+        let exponent = p.log2_slowdown * (1.0 - share);
+        let sj = if SHORT {
+            scaled_exp2_short(exp2, exponent)
+        } else {
+            scaled_exp2(exp2, exponent)
+        };
         let lj = sj * p.beta + p.alpha_y;
-        let (decay, p1, p2, p3) = phi123(lj * h);
+        let x = lj * h;
+        let (decay, p1, p2, p3) = if D == 0 {
+            phi123(x)
+        } else {
+            let z = -x;
+            let p3 = phi.eval::<D>(xc - x);
+            let p2 = 0.5 + z * p3;
+            let p1 = 1.0 + z * p2;
+            (1.0 + z * p1, p1, p2, p3)
+        };
         let (w0, wm, w1) = (
             h * (p1 - 3.0 * p2 + 4.0 * p3),
             h * (4.0 * p2 - 8.0 * p3),
@@ -135,9 +242,8 @@ fn step_shared_block(
 /// [`step_shared_block`] compiled for AVX2 (4-wide lanes, no FMA: the
 /// same bits as the SSE2 build).
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
 #[allow(clippy::too_many_arguments)]
-fn step_shared_avx2(
+fn step_shared_avx2<const SHORT: bool, const D: usize>(
     y: &mut [f64],
     ydot: &mut [f64],
     measured: &[f64],
@@ -146,8 +252,29 @@ fn step_shared_avx2(
     fm: &[f64],
     f1: &[f64],
     p: SharedTick,
+    c: &SharedConsts,
 ) {
-    step_shared_block(y, ydot, measured, ym, f0, fm, f1, p);
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    fn wide<const SHORT: bool, const D: usize>(
+        y: &mut [f64],
+        ydot: &mut [f64],
+        measured: &[f64],
+        ym: &[f64],
+        f0: &[f64],
+        fm: &[f64],
+        f1: &[f64],
+        p: SharedTick,
+        c: &SharedConsts,
+    ) {
+        step_shared_block::<SHORT, D>(y, ydot, measured, ym, f0, fm, f1, p, c);
+    }
+    // SAFETY: only called after `has_avx2()` (`is_x86_feature_detected!`)
+    // returned true.
+    #[allow(unsafe_code)]
+    unsafe {
+        wide::<SHORT, D>(y, ydot, measured, ym, f0, fm, f1, p, c)
+    };
 }
 
 /// [`step_shared`] for any `λ h` (weights by [`EtdWeights::new`] per DOF:
@@ -166,7 +293,7 @@ pub(crate) fn step_shared_exact(
     for j in 0..y.len() {
         let e = measured[j] - y[j];
         let share = (e * e * p.inv_e2).min(1.0);
-        let sj = p.s * (p.ln_slowdown * (1.0 - share)).exp();
+        let sj = p.s * (p.log2_slowdown * (1.0 - share)).exp2();
         let lj = sj * p.beta + p.alpha_y;
         let w = EtdWeights::new(lj, p.h);
         let drive = sj * p.beta * ym[j] + p.alpha_y * measured[j];
@@ -218,6 +345,94 @@ mod tests {
         assert!((below.2 - above.2).abs() < 1e-11);
         let zero = phi_functions(0.0);
         assert_eq!(zero, (1.0, 0.5, 1.0 / 6.0));
+    }
+
+    /// Inputs for `n` DOFs: positions, measurements with errors of
+    /// `scale`, midpoints and forcing samples.
+    fn inputs(n: usize, scale: f64) -> [Vec<f64>; 7] {
+        let v = |k: f64| {
+            (0..n)
+                .map(|j| ((j as f64 + 1.0) * k).sin())
+                .collect::<Vec<_>>()
+        };
+        let y = v(0.37);
+        let m = y.iter().zip(v(1.3)).map(|(a, b)| a + scale * b).collect();
+        [y, v(0.9), m, v(2.1), v(0.41), v(0.43), v(0.45)]
+    }
+
+    /// One step of every fast variant against `step_shared_exact`, and
+    /// (with AVX2) the AVX2 build against the portable one bit for bit.
+    #[test]
+    fn the_fast_shared_step_matches_the_exact_one() {
+        // (s, β, α_y, h, error scale): degree 4 / 6 / 0, full and short
+        // `2^y`, and the bench's large errors.
+        let cases = [
+            (1.0, 3.0, 50.0, 1e-3, 0.3, 4, false),
+            (1.0, 3.0, 50.0, 1e-3, 1e-4, 4, true),
+            (1.3, 3.0, 20.0, 1e-2, 0.3, 6, false),
+            (1.3, 3.0, 20.0, 1e-2, 1e-4, 6, true),
+            (1.0, 3.0, 20.0, 2e-2, 0.3, 0, false),
+            (1.0, 3.0, 20.0, 2e-2, 1e-4, 0, true),
+        ];
+        for (s, beta, alpha_y, h, scale, degree, short) in cases {
+            let c = SharedConsts::new(s, beta, alpha_y, h);
+            assert_eq!(c.degree, degree, "{s} {beta} {alpha_y} {h}");
+            for n in [1, 3, 4, 30] {
+                let [y0, yd0, m, ym, f0, fm, f1] = inputs(n, scale);
+                let e2: f64 = m.iter().zip(&y0).map(|(a, b)| (a - b) * (a - b)).sum();
+                let slowdown = 1.0 / (1.0 + 200.0 * e2);
+                let p = SharedTick {
+                    inv_e2: 1.0 / e2,
+                    log2_slowdown: slowdown.log2(),
+                    s,
+                    beta,
+                    alpha_y,
+                    h,
+                };
+                assert_eq!(p.log2_slowdown >= -EXP2_SHORT_MAX, short, "{n}");
+                let (mut y, mut yd) = (y0.clone(), yd0.clone());
+                step_shared(&mut y, &mut yd, &m, &ym, &f0, &fm, &f1, p, &c);
+                let (mut ye, mut yde) = (y0.clone(), yd0.clone());
+                step_shared_exact(&mut ye, &mut yde, &m, &ym, &f0, &fm, &f1, p);
+                for j in 0..n {
+                    assert!((y[j] - ye[j]).abs() < 1e-15, "{j}: {} vs {}", y[j], ye[j]);
+                    assert!(
+                        (yd[j] - yde[j]).abs() < 1e-12,
+                        "{j}: {} vs {}",
+                        yd[j],
+                        yde[j]
+                    );
+                }
+                #[cfg(target_arch = "x86_64")]
+                if crate::forcing::has_avx2() {
+                    let (mut ya, mut yda) = (y0.clone(), yd0.clone());
+                    let (mut yp, mut ydp) = (y0.clone(), yd0.clone());
+                    macro_rules! both {
+                        ($s:literal, $d:literal) => {{
+                            step_shared_avx2::<$s, $d>(
+                                &mut ya, &mut yda, &m, &ym, &f0, &fm, &f1, p, &c,
+                            );
+                            step_shared_block::<$s, $d>(
+                                &mut yp, &mut ydp, &m, &ym, &f0, &fm, &f1, p, &c,
+                            );
+                        }};
+                    }
+                    match (p.log2_slowdown >= -EXP2_SHORT_MAX, degree) {
+                        (true, 4) => both!(true, 4),
+                        (true, 6) => both!(true, 6),
+                        (true, _) => both!(true, 0),
+                        (false, 4) => both!(false, 4),
+                        (false, 6) => both!(false, 6),
+                        (false, _) => both!(false, 0),
+                    }
+                    for j in 0..n {
+                        assert_eq!(ya[j].to_bits(), yp[j].to_bits());
+                        assert_eq!(yda[j].to_bits(), ydp[j].to_bits());
+                        assert_eq!(ya[j].to_bits(), y[j].to_bits());
+                    }
+                }
+            }
+        }
     }
 
     #[test]

@@ -56,8 +56,8 @@ use crate::error::{
     PolicyError, Result, check_finite_slice, check_len, check_non_negative, check_positive,
     check_range, check_scale,
 };
-use crate::etd::{EtdWeights, SharedTick, step_shared, step_shared_exact};
-use crate::fastmath::PHI_SERIES_MAX;
+use crate::etd::{EtdWeights, SharedConsts, SharedTick, step_shared, step_shared_exact};
+use crate::fastmath::{EXP2_MIN, PHI_SERIES_MAX};
 use crate::forcing::Forcing;
 use crate::oscillator::{
     OscillatorParams, OscillatorState, cycle_phase_from_kernel_phase, kernel_phase_from,
@@ -122,6 +122,9 @@ pub struct Policy {
     /// `(k, e0)` the cached `f_end` was computed at; `None` = stale.
     f_end_at: Option<(f64, f64)>,
     etd: EtdWeights,
+    /// The shared-slow-down step's constants (`etd::step_shared`), for
+    /// the last `(s, β, α_y, h)` it ran at.
+    shared: SharedConsts,
     /// Current midpoint per DOF (mirrors `midpoint` ramps, contiguous for the tick).
     ym: Vec<f64>,
 }
@@ -240,6 +243,7 @@ impl Policy {
             f_end: vec![0.0; blocks],
             f_end_at: None,
             etd: EtdWeights::new(pattern.beta, dt),
+            shared: SharedConsts::new(1.0, pattern.beta, config.alpha_y, dt),
             ym: midpoint_fit.clone(),
             midpoint_fit,
         }
@@ -626,7 +630,7 @@ impl Policy {
 
         let (slowdown, e2) = match measured {
             Some(m) if alpha_u > 0.0 => {
-                let e2: f64 = m.iter().zip(&self.y).map(|(a, b)| (a - b) * (a - b)).sum();
+                let e2 = squared_error(m, &self.y);
                 (1.0 / (1.0 + alpha_u * e2), e2)
             }
             _ => (1.0, 0.0),
@@ -702,9 +706,18 @@ impl Policy {
         let sb = s * self.beta;
         // DOFs that share the slow-down: see `PhaseCoupling::TimeScaling`.
         let shared = self.phase_coupling == PhaseCoupling::TimeScaling && slowdown < 1.0;
-        // `slowdown^(1 − share) = e^{(1 − share) ln slowdown}`: the
-        // logarithm once per tick, a branch-free exponential per DOF.
-        let ln_slowdown = if shared { slowdown.ln() } else { 0.0 };
+        // `slowdown^(1 − share) = 2^{(1 − share) log₂ slowdown}`: the
+        // logarithm once per tick (clamped there, NaN kept), a branch-free
+        // power of 2 per DOF.
+        let log2_slowdown = if shared {
+            let l = slowdown.log2();
+            if l < EXP2_MIN { EXP2_MIN } else { l }
+        } else {
+            0.0
+        };
+        if shared && !self.shared.is_for(s, self.beta, coupled_y, h) {
+            self.shared = SharedConsts::new(s, self.beta, coupled_y, h);
+        }
         let beta = self.beta;
         let pn = self.pattern_dofs;
         for (m, (y, ydot)) in self
@@ -732,14 +745,14 @@ impl Policy {
                         // (`etd::step_shared`: branch-free, 4-wide.)
                         let tick = SharedTick {
                             inv_e2: 1.0 / e2,
-                            ln_slowdown,
+                            log2_slowdown,
                             s,
                             beta,
                             alpha_y: coupled_y,
                             h,
                         };
                         if lambda * h < PHI_SERIES_MAX {
-                            step_shared(y, ydot, m, ym, f0, fm, f1, tick);
+                            step_shared(y, ydot, m, ym, f0, fm, f1, tick, &self.shared);
                         } else {
                             step_shared_exact(y, ydot, m, ym, f0, fm, f1, tick);
                         }
@@ -811,6 +824,30 @@ impl Policy {
 #[inline]
 fn exact_forcing(coupling: PhaseCoupling) -> bool {
     coupling == PhaseCoupling::Paper
+}
+
+/// `Σ (ỹ_j − y_j)²` over equal-length slices, in four interleaved partial
+/// sums (DOF `j` into sum `j mod 4`, added as `(s0 + s1) + (s2 + s3)`):
+/// the tick's oscillator waits on this sum, and one chain of 30 dependent
+/// additions was ~100 cycles of it. A fixed order, so deterministic; it
+/// rounds differently from the sequential sum (by an ulp or so of `Σe²`).
+#[inline]
+fn squared_error(measured: &[f64], y: &[f64]) -> f64 {
+    let n = measured.len().min(y.len());
+    let (m, y) = (&measured[..n], &y[..n]);
+    let mut acc = [0.0f64; 4];
+    let blocks = n / 4 * 4;
+    for j in (0..blocks).step_by(4) {
+        for l in 0..4 {
+            let e = m[j + l] - y[j + l];
+            acc[l] += e * e;
+        }
+    }
+    for j in blocks..n {
+        let e = m[j] - y[j];
+        acc[j - blocks] += e * e;
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3])
 }
 
 /// Ticks the kernel phase is tracked by rotation before it is taken from

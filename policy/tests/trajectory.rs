@@ -198,6 +198,45 @@ fn thirty_dofs_with_measured_positions_match_the_recording_over_100_periods() {
     pair.check("30 DOF measured");
 }
 
+/// The coupled step's fast forms (`etd::step_shared`): a servo's small
+/// errors (±0.5 mrad on every DOF: the short `2^y`) for 60 s, then the
+/// bench's constant input (the full one), at 1 ms (the degree-4
+/// expansion of the weights), 10 ms (degree 6) and 20 ms (an interval
+/// too wide for both: the degree-13 series). (Errors of ±0.02 rad after
+/// the small ones are left out: there the measured input, taken from the
+/// oracle's positions, feeds the two runs' difference back into the
+/// slow-down, and it grew from 1e-14 to π rad of phase by 100 s on the
+/// code before these fast forms as well; the same errors from exact
+/// tracking are in `measured_inputs`.)
+#[test]
+fn thirty_dofs_with_small_errors_and_long_ticks_match_the_recording() {
+    let pattern = bench_pattern(30);
+    for dt in [1e-3, 1e-2, 2e-2] {
+        let config = PolicyConfig {
+            dt,
+            alpha_u: 200.0,
+            alpha_y: 20.0,
+            ..PolicyConfig::default()
+        };
+        let mut pair = Pair::new(&pattern, &config);
+        let ticks = (100.0 / dt).round() as usize;
+        let mut m = vec![0.0; 30];
+        for i in 0..ticks {
+            let t = i as f64 * dt;
+            let y = pair.o.y.clone();
+            for (j, m) in m.iter_mut().enumerate() {
+                *m = if t < 60.0 {
+                    y[j] + 5e-4 * (j as f64 * 0.7 + 7.0 * t).sin()
+                } else {
+                    0.1
+                };
+            }
+            pair.step_measured(&m);
+        }
+        pair.check(&format!("30 DOF small errors, dt {dt}"));
+    }
+}
+
 #[test]
 fn one_dof_fig3_block_matches_the_recording_in_both_couplings() {
     for coupling in [PhaseCoupling::TimeScaling, PhaseCoupling::Paper] {
