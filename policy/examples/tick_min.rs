@@ -53,6 +53,13 @@ fn main() {
     // (for `perf record`).
     let only = std::env::args().nth(2).unwrap_or_default();
     for dofs in [1usize, 30] {
+        let run = |case: &str| format!("{case}/{dofs}").contains(&only);
+        if !["ideal", "measured", "tracking", "lag"]
+            .iter()
+            .any(|c| run(c))
+        {
+            continue;
+        }
         let d = demo(dofs, 5000, 1e-3);
         let opts = FitOptions {
             frequency_hz: Some(1.0),
@@ -82,7 +89,6 @@ fn main() {
             .collect();
         let mut tick = 0usize;
         let (mut a, mut b, mut c, mut e) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        let run = |case: &str| format!("{case}/{dofs}").contains(&only);
         // Interleaved per round, so that a load spike hits all cases alike.
         for _ in 0..rounds {
             if run("ideal") {

@@ -145,6 +145,65 @@ impl Forcing {
             out,
         );
     }
+
+    /// [`eval_at`](Self::eval_at) at two states, `(φ, z)` each, into
+    /// `out_a` and `out_b`: the same bits as two calls. The playback on a
+    /// grid the fixed visit serves evaluates both at once (`forcing_pair`:
+    /// their chains of dependent operations overlap); other banks and the
+    /// exact forcing make the two calls.
+    #[inline]
+    pub(crate) fn eval_pair(
+        &mut self,
+        a: (f64, f64),
+        b: (f64, f64),
+        sqrt_e0: f64,
+        out_a: &mut [f64],
+        out_b: &mut [f64],
+    ) {
+        debug_assert_eq!(out_a.len(), self.stride);
+        debug_assert_eq!(out_b.len(), self.stride);
+        // (Only for one block of DOFs: wider ones list the kernels and
+        // sum them throughput-bound, and the pair measured 2–3 % slower
+        // at 30 DOF than two evaluations.)
+        if self.stride == LANES && self.bank.is_uniform() && !self.exact {
+            #[cfg(target_arch = "x86_64")]
+            if self.avx2 {
+                // SAFETY: `avx2` is true only when the CPU reported AVX2
+                // at construction (`is_x86_feature_detected!`).
+                #[allow(unsafe_code)]
+                let done = unsafe {
+                    pair_avx2(
+                        &self.bank,
+                        &self.wz,
+                        &self.wb,
+                        [a, b],
+                        sqrt_e0,
+                        &mut self.visited,
+                        [out_a, out_b],
+                    )
+                };
+                if done {
+                    return;
+                }
+                self.eval_at(a.0, a.1, sqrt_e0, out_a);
+                self.eval_at(b.0, b.1, sqrt_e0, out_b);
+                return;
+            }
+            if forcing_pair::<16>(
+                &self.bank,
+                &self.wz,
+                &self.wb,
+                [a, b],
+                sqrt_e0,
+                &mut self.visited,
+                [&mut *out_a, &mut *out_b],
+            ) {
+                return;
+            }
+        }
+        self.eval_at(a.0, a.1, sqrt_e0, out_a);
+        self.eval_at(b.0, b.1, sqrt_e0, out_b);
+    }
 }
 
 /// True when the CPU supports AVX2.
@@ -174,9 +233,10 @@ struct Visited {
     index: Vec<usize>,
     pz: Vec<f64>,
     pb: Vec<f64>,
-    /// The same for [`KernelEval::visit_fixed`], in arrays of its fixed
-    /// capacity (its writes need no bounds check).
-    fixed: FixedVisited,
+    /// The same for [`KernelEval::visit_fixed_n`] (one per phase of a
+    /// pair), in arrays of its fixed capacity (its writes need no bounds
+    /// check).
+    fixed: [FixedVisited; 2],
 }
 
 #[derive(Debug, Clone)]
@@ -193,11 +253,11 @@ impl Visited {
             index: vec![0; cap],
             pz: vec![0.0; cap],
             pb: vec![0.0; cap],
-            fixed: FixedVisited {
+            fixed: [(); 2].map(|_| FixedVisited {
                 index: [0; FIXED_CAP],
                 pz: [0.0; FIXED_CAP],
                 pb: [0.0; FIXED_CAP],
-            },
+            }),
         }
     }
 }
@@ -223,7 +283,7 @@ fn forcing_uniform<const LIBRARY_EXP: bool, const WIDE: usize>(
     let fixed = if LIBRARY_EXP {
         None
     } else {
-        let v = &mut visited.fixed;
+        let v = &mut visited.fixed[0];
         bank.visit_fixed(phi, |i, psi, live| {
             // Every candidate is written, the position advances only
             // for the live ones (`count ≤ FIXED_CAP` by construction;
@@ -237,7 +297,7 @@ fn forcing_uniform<const LIBRARY_EXP: bool, const WIDE: usize>(
     };
     let (sum, index, pz, pb) = match fixed {
         Some(sum) => {
-            let v = &visited.fixed;
+            let v = &visited.fixed[0];
             (sum, &v.index[..count], &v.pz[..count], &v.pb[..count])
         }
         None => {
@@ -251,14 +311,29 @@ fn forcing_uniform<const LIBRARY_EXP: bool, const WIDE: usize>(
             (sum, &v.index[..count], &v.pz[..count], &v.pb[..count])
         }
     };
-    let inv = 1.0 / sum;
-    // Blocks of `WIDE` DOFs (32 with AVX2: eight independent 4-wide
-    // accumulators, which amortise the per-kernel loads, bounds checks
-    // and loop overhead over twice the lanes; 16 with SSE2, whose 16
-    // registers hold eight 2-wide accumulators), then 16, then blocks of
-    // 4 (`n` is a multiple of 4). The sum over kernels is a dependency
-    // chain per accumulator; every DOF sums its kernels in the same order
-    // whatever its block, so the block widths do not change any bit.
+    accumulate::<WIDE>(index, pz, pb, wz, wb, 1.0 / sum, out);
+}
+
+/// `out = inv · Σ_e (pz_e · wz[e] + pb_e · wb[e])` over the listed kernels,
+/// DOF by DOF. Blocks of `WIDE` DOFs (32 with AVX2: eight independent
+/// 4-wide accumulators, which amortise the per-kernel loads, bounds
+/// checks and loop overhead over twice the lanes; 16 with SSE2, whose 16
+/// registers hold eight 2-wide accumulators), then 16, then blocks of 4
+/// (`n` is a multiple of 4). The sum over kernels is a dependency chain
+/// per accumulator; every DOF sums its kernels in the same order whatever
+/// its block, so the block widths do not change any bit.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn accumulate<const WIDE: usize>(
+    index: &[usize],
+    pz: &[f64],
+    pb: &[f64],
+    wz: &[f64],
+    wb: &[f64],
+    inv: f64,
+    out: &mut [f64],
+) {
+    let n = out.len();
     let mut j = 0;
     while WIDE > 16 && j + WIDE <= n {
         accumulate_block::<WIDE>(index, pz, pb, wz, wb, j, inv, out);
@@ -276,6 +351,82 @@ fn forcing_uniform<const LIBRARY_EXP: bool, const WIDE: usize>(
         accumulate_block::<1>(index, pz, pb, wz, wb, j, inv, out);
         j += 1;
     }
+}
+
+/// The playback's forcing at two states at once (a tick's middle and
+/// end): `[(φ, z); 2]` into `outs`, each as [`forcing_uniform`] would give
+/// it, bit for bit, with the two kernel visits interleaved
+/// ([`KernelEval::visit_fixed_n`]) so that their dependency chains
+/// overlap. At most [`LANES`] DOFs (one block) sum inside the visit,
+/// without listing the kernels first: a candidate below the floor adds
+/// `0·w` (a signed zero: no change to a non-zero sum), so every DOF sums
+/// the same terms in the same order as the listed path. False (nothing
+/// written) when the fixed visit does not serve the grid.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn forcing_pair<const WIDE: usize>(
+    bank: &KernelEval,
+    wz: &[f64],
+    wb: &[f64],
+    states: [(f64, f64); 2],
+    sqrt_e0: f64,
+    visited: &mut Visited,
+    outs: [&mut [f64]; 2],
+) -> bool {
+    let n = outs[0].len();
+    let phis = states.map(|s| s.0);
+    let zs = states.map(|s| s.1);
+    if n == LANES {
+        let (rows_z, rows_b) = (wz.as_chunks::<LANES>().0, wb.as_chunks::<LANES>().0);
+        let mut acc = [[0.0f64; LANES]; 2];
+        let sums = bank.visit_fixed_n(phis, |p, i, psi, live| {
+            let psi = if live { psi } else { 0.0 };
+            let (a, b) = (psi * zs[p & 1], psi * sqrt_e0);
+            if let (Some(x), Some(y)) = (rows_z.get(i), rows_b.get(i)) {
+                for l in 0..LANES {
+                    acc[p & 1][l] += a * x[l] + b * y[l];
+                }
+            }
+        });
+        let Some(sums) = sums else {
+            return false;
+        };
+        for ((out, acc), sum) in outs.into_iter().zip(acc).zip(sums) {
+            let inv = 1.0 / sum;
+            for (o, v) in out.iter_mut().zip(acc) {
+                *o = v * inv;
+            }
+        }
+        return true;
+    }
+    let mut count = [0usize; 2];
+    let lists = &mut visited.fixed;
+    let Some(sums) = bank.visit_fixed_n(phis, |p, i, psi, live| {
+        let v = &mut lists[p & 1];
+        // (`count ≤ FIXED_CAP` by construction; the `min` lets the
+        // compiler drop the bounds checks.)
+        let c = count[p & 1].min(FIXED_CAP - 1);
+        v.index[c] = i * n;
+        v.pz[c] = psi * zs[p & 1];
+        v.pb[c] = psi * sqrt_e0;
+        count[p & 1] = c + usize::from(live);
+    }) else {
+        return false;
+    };
+    for (p, out) in outs.into_iter().enumerate() {
+        let v = &visited.fixed[p];
+        let c = count[p];
+        accumulate::<WIDE>(
+            &v.index[..c],
+            &v.pz[..c],
+            &v.pb[..c],
+            wz,
+            wb,
+            1.0 / sums[p],
+            out,
+        );
+    }
+    true
 }
 
 /// `out[j..j+B] = inv · Σ_e (pz_e · wz[e][j..] + pb_e · wb[e][j..])`.
@@ -324,6 +475,23 @@ fn forcing_avx2<const LIBRARY_EXP: bool>(
     forcing_uniform::<LIBRARY_EXP, 32>(bank, wz, wb, phi, z, sqrt_e0, visited, out);
 }
 
+/// [`forcing_pair`] compiled for AVX2 (4-wide lanes, blocks of 32 DOFs;
+/// the same bits as the SSE2 build).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+fn pair_avx2(
+    bank: &KernelEval,
+    wz: &[f64],
+    wb: &[f64],
+    states: [(f64, f64); 2],
+    sqrt_e0: f64,
+    visited: &mut Visited,
+    outs: [&mut [f64]; 2],
+) -> bool {
+    forcing_pair::<32>(bank, wz, wb, states, sqrt_e0, visited, outs)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -365,6 +533,58 @@ mod tests {
             };
             for (x, y) in a.iter().zip(&b).chain(c.iter().zip(&d)) {
                 assert_eq!(x.to_bits(), y.to_bits());
+            }
+        }
+    }
+
+    /// `eval_pair` gives the bits of two `eval_at` calls, at 1 DOF (the
+    /// fused pair, AVX2 or portable) and 30 (two evaluations).
+    #[test]
+    fn a_pair_evaluation_is_two_evaluations_bit_for_bit() {
+        let forcing = |dofs: usize| {
+            let stride = dofs.div_ceil(LANES) * LANES;
+            let mut wz = vec![0.0; 25 * stride];
+            let mut wb = vec![0.0; 25 * stride];
+            for i in 0..25 {
+                for j in 0..dofs {
+                    wz[i * stride + j] = ((i * 37 + j * 11) % 101) as f64 / 7.0 - 5.0;
+                    wb[i * stride + j] = ((i * 53 + j) % 97) as f64 / 11.0 - 4.0;
+                }
+            }
+            Forcing {
+                bank: KernelEval::new(
+                    &crate::KernelBank::uniform(25, crate::DEFAULT_WIDTH).expect("bank"),
+                ),
+                stride,
+                wz,
+                wb,
+                psi: vec![0.0; 25],
+                active: vec![0; 25],
+                visited: Visited::new(25),
+                avx2: false,
+                exact: false,
+            }
+        };
+        for dofs in [1, 30] {
+            for avx2 in [false, true] {
+                if avx2 && !has_avx2() {
+                    continue;
+                }
+                let mut f = forcing(dofs);
+                f.avx2 = avx2;
+                let n = f.stride();
+                let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
+                let (mut c, mut d) = (vec![0.0; n], vec![0.0; n]);
+                for step in 0..2000 {
+                    let phi = -3.3 + step as f64 * 0.0033;
+                    let (pa, pb) = ((phi, 0.7), (phi + 0.003, -0.4));
+                    f.eval_pair(pa, pb, 0.9, &mut a, &mut b);
+                    f.eval_at(pa.0, pa.1, 0.9, &mut c);
+                    f.eval_at(pb.0, pb.1, 0.9, &mut d);
+                    for (x, y) in a.iter().zip(&c).chain(b.iter().zip(&d)) {
+                        assert_eq!(x.to_bits(), y.to_bits(), "{dofs} DOF, avx2 {avx2}");
+                    }
+                }
             }
         }
     }

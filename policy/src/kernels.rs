@@ -412,9 +412,6 @@ impl KernelEval {
     /// [`fixed_steps`] bounds the steps that can reach it. Returns `None`
     /// when the grid is not uniform or needs more steps than
     /// [`FIXED_STEPS_MAX`] (then use [`visit_with`](Self::visit_with)).
-    /// The loop's branches on the floor mispredict whenever the phase
-    /// moves a kernel across it (~1–2 times per visit at the default
-    /// width): ~10 ns per visit on the 2026-12-21 host.
     #[inline(always)]
     pub(crate) fn visit_fixed(&self, phi: f64, mut f: impl FnMut(usize, f64, bool)) -> Option<f64> {
         let g = self.grid?;
@@ -466,6 +463,99 @@ impl KernelEval {
             let v = exp_nonpos(-far);
             f(i0, v, true);
             sum += v;
+        }
+        Some(sum)
+    }
+
+    /// [`visit_fixed`](Self::visit_fixed) at `P` phases in lockstep:
+    /// `f(p, i, Ψ_i, live)` for phase `p`, each phase's calls in the
+    /// order of its own visit, and each phase's sum. Every phase takes the
+    /// operations of the one-phase visit, so the same bits; interleaved,
+    /// their dependency chains (index, exponentials, recurrence) overlap,
+    /// where two calls one after the other mostly ran one after the
+    /// other.
+    #[inline(always)]
+    pub(crate) fn visit_fixed_n<const P: usize>(
+        &self,
+        phi: [f64; P],
+        mut f: impl FnMut(usize, usize, f64, bool),
+    ) -> Option<[f64; P]> {
+        let g = self.grid?;
+        if g.steps == 0 {
+            return None;
+        }
+        let n = self.bank.len();
+        let (mut i0, mut delta) = ([0usize; P], [0.0f64; P]);
+        for p in 0..P {
+            // The index arithmetic of `visit_with::<false, _>`, unchanged.
+            let offset = phi[p] - g.c0;
+            let offset = if (0.0..=TAU).contains(&offset) {
+                offset
+            } else {
+                offset.rem_euclid(TAU)
+            };
+            let x = offset * g.inv_spacing;
+            let mut i = x.round() as usize;
+            delta[p] = (x - i as f64) * g.spacing;
+            // (`offset ≤ 2π` gives `x ≤ n` up to rounding: one subtraction.)
+            if i >= n {
+                i -= n;
+                if i >= n {
+                    i %= n;
+                }
+            }
+            i0[p] = i;
+        }
+        let hd = g.h * g.spacing;
+        let (mut up_ratio, mut down_value) = ([0.0f64; P], [0.0f64; P]);
+        // (Loops, not `array::map`, whose closure was left out of line.)
+        for p in 0..P {
+            up_ratio[p] = exp_nonpos(hd * delta[p] - 0.5 * hd * g.spacing);
+            down_value[p] = exp_nonpos(-hd * delta[p] - 0.5 * hd * g.spacing);
+        }
+        let mut down_ratio = [0.0f64; P];
+        for p in 0..P {
+            down_ratio[p] = down_value[p] * g.q;
+        }
+        let mut up_value = [1.0f64; P];
+        let mut sum = [0.0f64; P];
+        // One phase's step `m`, with `p` a literal below, so that every
+        // array index is a constant and the state stays in registers.
+        macro_rules! step {
+            ($p:literal, $m:ident) => {{
+                // (`% P`: in range for the P = 1 copy too; a constant.)
+                let (p, m) = ($p % P, $m);
+                let i = i0[p];
+                let up_i = if i + m >= n { i + m - n } else { i + m };
+                // (As the loop's `< FLOOR` test: NaN stays live.)
+                let live = up_value[p] >= FLOOR || up_value[p].is_nan();
+                f(p, up_i, up_value[p], live);
+                sum[p] += if live { up_value[p] } else { 0.0 };
+                up_value[p] *= up_ratio[p];
+                up_ratio[p] *= g.q;
+                let down_i = if i > m { i - 1 - m } else { i + n - 1 - m };
+                let live = down_value[p] >= FLOOR || down_value[p].is_nan();
+                f(p, down_i, down_value[p], live);
+                sum[p] += if live { down_value[p] } else { 0.0 };
+                down_value[p] *= down_ratio[p];
+                down_ratio[p] *= g.q;
+            }};
+        }
+        // `steps ≤ n − 1`: up indices stay below 2n, down ones above −n.
+        const { assert!(P == 1 || P == 2, "one or two phases") };
+        for m in 0..g.steps {
+            step!(0, m);
+            if P == 2 {
+                step!(1, m);
+            }
+        }
+        for p in 0..P {
+            let far = 2.0 * std::f64::consts::PI * g.h * (std::f64::consts::PI - delta[p].abs());
+            if far < CUTOFF {
+                let v = exp_nonpos(-far);
+                f(p, i0[p], v, true);
+                sum[p] += v;
+            }
         }
         Some(sum)
     }
@@ -616,6 +706,30 @@ mod tests {
                     continue;
                 };
                 served += 1;
+                // The two-phase visit, at this phase and one 0.01 rad on.
+                let mut pair: [Vec<(usize, f64)>; 2] = [Vec::new(), Vec::new()];
+                let sums = fast
+                    .visit_fixed_n([phi, phi + 0.01], |p, i, v, live| {
+                        if live {
+                            pair[p].push((i, v));
+                        }
+                    })
+                    .expect("served");
+                let mut second = Vec::new();
+                let sum2 = fast.visit_with::<false, _>(phi + 0.01, &mut second, |l, i, v| {
+                    l.push((i, v));
+                });
+                if phi.is_nan() {
+                    assert!(sums[0].is_nan() && sums[1].is_nan());
+                } else {
+                    assert_eq!(sums.map(f64::to_bits), [sum.to_bits(), sum2.to_bits()]);
+                    for (got, want) in pair.iter().zip([&looped, &second]) {
+                        assert_eq!(got.len(), want.len(), "phi {phi}");
+                        for (a, b) in got.iter().zip(want) {
+                            assert_eq!((a.0, a.1.to_bits()), (b.0, b.1.to_bits()), "phi {phi}");
+                        }
+                    }
+                }
                 if phi.is_nan() {
                     // (The loop emits every step of NaN; both sums are NaN.)
                     assert!(got.is_nan() && sum.is_nan());

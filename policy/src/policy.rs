@@ -681,16 +681,12 @@ impl Policy {
                     &mut self.f_start[block.clone()],
                 );
             }
-            self.forcing.eval_at(
-                phi(phases[1], mid),
-                at(mid).z,
+            // (Both at once: the same bits as two evaluations.)
+            self.forcing.eval_pair(
+                (phi(phases[1], mid), at(mid).z),
+                (phi(phases[2], end), at(end).z),
                 sqrt_e0,
                 &mut self.f_mid[block.clone()],
-            );
-            self.forcing.eval_at(
-                phi(phases[2], end),
-                at(end).z,
-                sqrt_e0,
                 &mut self.f_end[block],
             );
         }
