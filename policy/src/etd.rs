@@ -117,8 +117,339 @@ impl SharedConsts {
     }
 }
 
-/// One member block's DOF update when each DOF takes its own share of the
+/// Per-DOF values of the shared-slow-down step that do not depend on the
+/// tick's forcing: computed by [`shared_weights`] before the oscillator's
+/// step and the forcing are (they need only the positions, measurements
+/// and `Σe²` at the tick's start), used by [`shared_update`] after.
+/// Sized once (no allocation per tick).
+#[derive(Debug, Clone)]
+pub(crate) struct SharedScratch {
+    /// `s_j` (dimensionless).
+    sj: Vec<f64>,
+    /// `λ_j = s_j β + α_y`, 1/s.
+    lj: Vec<f64>,
+    /// `e^{−λ_j h}`.
+    decay: Vec<f64>,
+    /// The weights of `g(0)`, `g(h/2)`, `g(h)`, seconds.
+    w0: Vec<f64>,
+    wm: Vec<f64>,
+    w1: Vec<f64>,
+    /// `s_j β y_m + α_y ỹ`, the drive without the forcing, unit/s.
+    drive: Vec<f64>,
+}
+
+impl SharedScratch {
+    pub(crate) fn new(n: usize) -> Self {
+        let v = || vec![0.0; n];
+        Self {
+            sj: v(),
+            lj: v(),
+            decay: v(),
+            w0: v(),
+            wm: v(),
+            w1: v(),
+            drive: v(),
+        }
+    }
+}
+
+/// The first half of the step when each DOF takes its own share of the
 /// perturbation slow-down: DOF `j` with error `e_j = ỹ_j − y_j` takes
+/// `s_j = s · slowdown^(1 − e_j²/Σe²)`, `λ_j = s_j β + α_y` and the
+/// weights of [`EtdWeights::new`] for `(λ_j, h)`, into `w` (all DOFs of
+/// all members at once). [`shared_update`] then advances `y_j`, `ẏ_j`
+/// once the forcing is known. Split so that this part, which needs only
+/// the tick's start, runs while the oscillator's latency-bound RK4 does
+/// (the tick calls it right after the RK4): the same operations, so the
+/// same bits as one loop.
+///
+/// The same result as `EtdWeights::new` per DOF to a few ulp, without a
+/// library call, branch or division per DOF, so the loop runs 4-wide
+/// with AVX2: `s_j = s·2^{(1−share) log₂ slowdown}` by a branch-free
+/// `2^y` ([`scaled_exp2`]; by its short Taylor polynomial
+/// [`scaled_exp2_short`] when `|log₂ slowdown| ≤` [`EXP2_SHORT_MAX`], the
+/// small errors of real tracking), and `φ3(−λ_j h)` by the short
+/// expansion of [`SharedConsts`] (or [`phi123`]), then `φ2`, `φ1` and
+/// `e^{−λ_j h}` by the recurrence `φ_k(z) = 1/k! + z φ_{k+1}(z)`.
+/// Requires `(s β + α_y) h < 0.5`, which bounds every `λ_j h` since
+/// `s_j ≤ s`; the caller takes [`step_shared_exact`] otherwise. `c` must
+/// be for this tick's `(s, β, α_y, h)`.
+#[inline]
+pub(crate) fn shared_weights(
+    y: &[f64],
+    measured: &[f64],
+    ym: &[f64],
+    p: SharedTick,
+    c: &SharedConsts,
+    w: &mut SharedScratch,
+) {
+    debug_assert!(c.is_for(p.s, p.beta, p.alpha_y, p.h));
+    let short = p.log2_slowdown >= -EXP2_SHORT_MAX;
+    // One monomorphised loop per (exp form, φ3 degree), chosen per tick.
+    type Block = fn(&[f64], &[f64], &[f64], SharedTick, &SharedConsts, &mut SharedScratch);
+    macro_rules! pick {
+        ($f:ident) => {
+            match (short, c.degree) {
+                (true, 4) => $f::<true, 4> as Block,
+                (true, 6) => $f::<true, 6>,
+                (true, _) => $f::<true, 0>,
+                (false, 4) => $f::<false, 4>,
+                (false, 6) => $f::<false, 6>,
+                (false, _) => $f::<false, 0>,
+            }
+        };
+    }
+    #[cfg(target_arch = "x86_64")]
+    // (`is_x86_feature_detected!` caches the CPU's answer: one atomic load.)
+    if crate::forcing::has_avx2() {
+        let wide = pick!(weights_avx2);
+        wide(y, measured, ym, p, c, w);
+        return;
+    }
+    let portable = pick!(weights_block);
+    portable(y, measured, ym, p, c, w);
+}
+
+/// The loop of [`shared_weights`] over equal-length slices (the compiler
+/// vectorises it), with `s·2^y` by the short polynomial when `SHORT` and
+/// `φ3` by the local expansion of degree `D` (0: [`phi123`]).
+#[inline(always)]
+fn weights_block<const SHORT: bool, const D: usize>(
+    y: &[f64],
+    measured: &[f64],
+    ym: &[f64],
+    p: SharedTick,
+    c: &SharedConsts,
+    w: &mut SharedScratch,
+) {
+    let n = y.len();
+    let w = (
+        &mut w.sj[..n],
+        &mut w.lj[..n],
+        &mut w.decay[..n],
+        &mut w.w0[..n],
+        &mut w.wm[..n],
+        &mut w.w1[..n],
+        &mut w.drive[..n],
+    );
+    weights_rows::<SHORT, D>(
+        y,
+        &measured[..n],
+        &ym[..n],
+        p,
+        c,
+        w.0,
+        w.1,
+        w.2,
+        w.3,
+        w.4,
+        w.5,
+        w.6,
+    );
+}
+
+/// [`weights_block`]'s loop, each output a separate `&mut` argument (so
+/// the compiler knows they do not overlap and vectorises without alias
+/// checks).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn weights_rows<const SHORT: bool, const D: usize>(
+    y: &[f64],
+    m: &[f64],
+    ym: &[f64],
+    p: SharedTick,
+    c: &SharedConsts,
+    sjs: &mut [f64],
+    ljs: &mut [f64],
+    decays: &mut [f64],
+    w0s: &mut [f64],
+    wms: &mut [f64],
+    w1s: &mut [f64],
+    drives: &mut [f64],
+) {
+    let n = y.len();
+    let (m, ym) = (&m[..n], &ym[..n]);
+    let (sjs, ljs, decays) = (&mut sjs[..n], &mut ljs[..n], &mut decays[..n]);
+    let (w0s, wms, w1s, drives) = (
+        &mut w0s[..n],
+        &mut wms[..n],
+        &mut w1s[..n],
+        &mut drives[..n],
+    );
+    for j in 0..n {
+        let d = dof_weights::<SHORT, D>(m[j], y[j], ym[j], p, c);
+        sjs[j] = d.sj;
+        ljs[j] = d.lj;
+        decays[j] = d.decay;
+        w0s[j] = d.w0;
+        wms[j] = d.wm;
+        w1s[j] = d.w1;
+        drives[j] = d.drive;
+    }
+}
+
+/// One DOF's values of [`SharedScratch`].
+#[derive(Clone, Copy)]
+struct DofWeights {
+    sj: f64,
+    lj: f64,
+    decay: f64,
+    w0: f64,
+    wm: f64,
+    w1: f64,
+    drive: f64,
+}
+
+/// The per-DOF part of the shared step for measurement `m`, position `y`
+/// and midpoint `ym` (see [`shared_weights`]), with `s·2^y` by the short
+/// polynomial when `SHORT` and `φ3` by the local expansion of degree `D`
+/// (0: [`phi123`]).
+#[inline(always)]
+fn dof_weights<const SHORT: bool, const D: usize>(
+    m: f64,
+    y: f64,
+    ym: f64,
+    p: SharedTick,
+    c: &SharedConsts,
+) -> DofWeights {
+    let h = p.h;
+    let e = m - y;
+    let share = (e * e * p.inv_e2).min(1.0);
+    // `y ∈ [log₂ slowdown, 0]`, so within `scaled_exp2`'s range.
+    let exponent = p.log2_slowdown * (1.0 - share);
+    let sj = if SHORT {
+        scaled_exp2_short(&c.exp2, exponent)
+    } else {
+        scaled_exp2(&c.exp2, exponent)
+    };
+    let lj = sj * p.beta + p.alpha_y;
+    let x = lj * h;
+    let (decay, p1, p2, p3) = if D == 0 {
+        phi123(x)
+    } else {
+        let z = -x;
+        let p3 = c.phi.eval::<D>(c.xc - x);
+        let p2 = 0.5 + z * p3;
+        let p1 = 1.0 + z * p2;
+        (1.0 + z * p1, p1, p2, p3)
+    };
+    DofWeights {
+        sj,
+        lj,
+        decay,
+        w0: h * (p1 - 3.0 * p2 + 4.0 * p3),
+        wm: h * (4.0 * p2 - 8.0 * p3),
+        w1: h * (-p2 + 4.0 * p3),
+        drive: sj * p.beta * ym + p.alpha_y * m,
+    }
+}
+
+/// [`weights_block`] compiled for AVX2 (4-wide lanes, no FMA: the same
+/// bits as the SSE2 build).
+#[cfg(target_arch = "x86_64")]
+fn weights_avx2<const SHORT: bool, const D: usize>(
+    y: &[f64],
+    measured: &[f64],
+    ym: &[f64],
+    p: SharedTick,
+    c: &SharedConsts,
+    w: &mut SharedScratch,
+) {
+    #[target_feature(enable = "avx2")]
+    fn wide<const SHORT: bool, const D: usize>(
+        y: &[f64],
+        measured: &[f64],
+        ym: &[f64],
+        p: SharedTick,
+        c: &SharedConsts,
+        w: &mut SharedScratch,
+    ) {
+        weights_block::<SHORT, D>(y, measured, ym, p, c, w);
+    }
+    // SAFETY: only called after `has_avx2()` (`is_x86_feature_detected!`)
+    // returned true.
+    #[allow(unsafe_code)]
+    unsafe {
+        wide::<SHORT, D>(y, measured, ym, p, c, w)
+    };
+}
+
+/// The second half of the shared step, for one member's block of DOFs
+/// starting at DOF `first` of `w`: `y_j ← e^{−λ_j h} y_j + w0 g(0) +
+/// wm g(h/2) + w1 g(h)` with `g = drive + s_j f`, and `ẏ_j = g(h) − λ_j y_j`.
+#[inline]
+pub(crate) fn shared_update(
+    y: &mut [f64],
+    ydot: &mut [f64],
+    f0: &[f64],
+    fm: &[f64],
+    f1: &[f64],
+    w: &SharedScratch,
+    first: usize,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::forcing::has_avx2() {
+        #[target_feature(enable = "avx2")]
+        fn wide(
+            y: &mut [f64],
+            ydot: &mut [f64],
+            f0: &[f64],
+            fm: &[f64],
+            f1: &[f64],
+            w: &SharedScratch,
+            first: usize,
+        ) {
+            update_block(y, ydot, f0, fm, f1, w, first);
+        }
+        // SAFETY: the CPU reported AVX2 (`is_x86_feature_detected!`).
+        #[allow(unsafe_code)]
+        unsafe {
+            wide(y, ydot, f0, fm, f1, w, first)
+        };
+        return;
+    }
+    update_block(y, ydot, f0, fm, f1, w, first);
+}
+
+/// The loop of [`shared_update`] (4-wide with AVX2, no FMA: the same bits
+/// as SSE2).
+#[inline(always)]
+fn update_block(
+    y: &mut [f64],
+    ydot: &mut [f64],
+    f0: &[f64],
+    fm: &[f64],
+    f1: &[f64],
+    w: &SharedScratch,
+    first: usize,
+) {
+    let n = y.len();
+    let ydot = &mut ydot[..n];
+    let (f0, fm, f1) = (&f0[..n], &fm[..n], &f1[..n]);
+    let r = first..first + n;
+    let (sj, lj, decay) = (&w.sj[r.clone()], &w.lj[r.clone()], &w.decay[r.clone()]);
+    let (w0, wm, w1, drive) = (
+        &w.w0[r.clone()],
+        &w.wm[r.clone()],
+        &w.w1[r.clone()],
+        &w.drive[r],
+    );
+    for j in 0..n {
+        let g1 = drive[j] + sj[j] * f1[j];
+        let next = decay[j] * y[j]
+            + w0[j] * (drive[j] + sj[j] * f0[j])
+            + wm[j] * (drive[j] + sj[j] * fm[j])
+            + w1[j] * g1;
+        y[j] = next;
+        ydot[j] = g1 - lj[j] * next;
+    }
+}
+
+/// One member block's DOF update when each DOF takes its own share of the
+/// perturbation slow-down, in one loop after the forcing (the tick's form
+/// for more than `EARLY_WEIGHTS_MAX_DOFS` DOFs; fewer take
+/// [`shared_weights`] early and [`shared_update`]: the same per-DOF
+/// operations, [`dof_weights`], so the same bits): DOF `j` with error `e_j = ỹ_j − y_j` takes
 /// `s_j = s · slowdown^(1 − e_j²/Σe²)`, `λ_j = s_j β + α_y`, the weights
 /// of [`EtdWeights::new`] for `(λ_j, h)`, and advances `y_j`, `ẏ_j`.
 ///
@@ -203,39 +534,15 @@ fn step_shared_block<const SHORT: bool, const D: usize>(
     let n = y.len();
     let (ydot, m, ym) = (&mut ydot[..n], &measured[..n], &ym[..n]);
     let (f0, fm, f1) = (&f0[..n], &fm[..n], &f1[..n]);
-    let h = p.h;
-    let (exp2, phi, xc) = (&c.exp2, &c.phi, c.xc);
     for j in 0..n {
-        let e = m[j] - y[j];
-        let share = (e * e * p.inv_e2).min(1.0);
-        // `y ∈ [log₂ slowdown, 0]`, so within `scaled_exp2`'s range.
-        let exponent = p.log2_slowdown * (1.0 - share);
-        let sj = if SHORT {
-            scaled_exp2_short(exp2, exponent)
-        } else {
-            scaled_exp2(exp2, exponent)
-        };
-        let lj = sj * p.beta + p.alpha_y;
-        let x = lj * h;
-        let (decay, p1, p2, p3) = if D == 0 {
-            phi123(x)
-        } else {
-            let z = -x;
-            let p3 = phi.eval::<D>(xc - x);
-            let p2 = 0.5 + z * p3;
-            let p1 = 1.0 + z * p2;
-            (1.0 + z * p1, p1, p2, p3)
-        };
-        let (w0, wm, w1) = (
-            h * (p1 - 3.0 * p2 + 4.0 * p3),
-            h * (4.0 * p2 - 8.0 * p3),
-            h * (-p2 + 4.0 * p3),
-        );
-        let drive = sj * p.beta * ym[j] + p.alpha_y * m[j];
-        let g1 = drive + sj * f1[j];
-        let next = decay * y[j] + w0 * (drive + sj * f0[j]) + wm * (drive + sj * fm[j]) + w1 * g1;
+        let d = dof_weights::<SHORT, D>(m[j], y[j], ym[j], p, c);
+        let g1 = d.drive + d.sj * f1[j];
+        let next = d.decay * y[j]
+            + d.w0 * (d.drive + d.sj * f0[j])
+            + d.wm * (d.drive + d.sj * fm[j])
+            + d.w1 * g1;
         y[j] = next;
-        ydot[j] = g1 - lj * next;
+        ydot[j] = g1 - d.lj * next;
     }
 }
 
@@ -405,16 +712,11 @@ mod tests {
                 }
                 #[cfg(target_arch = "x86_64")]
                 if crate::forcing::has_avx2() {
-                    let (mut ya, mut yda) = (y0.clone(), yd0.clone());
-                    let (mut yp, mut ydp) = (y0.clone(), yd0.clone());
+                    let (mut wa, mut wp) = (SharedScratch::new(n), SharedScratch::new(n));
                     macro_rules! both {
                         ($s:literal, $d:literal) => {{
-                            step_shared_avx2::<$s, $d>(
-                                &mut ya, &mut yda, &m, &ym, &f0, &fm, &f1, p, &c,
-                            );
-                            step_shared_block::<$s, $d>(
-                                &mut yp, &mut ydp, &m, &ym, &f0, &fm, &f1, p, &c,
-                            );
+                            weights_avx2::<$s, $d>(&y0, &m, &ym, p, &c, &mut wa);
+                            weights_block::<$s, $d>(&y0, &m, &ym, p, &c, &mut wp);
                         }};
                     }
                     match (p.log2_slowdown >= -EXP2_SHORT_MAX, degree) {
@@ -425,10 +727,24 @@ mod tests {
                         (false, 6) => both!(false, 6),
                         (false, _) => both!(false, 0),
                     }
+                    let (mut ya, mut yda) = (y0.clone(), yd0.clone());
+                    shared_update(&mut ya, &mut yda, &f0, &fm, &f1, &wa, 0);
+                    for (a, b) in [
+                        (&wa.sj, &wp.sj),
+                        (&wa.lj, &wp.lj),
+                        (&wa.decay, &wp.decay),
+                        (&wa.w0, &wp.w0),
+                        (&wa.wm, &wp.wm),
+                        (&wa.w1, &wp.w1),
+                        (&wa.drive, &wp.drive),
+                    ] {
+                        for (x, y) in a.iter().zip(b.iter()) {
+                            assert_eq!(x.to_bits(), y.to_bits());
+                        }
+                    }
                     for j in 0..n {
-                        assert_eq!(ya[j].to_bits(), yp[j].to_bits());
-                        assert_eq!(yda[j].to_bits(), ydp[j].to_bits());
                         assert_eq!(ya[j].to_bits(), y[j].to_bits());
+                        assert_eq!(yda[j].to_bits(), yd[j].to_bits());
                     }
                 }
             }

@@ -56,7 +56,10 @@ use crate::error::{
     PolicyError, Result, check_finite_slice, check_len, check_non_negative, check_positive,
     check_range, check_scale,
 };
-use crate::etd::{EtdWeights, SharedConsts, SharedTick, step_shared, step_shared_exact};
+use crate::etd::{
+    EtdWeights, SharedConsts, SharedScratch, SharedTick, shared_update, shared_weights,
+    step_shared, step_shared_exact,
+};
 use crate::fastmath::{EXP2_MIN, PHI_SERIES_MAX};
 use crate::forcing::Forcing;
 use crate::oscillator::{
@@ -125,6 +128,8 @@ pub struct Policy {
     /// The shared-slow-down step's constants (`etd::step_shared`), for
     /// the last `(s, β, α_y, h)` it ran at.
     shared: SharedConsts,
+    /// Its per-DOF weights for the current tick (all DOFs).
+    shared_scratch: SharedScratch,
     /// Current midpoint per DOF (mirrors `midpoint` ramps, contiguous for the tick).
     ym: Vec<f64>,
 }
@@ -244,6 +249,7 @@ impl Policy {
             f_end_at: None,
             etd: EtdWeights::new(pattern.beta, dt),
             shared: SharedConsts::new(1.0, pattern.beta, config.alpha_y, dt),
+            shared_scratch: SharedScratch::new(n),
             ym: midpoint_fit.clone(),
             midpoint_fit,
         }
@@ -621,6 +627,40 @@ impl Policy {
         [phi0, phi_mid, phi_end]
     }
 
+    /// The first half of the coupled step's fast form
+    /// (`etd::shared_weights`) into the scratch, when `fast` and measured.
+    #[inline]
+    fn shared_weights(&mut self, fast: bool, measured: Option<&[f64]>, tick: SharedTick) {
+        let (true, Some(m)) = (fast, measured) else {
+            return;
+        };
+        self.update_shared_consts(tick);
+        shared_weights(
+            &self.y,
+            m,
+            &self.ym,
+            tick,
+            &self.shared,
+            &mut self.shared_scratch,
+        );
+    }
+
+    /// [`SharedConsts`] for this tick's `(s, β, α_y, h)` (recomputed only
+    /// when one changed).
+    #[inline]
+    fn update_shared_consts(&mut self, tick: SharedTick) {
+        let SharedTick {
+            s,
+            beta,
+            alpha_y,
+            h,
+            ..
+        } = tick;
+        if !self.shared.is_for(s, beta, alpha_y, h) {
+            self.shared = SharedConsts::new(s, beta, alpha_y, h);
+        }
+    }
+
     fn step_inner(&mut self, measured: Option<&[f64]>) {
         let h = self.dt;
         let (k, e0) = (self.k.value(), self.e0.value());
@@ -658,6 +698,37 @@ impl Policy {
         } else {
             osc_params.half_steps_scaled(start, h)
         };
+        // The DOFs' part of the coupled step that needs only the tick's
+        // start (`etd::shared_weights`: the per-DOF slow-down and
+        // weights), here, so that it runs while the RK4 above does.
+        let coupled_y = if measured.is_some() { alpha_y } else { 0.0 };
+        let lambda = s * self.beta + coupled_y;
+        // DOFs that share the slow-down: see `PhaseCoupling::TimeScaling`.
+        let shared = self.phase_coupling == PhaseCoupling::TimeScaling && slowdown < 1.0;
+        // `slowdown^(1 − share) = 2^{(1 − share) log₂ slowdown}`: the
+        // logarithm once per tick (clamped there, NaN kept), a branch-free
+        // power of 2 per DOF.
+        let log2_slowdown = if shared {
+            let l = slowdown.log2();
+            if l < EXP2_MIN { EXP2_MIN } else { l }
+        } else {
+            0.0
+        };
+        let tick = SharedTick {
+            inv_e2: 1.0 / e2,
+            log2_slowdown,
+            s,
+            beta: self.beta,
+            alpha_y: coupled_y,
+            h,
+        };
+        let fast_shared = shared && lambda * h < PHI_SERIES_MAX;
+        // (Only for a few DOFs: with 30 the split into two loops through
+        // memory measured 3–8 % slower than one loop after the forcing.)
+        let early = self.n <= EARLY_WEIGHTS_MAX_DOFS;
+        if early {
+            self.shared_weights(fast_shared, measured, tick);
+        }
         let phases = self.kernel_phases(fresh_start, start, mid, end, k);
         let sqrt_e0 = e0.sqrt();
         let exact = exact_forcing(self.phase_coupling);
@@ -693,27 +764,14 @@ impl Policy {
         self.reference = end;
         self.f_end_at = Some((k, e0));
 
-        let coupled_y = if measured.is_some() { alpha_y } else { 0.0 };
-        let lambda = s * self.beta + coupled_y;
+        if fast_shared && !early {
+            self.update_shared_consts(tick);
+        }
         if self.etd.lambda != lambda {
             self.etd = EtdWeights::new(lambda, h);
         }
         let w = self.etd;
         let sb = s * self.beta;
-        // DOFs that share the slow-down: see `PhaseCoupling::TimeScaling`.
-        let shared = self.phase_coupling == PhaseCoupling::TimeScaling && slowdown < 1.0;
-        // `slowdown^(1 − share) = 2^{(1 − share) log₂ slowdown}`: the
-        // logarithm once per tick (clamped there, NaN kept), a branch-free
-        // power of 2 per DOF.
-        let log2_slowdown = if shared {
-            let l = slowdown.log2();
-            if l < EXP2_MIN { EXP2_MIN } else { l }
-        } else {
-            0.0
-        };
-        if shared && !self.shared.is_for(s, self.beta, coupled_y, h) {
-            self.shared = SharedConsts::new(s, self.beta, coupled_y, h);
-        }
         let beta = self.beta;
         let pn = self.pattern_dofs;
         for (m, (y, ydot)) in self
@@ -731,31 +789,27 @@ impl Policy {
             let ym = &self.ym[m * pn..(m + 1) * pn];
             match measured {
                 Some(measured) => {
-                    let m = &measured[m * pn..(m + 1) * pn];
+                    let ms = &measured[m * pn..(m + 1) * pn];
                     if shared {
                         // A DOF's share of the error decides how much of the
                         // oscillator's slow-down its own dynamics take: none for
                         // the DOF(s) carrying the perturbation (eq 8 as printed),
                         // all of it for DOFs that track, so they wait on their
                         // path. With one DOF its share is 1: eq 8 exactly.
-                        // (`etd::step_shared`: branch-free, 4-wide.)
-                        let tick = SharedTick {
-                            inv_e2: 1.0 / e2,
-                            log2_slowdown,
-                            s,
-                            beta,
-                            alpha_y: coupled_y,
-                            h,
-                        };
-                        if lambda * h < PHI_SERIES_MAX {
-                            step_shared(y, ydot, m, ym, f0, fm, f1, tick, &self.shared);
+                        // (`etd::shared_weights` above: branch-free, 4-wide.)
+                        if fast_shared && early {
+                            let scratch = &self.shared_scratch;
+                            shared_update(y, ydot, f0, fm, f1, scratch, m * pn);
+                        } else if fast_shared {
+                            let c = &self.shared;
+                            step_shared(y, ydot, ms, ym, f0, fm, f1, tick, c);
                         } else {
-                            step_shared_exact(y, ydot, m, ym, f0, fm, f1, tick);
+                            step_shared_exact(y, ydot, ms, ym, f0, fm, f1, tick);
                         }
                     } else {
                         let rows = y.iter_mut().zip(ydot.iter_mut()).zip(ym);
                         for (j, ((y, yd), &ym)) in rows.enumerate() {
-                            let drive = s * beta * ym + coupled_y * m[j];
+                            let drive = s * beta * ym + coupled_y * ms[j];
                             let g1 = drive + s * f1[j];
                             let next = w.decay * *y
                                 + w.w0 * (drive + s * f0[j])
@@ -845,6 +899,12 @@ fn squared_error(measured: &[f64], y: &[f64]) -> f64 {
     }
     (acc[0] + acc[1]) + (acc[2] + acc[3])
 }
+
+/// Most DOFs (all members) for which the tick computes the coupled step's
+/// per-DOF weights right after the oscillator's RK4, to overlap with its
+/// latency (1 DOF: 226 → 208 ns measured), rather than in one loop with
+/// the update after the forcing (`etd::step_shared`).
+const EARLY_WEIGHTS_MAX_DOFS: usize = 4;
 
 /// Ticks the kernel phase is tracked by rotation before it is taken from
 /// `atan2` again (see `Policy::kernel_phases`): bounds the tracked
