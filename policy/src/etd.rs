@@ -31,7 +31,7 @@ pub(crate) struct EtdWeights {
 impl EtdWeights {
     /// Weights for rate `lambda` (1/s, ≥ 0) over a tick of `h` seconds:
     /// the reference evaluation (a divided series), used once per change
-    /// of `λ`; [`DofWeights::fill`] is the per-DOF fast one.
+    /// of `λ`; [`dof_weights`] is the per-DOF fast one.
     pub(crate) fn new(lambda: f64, h: f64) -> Self {
         let x = lambda * h;
         let (p1, p2, p3) = phi_functions(x);

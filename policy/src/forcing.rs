@@ -7,8 +7,12 @@
 //! them in registers. Each DOF sums its kernels in visit order with plain
 //! IEEE operations (no fused multiply-add), so the result is the same bit
 //! for bit on SSE2 or AVX2 lanes whatever the block width; an AVX2 build of
-//! the same loop is selected at run time when the CPU has it. Other banks
-//! take the general path over [`KernelEval::normalized`].
+//! the same loop is selected at run time when the CPU has it. The
+//! playback lists the kernels by the branch-free fixed-count visit
+//! ([`KernelEval::visit_fixed`], the same kernels and order as the loop),
+//! and for one block of DOFs (1–4) evaluates a tick's middle and end in
+//! one interleaved pass that sums inside the visit ([`Forcing::eval_pair`]).
+//! Other banks take the general path over [`KernelEval::normalized`].
 
 use crate::kernels::{FIXED_CAP, KernelEval};
 use crate::oscillator::OscillatorState;

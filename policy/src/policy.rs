@@ -37,9 +37,16 @@
 //!    `atan2` each; `atan2` again every 1024 ticks and after a reset or a
 //!    change of `k` or `E0`; under [`PhaseCoupling::Paper`] `atan2`
 //!    throughout, see `exact_forcing`);
+//!    (the middle and end together, `Forcing::eval_pair`: for 1–4 DOFs
+//!    per member one interleaved pass, the same bits as two);
 //! 3. each DOF's linear equation `ẏ = −λ y + g(t)` is integrated exactly for
 //!    its stiff part `λ = sβ + α_y` with `g` interpolated quadratically
-//!    through the three points ([`crate::etd`]).
+//!    through the three points ([`crate::etd`]). Under the coupling each
+//!    DOF takes its own `λ_j` (its share of the slow-down); its per-DOF
+//!    weights need only the tick's start, so with at most 4 DOFs they
+//!    are computed right after step 1's RK4 (`etd::shared_weights`) to
+//!    overlap its latency, and with more in one loop after step 2
+//!    (`etd::step_shared`).
 //!
 //! The step is allocation-free, branch-light and deterministic: the same
 //! pattern, configuration and inputs give bit-identical trajectories.
