@@ -37,9 +37,16 @@
 //!    `atan2` each; `atan2` again every 1024 ticks and after a reset or a
 //!    change of `k` or `E0`; under [`PhaseCoupling::Paper`] `atan2`
 //!    throughout, see `exact_forcing`);
+//!    (the middle and end together, `Forcing::eval_pair`: for 1–4 DOFs
+//!    per member one interleaved pass, the same bits as two);
 //! 3. each DOF's linear equation `ẏ = −λ y + g(t)` is integrated exactly for
 //!    its stiff part `λ = sβ + α_y` with `g` interpolated quadratically
-//!    through the three points ([`crate::etd`]).
+//!    through the three points ([`crate::etd`]). Under the coupling each
+//!    DOF takes its own `λ_j` (its share of the slow-down); its per-DOF
+//!    weights need only the tick's start, so with at most 4 DOFs they
+//!    are computed right after step 1's RK4 (`etd::shared_weights`) to
+//!    overlap its latency, and with more in one loop after step 2
+//!    (`etd::step_shared`).
 //!
 //! The step is allocation-free, branch-light and deterministic: the same
 //! pattern, configuration and inputs give bit-identical trajectories.
@@ -56,8 +63,11 @@ use crate::error::{
     PolicyError, Result, check_finite_slice, check_len, check_non_negative, check_positive,
     check_range, check_scale,
 };
-use crate::etd::{EtdWeights, SharedTick, step_shared, step_shared_exact};
-use crate::fastmath::PHI_SERIES_MAX;
+use crate::etd::{
+    EtdWeights, SharedConsts, SharedScratch, SharedTick, shared_update, shared_weights,
+    step_shared, step_shared_exact,
+};
+use crate::fastmath::{EXP2_MIN, PHI_SERIES_MAX};
 use crate::forcing::Forcing;
 use crate::oscillator::{
     OscillatorParams, OscillatorState, cycle_phase_from_kernel_phase, kernel_phase_from,
@@ -122,6 +132,11 @@ pub struct Policy {
     /// `(k, e0)` the cached `f_end` was computed at; `None` = stale.
     f_end_at: Option<(f64, f64)>,
     etd: EtdWeights,
+    /// The shared-slow-down step's constants (`etd::step_shared`), for
+    /// the last `(s, β, α_y, h)` it ran at.
+    shared: SharedConsts,
+    /// Its per-DOF weights for the current tick (all DOFs).
+    shared_scratch: SharedScratch,
     /// Current midpoint per DOF (mirrors `midpoint` ramps, contiguous for the tick).
     ym: Vec<f64>,
 }
@@ -240,6 +255,8 @@ impl Policy {
             f_end: vec![0.0; blocks],
             f_end_at: None,
             etd: EtdWeights::new(pattern.beta, dt),
+            shared: SharedConsts::new(1.0, pattern.beta, config.alpha_y, dt),
+            shared_scratch: SharedScratch::new(n),
             ym: midpoint_fit.clone(),
             midpoint_fit,
         }
@@ -617,6 +634,40 @@ impl Policy {
         [phi0, phi_mid, phi_end]
     }
 
+    /// The first half of the coupled step's fast form
+    /// (`etd::shared_weights`) into the scratch, when `fast` and measured.
+    #[inline]
+    fn shared_weights(&mut self, fast: bool, measured: Option<&[f64]>, tick: SharedTick) {
+        let (true, Some(m)) = (fast, measured) else {
+            return;
+        };
+        self.update_shared_consts(tick);
+        shared_weights(
+            &self.y,
+            m,
+            &self.ym,
+            tick,
+            &self.shared,
+            &mut self.shared_scratch,
+        );
+    }
+
+    /// [`SharedConsts`] for this tick's `(s, β, α_y, h)` (recomputed only
+    /// when one changed).
+    #[inline]
+    fn update_shared_consts(&mut self, tick: SharedTick) {
+        let SharedTick {
+            s,
+            beta,
+            alpha_y,
+            h,
+            ..
+        } = tick;
+        if !self.shared.is_for(s, beta, alpha_y, h) {
+            self.shared = SharedConsts::new(s, beta, alpha_y, h);
+        }
+    }
+
     fn step_inner(&mut self, measured: Option<&[f64]>) {
         let h = self.dt;
         let (k, e0) = (self.k.value(), self.e0.value());
@@ -626,7 +677,7 @@ impl Policy {
 
         let (slowdown, e2) = match measured {
             Some(m) if alpha_u > 0.0 => {
-                let e2: f64 = m.iter().zip(&self.y).map(|(a, b)| (a - b) * (a - b)).sum();
+                let e2 = squared_error(m, &self.y);
                 (1.0 / (1.0 + alpha_u * e2), e2)
             }
             _ => (1.0, 0.0),
@@ -654,6 +705,37 @@ impl Policy {
         } else {
             osc_params.half_steps_scaled(start, h)
         };
+        // The DOFs' part of the coupled step that needs only the tick's
+        // start (`etd::shared_weights`: the per-DOF slow-down and
+        // weights), here, so that it runs while the RK4 above does.
+        let coupled_y = if measured.is_some() { alpha_y } else { 0.0 };
+        let lambda = s * self.beta + coupled_y;
+        // DOFs that share the slow-down: see `PhaseCoupling::TimeScaling`.
+        let shared = self.phase_coupling == PhaseCoupling::TimeScaling && slowdown < 1.0;
+        // `slowdown^(1 − share) = 2^{(1 − share) log₂ slowdown}`: the
+        // logarithm once per tick (clamped there, NaN kept), a branch-free
+        // power of 2 per DOF.
+        let log2_slowdown = if shared {
+            let l = slowdown.log2();
+            if l < EXP2_MIN { EXP2_MIN } else { l }
+        } else {
+            0.0
+        };
+        let tick = SharedTick {
+            inv_e2: 1.0 / e2,
+            log2_slowdown,
+            s,
+            beta: self.beta,
+            alpha_y: coupled_y,
+            h,
+        };
+        let fast_shared = shared && lambda * h < PHI_SERIES_MAX;
+        // (Only for a few DOFs: with 30 the split into two loops through
+        // memory measured 3–8 % slower than one loop after the forcing.)
+        let early = self.n <= EARLY_WEIGHTS_MAX_DOFS;
+        if early {
+            self.shared_weights(fast_shared, measured, tick);
+        }
         let phases = self.kernel_phases(fresh_start, start, mid, end, k);
         let sqrt_e0 = e0.sqrt();
         let exact = exact_forcing(self.phase_coupling);
@@ -677,34 +759,26 @@ impl Policy {
                     &mut self.f_start[block.clone()],
                 );
             }
-            self.forcing.eval_at(
-                phi(phases[1], mid),
-                at(mid).z,
+            // (Both at once: the same bits as two evaluations.)
+            self.forcing.eval_pair(
+                (phi(phases[1], mid), at(mid).z),
+                (phi(phases[2], end), at(end).z),
                 sqrt_e0,
                 &mut self.f_mid[block.clone()],
-            );
-            self.forcing.eval_at(
-                phi(phases[2], end),
-                at(end).z,
-                sqrt_e0,
                 &mut self.f_end[block],
             );
         }
         self.reference = end;
         self.f_end_at = Some((k, e0));
 
-        let coupled_y = if measured.is_some() { alpha_y } else { 0.0 };
-        let lambda = s * self.beta + coupled_y;
+        if fast_shared && !early {
+            self.update_shared_consts(tick);
+        }
         if self.etd.lambda != lambda {
             self.etd = EtdWeights::new(lambda, h);
         }
         let w = self.etd;
         let sb = s * self.beta;
-        // DOFs that share the slow-down: see `PhaseCoupling::TimeScaling`.
-        let shared = self.phase_coupling == PhaseCoupling::TimeScaling && slowdown < 1.0;
-        // `slowdown^(1 − share) = e^{(1 − share) ln slowdown}`: the
-        // logarithm once per tick, a branch-free exponential per DOF.
-        let ln_slowdown = if shared { slowdown.ln() } else { 0.0 };
         let beta = self.beta;
         let pn = self.pattern_dofs;
         for (m, (y, ydot)) in self
@@ -722,31 +796,27 @@ impl Policy {
             let ym = &self.ym[m * pn..(m + 1) * pn];
             match measured {
                 Some(measured) => {
-                    let m = &measured[m * pn..(m + 1) * pn];
+                    let ms = &measured[m * pn..(m + 1) * pn];
                     if shared {
                         // A DOF's share of the error decides how much of the
                         // oscillator's slow-down its own dynamics take: none for
                         // the DOF(s) carrying the perturbation (eq 8 as printed),
                         // all of it for DOFs that track, so they wait on their
                         // path. With one DOF its share is 1: eq 8 exactly.
-                        // (`etd::step_shared`: branch-free, 4-wide.)
-                        let tick = SharedTick {
-                            inv_e2: 1.0 / e2,
-                            ln_slowdown,
-                            s,
-                            beta,
-                            alpha_y: coupled_y,
-                            h,
-                        };
-                        if lambda * h < PHI_SERIES_MAX {
-                            step_shared(y, ydot, m, ym, f0, fm, f1, tick);
+                        // (`etd::shared_weights` above: branch-free, 4-wide.)
+                        if fast_shared && early {
+                            let scratch = &self.shared_scratch;
+                            shared_update(y, ydot, f0, fm, f1, scratch, m * pn);
+                        } else if fast_shared {
+                            let c = &self.shared;
+                            step_shared(y, ydot, ms, ym, f0, fm, f1, tick, c);
                         } else {
-                            step_shared_exact(y, ydot, m, ym, f0, fm, f1, tick);
+                            step_shared_exact(y, ydot, ms, ym, f0, fm, f1, tick);
                         }
                     } else {
                         let rows = y.iter_mut().zip(ydot.iter_mut()).zip(ym);
                         for (j, ((y, yd), &ym)) in rows.enumerate() {
-                            let drive = s * beta * ym + coupled_y * m[j];
+                            let drive = s * beta * ym + coupled_y * ms[j];
                             let g1 = drive + s * f1[j];
                             let next = w.decay * *y
                                 + w.w0 * (drive + s * f0[j])
@@ -812,6 +882,36 @@ impl Policy {
 fn exact_forcing(coupling: PhaseCoupling) -> bool {
     coupling == PhaseCoupling::Paper
 }
+
+/// `Σ (ỹ_j − y_j)²` over equal-length slices, in four interleaved partial
+/// sums (DOF `j` into sum `j mod 4`, added as `(s0 + s1) + (s2 + s3)`):
+/// the tick's oscillator waits on this sum, and one chain of 30 dependent
+/// additions was ~100 cycles of it. A fixed order, so deterministic; it
+/// rounds differently from the sequential sum (by an ulp or so of `Σe²`).
+#[inline]
+fn squared_error(measured: &[f64], y: &[f64]) -> f64 {
+    let n = measured.len().min(y.len());
+    let (m, y) = (&measured[..n], &y[..n]);
+    let mut acc = [0.0f64; 4];
+    let blocks = n / 4 * 4;
+    for j in (0..blocks).step_by(4) {
+        for l in 0..4 {
+            let e = m[j + l] - y[j + l];
+            acc[l] += e * e;
+        }
+    }
+    for j in blocks..n {
+        let e = m[j] - y[j];
+        acc[j - blocks] += e * e;
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3])
+}
+
+/// Most DOFs (all members) for which the tick computes the coupled step's
+/// per-DOF weights right after the oscillator's RK4, to overlap with its
+/// latency (1 DOF: 226 → 208 ns measured), rather than in one loop with
+/// the update after the forcing (`etd::step_shared`).
+const EARLY_WEIGHTS_MAX_DOFS: usize = 4;
 
 /// Ticks the kernel phase is tracked by rotation before it is taken from
 /// `atan2` again (see `Policy::kernel_phases`): bounds the tracked
