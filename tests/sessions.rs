@@ -456,7 +456,7 @@ async fn fig3_through_the_service_blocked_joint_pauses_the_phase() {
     let mut samples = Vec::new();
     // Run 1 s, then block the joint 1.5 s from now for 1.5 s.
     take_for(&mut watch, 1.0, &mut samples).await;
-    let t0 = samples.last().expect("samples").t;
+    let before_call = samples.last().expect("samples").t;
     sc.perturb_session(v1::PerturbSessionRequest {
         id: info.id.clone(),
         joints: vec!["l_shoulder_pitch".into()],
@@ -467,6 +467,16 @@ async fn fig3_through_the_service_blocked_joint_pauses_the_phase() {
     .await
     .expect("perturb");
     take_for(&mut watch, 5.0, &mut samples).await;
+    // The block's windows count from the sample that carries the
+    // `perturbed` event (the session time the command took effect), not
+    // from the last sample before the call: on a loaded host the watch
+    // stream may lag the session by a tenth of a second.
+    let t0: f64 = samples
+        .iter()
+        .find(|s| s.events.iter().any(|e| e.kind == "perturbed"))
+        .map(|s| s.t)
+        .expect("the perturbed event reaches the watcher");
+    assert!(t0 >= before_call, "{t0} >= {before_call}");
     let rate = |a: f64, b: f64| phase_rate(&samples, t0 + a, t0 + b);
     // Unperturbed, the phase runs at ~0.94 of its rate, not 1: this
     // pattern's 3 Hz harmonic (up to 6.6 rad/s, 124 rad/s²) leaves ~0.01

@@ -153,6 +153,22 @@ impl SharedScratch {
     }
 }
 
+/// The monomorphised loop `$f::<SHORT, D>` for a tick's exp form
+/// (`short`) and `φ3` expansion degree (4, 6, or 0 for the series), as a
+/// `$block` function pointer: one loop per combination, chosen per tick.
+macro_rules! pick {
+    ($f:ident as $block:ty, $short:expr, $degree:expr) => {
+        match ($short, $degree) {
+            (true, 4) => $f::<true, 4> as $block,
+            (true, 6) => $f::<true, 6>,
+            (true, _) => $f::<true, 0>,
+            (false, 4) => $f::<false, 4>,
+            (false, 6) => $f::<false, 6>,
+            (false, _) => $f::<false, 0>,
+        }
+    };
+}
+
 /// The first half of the step when each DOF takes its own share of the
 /// perturbation slow-down: DOF `j` with error `e_j = ỹ_j − y_j` takes
 /// `s_j = s · slowdown^(1 − e_j²/Σe²)`, `λ_j = s_j β + α_y` and the
@@ -185,28 +201,15 @@ pub(crate) fn shared_weights(
 ) {
     debug_assert!(c.is_for(p.s, p.beta, p.alpha_y, p.h));
     let short = p.log2_slowdown >= -EXP2_SHORT_MAX;
-    // One monomorphised loop per (exp form, φ3 degree), chosen per tick.
     type Block = fn(&[f64], &[f64], &[f64], SharedTick, &SharedConsts, &mut SharedScratch);
-    macro_rules! pick {
-        ($f:ident) => {
-            match (short, c.degree) {
-                (true, 4) => $f::<true, 4> as Block,
-                (true, 6) => $f::<true, 6>,
-                (true, _) => $f::<true, 0>,
-                (false, 4) => $f::<false, 4>,
-                (false, 6) => $f::<false, 6>,
-                (false, _) => $f::<false, 0>,
-            }
-        };
-    }
     #[cfg(target_arch = "x86_64")]
     // (`is_x86_feature_detected!` caches the CPU's answer: one atomic load.)
     if crate::forcing::has_avx2() {
-        let wide = pick!(weights_avx2);
+        let wide = pick!(weights_avx2 as Block, short, c.degree);
         wide(y, measured, ym, p, c, w);
         return;
     }
-    let portable = pick!(weights_block);
+    let portable = pick!(weights_block as Block, short, c.degree);
     portable(y, measured, ym, p, c, w);
 }
 
@@ -479,7 +482,6 @@ pub(crate) fn step_shared(
 ) {
     debug_assert!(c.is_for(p.s, p.beta, p.alpha_y, p.h));
     let short = p.log2_slowdown >= -EXP2_SHORT_MAX;
-    // One monomorphised loop per (exp form, φ3 degree), chosen per tick.
     type Block = fn(
         &mut [f64],
         &mut [f64],
@@ -491,26 +493,14 @@ pub(crate) fn step_shared(
         SharedTick,
         &SharedConsts,
     );
-    macro_rules! pick {
-        ($f:ident) => {
-            match (short, c.degree) {
-                (true, 4) => $f::<true, 4> as Block,
-                (true, 6) => $f::<true, 6>,
-                (true, _) => $f::<true, 0>,
-                (false, 4) => $f::<false, 4>,
-                (false, 6) => $f::<false, 6>,
-                (false, _) => $f::<false, 0>,
-            }
-        };
-    }
     #[cfg(target_arch = "x86_64")]
     // (`is_x86_feature_detected!` caches the CPU's answer: one atomic load.)
     if crate::forcing::has_avx2() {
-        let wide = pick!(step_shared_avx2);
+        let wide = pick!(step_shared_avx2 as Block, short, c.degree);
         wide(y, ydot, measured, ym, f0, fm, f1, p, c);
         return;
     }
-    let portable = pick!(step_shared_block);
+    let portable = pick!(step_shared_block as Block, short, c.degree);
     portable(y, ydot, measured, ym, f0, fm, f1, p, c);
 }
 
