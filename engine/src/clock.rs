@@ -50,8 +50,17 @@ pub enum PaceStep {
     Deadline,
 }
 
-/// The rule of robot-paced ticks, one tick at a time, shared by every
-/// clock that paces (so the simulated-time tests run the real rule).
+/// Most windows in which early measurements start the tick at once after
+/// holds that the robot's next state did not end (1 s at 1 kHz). The
+/// pause doubles with each failed hold in a row (1, 2, 4, … windows) and
+/// a hold that works resets it: a robot on a clock of its own that
+/// jitters once is held again soon, and one that is not (it answers each
+/// setpoint, or sends in pairs) is held about once a second.
+pub const HOLDS_OFF_WINDOWS: u32 = 1000;
+
+/// The rule of robot-paced ticks, kept by a pacing clock from tick to
+/// tick (the monotonic clock, and the scripted robot clock of the
+/// simulated-time tests, so they run the same rule).
 ///
 /// A measurement waiting in the window starts the tick at once, and one
 /// that arrived after the previous deadline but before the window opened
@@ -61,31 +70,68 @@ pub enum PaceStep {
 /// tick grid. Starting the tick on it at the window's opening would keep
 /// every later state waiting ~a period in the same way (a stable mode:
 /// measured as a ~1 ms round trip with every tick paced), so such an
-/// *early* measurement only starts the tick if the robot's next state,
-/// expected a period after it, has not come by then (plus a tenth of a
-/// period); when that state comes first it starts the tick, and the
-/// session is locked to the robot again. A robot that only sends after
-/// it receives a setpoint still gets its ticks, a period apart.
+/// *early* measurement is *held*: it starts the tick only if the robot's
+/// next state, expected a period after it, has not come a tenth of a
+/// period after that (or at the deadline). When that state comes first it
+/// starts the tick, and the session is locked to the robot again. When it
+/// does not, the robot may not be on a clock of its own (it answers each
+/// setpoint, or sends in pairs): for a while (doubling with each failed
+/// hold in a row, up to [`HOLDS_OFF_WINDOWS`]) early measurements start
+/// the tick when the window opens, as a plain pending one does.
 #[derive(Debug, Clone)]
 pub struct Pacer {
     window: PaceWindow,
     /// Measurements counted before `previous`: early for this tick.
     early: usize,
-    /// While early measurements wait: the time they may start the tick.
+    /// While early measurements are held: when they may start the tick
+    /// (`ZERO`: not held).
     hold_until: Duration,
+    /// Windows left in which early measurements are not held.
+    holds_off: u32,
+    /// Failed holds in a row.
+    failed: u32,
+}
+
+impl Default for Pacer {
+    fn default() -> Self {
+        Self::new()
+    }
 }
 
 impl Pacer {
-    /// The rule for one tick's window.
-    pub fn new(window: PaceWindow) -> Self {
+    /// A rule with no window yet (call [`begin`](Self::begin)).
+    pub fn new() -> Self {
         Self {
-            window,
+            window: PaceWindow {
+                previous: Duration::ZERO,
+                earliest: Duration::ZERO,
+                deadline: Duration::ZERO,
+            },
             early: 0,
             hold_until: Duration::ZERO,
+            holds_off: 0,
+            failed: 0,
         }
     }
 
-    /// The window.
+    /// A hold ended without the robot's next state: pause holding.
+    fn hold_failed(&mut self) {
+        self.holds_off = 1u32
+            .checked_shl(self.failed)
+            .unwrap_or(u32::MAX)
+            .min(HOLDS_OFF_WINDOWS);
+        self.failed = self.failed.saturating_add(1);
+    }
+
+    /// Starts one tick's wait.
+    pub fn begin(&mut self, window: PaceWindow) {
+        self.window = window;
+        self.early = 0;
+        self.hold_until = Duration::ZERO;
+        self.holds_off = self.holds_off.saturating_sub(1);
+    }
+
+    /// The window of the wait in progress.
     pub fn window(&self) -> PaceWindow {
         self.window
     }
@@ -95,6 +141,10 @@ impl Pacer {
     pub fn step(&mut self, now: Duration, pending: usize) -> PaceStep {
         let w = self.window;
         if now >= w.deadline {
+            if self.hold_until > Duration::ZERO && pending > 0 {
+                // Held to the deadline and the robot's next state never came.
+                self.hold_failed();
+            }
             return PaceStep::Deadline;
         }
         if now < w.previous {
@@ -102,23 +152,35 @@ impl Pacer {
                 // Arrived about now (the waiter wakes on each arrival).
                 let period = w.deadline.saturating_sub(w.previous);
                 let expected = now + period;
-                self.hold_until = if expected < w.deadline {
-                    (expected + period / 10).min(w.deadline)
-                } else {
-                    Duration::ZERO
-                };
+                if self.holds_off == 0 && expected < w.deadline {
+                    self.hold_until = (expected + period / 10).min(w.deadline);
+                }
                 self.early = pending;
             }
-            return PaceStep::Until(w.deadline);
+            return PaceStep::Until(if self.early > 0 {
+                // Wake when the previous deadline passes, to apply the hold.
+                w.previous.max(self.hold_until)
+            } else {
+                w.deadline
+            });
         }
-        if pending > self.early || (pending > 0 && now >= self.hold_until) {
+        if pending > self.early {
+            if self.hold_until > Duration::ZERO {
+                // The robot's next state ended the hold: it is on its clock.
+                self.failed = 0;
+            }
             return PaceStep::Start;
         }
         if pending > 0 {
-            PaceStep::Until(self.hold_until)
-        } else {
-            PaceStep::Until(w.deadline)
+            if now < self.hold_until {
+                return PaceStep::Until(self.hold_until);
+            }
+            if self.hold_until > Duration::ZERO {
+                self.hold_failed();
+            }
+            return PaceStep::Start;
         }
+        PaceStep::Until(w.deadline)
     }
 }
 
@@ -144,6 +206,7 @@ pub trait Arrivals {
 pub struct MonotonicClock {
     origin: Instant,
     spin: Duration,
+    pacer: Pacer,
 }
 
 impl MonotonicClock {
@@ -152,6 +215,7 @@ impl MonotonicClock {
         Self {
             origin: Instant::now(),
             spin: Duration::from_micros(50),
+            pacer: Pacer::new(),
         }
     }
 }
@@ -211,11 +275,11 @@ impl Clock for MonotonicClock {
             }
             true
         };
-        let mut pacer = Pacer::new(window);
+        self.pacer.begin(window);
         loop {
             let now = self.now();
             let pending = arrivals.pending();
-            let until = match pacer.step(now, pending) {
+            let until = match self.pacer.step(now, pending) {
                 PaceStep::Start => return start_tick(self),
                 PaceStep::Deadline => return false,
                 PaceStep::Until(t) => t,
@@ -228,7 +292,8 @@ impl Clock for MonotonicClock {
             arrivals.wait(timeout, pending);
         }
         loop {
-            match pacer.step(self.now(), arrivals.pending()) {
+            let (now, pending) = (self.now(), arrivals.pending());
+            match self.pacer.step(now, pending) {
                 PaceStep::Start => return start_tick(self),
                 PaceStep::Deadline => return false,
                 PaceStep::Until(_) => std::hint::spin_loop(),
@@ -265,12 +330,13 @@ impl Clock for SimulatedClock {
     /// In simulated time nothing arrives during a wait: measurements
     /// already waiting when the window opens (after one zero-length
     /// [`Arrivals::wait`], so the signal path runs as in real time) count
-    /// as arriving then, and the [`Pacer`] starts the tick on them;
-    /// otherwise the wait ends at the deadline. (A test that scripts
-    /// arrival times steps the [`Pacer`] itself.)
+    /// as arriving then, so none is early and the [`Pacer`] starts the
+    /// tick on them; otherwise the wait ends at the deadline. (A test that
+    /// scripts arrival times steps a [`Pacer`] itself.)
     fn wait_paced(&mut self, window: PaceWindow, arrivals: &mut dyn Arrivals) -> bool {
         self.sleep_until(window.earliest);
-        let mut pacer = Pacer::new(window);
+        let mut pacer = Pacer::new();
+        pacer.begin(window);
         let pending = arrivals.pending();
         if pending == 0 {
             arrivals.wait(Duration::ZERO, 0);

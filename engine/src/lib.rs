@@ -31,7 +31,9 @@ mod stats;
 mod tracker;
 
 pub use backend::{Backend, KinematicRobot, MAX_BLOCKS};
-pub use clock::{Arrivals, Clock, MonotonicClock, PaceStep, PaceWindow, Pacer, SimulatedClock};
+pub use clock::{
+    Arrivals, Clock, HOLDS_OFF_WINDOWS, MonotonicClock, PaceStep, PaceWindow, Pacer, SimulatedClock,
+};
 pub use command::{Command, StopMode};
 pub use config::{MAX_PACE_EARLY, SessionConfig};
 pub use cost::{MAX_COST_TICKS, TickCost, measure_tick_cost};

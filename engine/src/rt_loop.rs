@@ -238,9 +238,13 @@ impl<B: Backend, C: Clock> RtLoop<B, C> {
         let early = Duration::from_nanos(self.pace_early_ns);
         let paced = match self.backend.arrivals() {
             Some(arrivals) if !early.is_zero() => {
+                // Never closer than `dt − early` to the previous tick's
+                // start, even when that tick ran late.
+                let dt = Duration::from_nanos(self.dt_ns);
+                let after_last = Duration::from_secs_f64(self.started) + dt.saturating_sub(early);
                 let window = PaceWindow {
-                    previous: deadline.saturating_sub(Duration::from_nanos(self.dt_ns)),
-                    earliest: deadline.saturating_sub(early),
+                    previous: deadline.saturating_sub(dt),
+                    earliest: deadline.saturating_sub(early).max(after_last).min(deadline),
                     deadline,
                 };
                 self.clock.wait_paced(window, arrivals)

@@ -38,9 +38,11 @@ struct FakeRobotClock {
     period: Duration,
     phase: Duration,
     silent: std::ops::Range<Duration>,
-    /// One state sent out of schedule: `(seq, when)`, between its
-    /// neighbours (the later states keep their times, one number up).
-    early: Option<(u64, Duration)>,
+    /// Departures from the steady schedule.
+    schedule: Schedule,
+    /// The engine's pacing rule, kept from tick to tick as the monotonic
+    /// clock keeps it.
+    pacer: Pacer,
     /// The next state's sequence number.
     next: u64,
     /// When the tick now running started.
@@ -51,7 +53,7 @@ struct FakeRobotClock {
 
 impl FakeRobotClock {
     fn arrival(&self, seq: u64) -> Duration {
-        extra_arrival(self.period, self.phase, self.early, seq)
+        scheduled_arrival(self.period, self.phase, self.schedule, seq)
     }
 
     /// Delivers every state due by `t`; true when one was pushed.
@@ -98,9 +100,9 @@ impl Clock for FakeRobotClock {
     fn wait_paced(&mut self, window: PaceWindow, arrivals: &mut dyn Arrivals) -> bool {
         self.collect();
         self.deliver_until(self.now);
-        let mut pacer = Pacer::new(window);
+        self.pacer.begin(window);
         loop {
-            match pacer.step(self.now, arrivals.pending()) {
+            match self.pacer.step(self.now, arrivals.pending()) {
                 PaceStep::Start => {
                     self.now = self.now.max(window.earliest);
                     self.deliver_until(self.now);
@@ -126,20 +128,38 @@ impl Clock for FakeRobotClock {
     }
 }
 
-/// When state `seq` arrives: the scripted schedule (`(seq − 1) · period +
-/// phase`), with an extra state `e` sent at `at` (the states after it
-/// keep their times, numbered one up).
-fn extra_arrival(
-    period: Duration,
-    phase: Duration,
-    extra: Option<(u64, Duration)>,
-    seq: u64,
-) -> Duration {
+/// How a scripted robot departs from one state a period.
+#[derive(Debug, Clone, Copy)]
+enum Schedule {
+    /// One state a period.
+    Steady,
+    /// An extra state `e` sent at `at`; the states after it keep their
+    /// times, numbered one up.
+    Extra(u64, Duration),
+    /// States in pairs, `gap` apart, one pair every two periods (a robot
+    /// whose sends are coalesced).
+    Pairs(Duration),
+}
+
+/// When state `seq` arrives: `(seq − 1) · period + phase`, changed by the
+/// schedule.
+fn scheduled_arrival(period: Duration, phase: Duration, schedule: Schedule, seq: u64) -> Duration {
     let on_schedule = |n: u64| period * (n - 1) as u32 + phase;
-    match extra {
-        Some((e, at)) if seq == e => at,
-        Some((e, _)) if seq > e => on_schedule(seq - 1),
-        _ => on_schedule(seq),
+    match schedule {
+        Schedule::Steady => on_schedule(seq),
+        Schedule::Extra(e, at) if seq == e => at,
+        Schedule::Extra(e, _) if seq > e => on_schedule(seq - 1),
+        Schedule::Extra(..) => on_schedule(seq),
+        Schedule::Pairs(gap) => {
+            let pair = (seq - 1) / 2;
+            period * (2 * pair) as u32
+                + phase
+                + if seq.is_multiple_of(2) {
+                    gap
+                } else {
+                    Duration::ZERO
+                }
+        }
     }
 }
 
@@ -151,15 +171,15 @@ fn paced_session(
     silent: std::ops::Range<Duration>,
     ticks: u64,
 ) -> (Seen, Vec<Frame>, SessionStats, FakeRobotTiming) {
-    paced_session_with(phase_ns, pace_early, silent, None, ticks)
+    paced_session_with(phase_ns, pace_early, silent, Schedule::Steady, ticks)
 }
 
-/// [`paced_session`] with one extra state (see [`extra_arrival`]).
+/// [`paced_session`] on another schedule.
 fn paced_session_with(
     phase_ns: u64,
     pace_early: f64,
     silent: std::ops::Range<Duration>,
-    early: Option<(u64, Duration)>,
+    schedule: Schedule,
     ticks: u64,
 ) -> (Seen, Vec<Frame>, SessionStats, FakeRobotTiming) {
     let p = pattern();
@@ -171,7 +191,8 @@ fn paced_session_with(
         period: Duration::from_nanos(T_NS),
         phase: Duration::from_nanos(phase_ns),
         silent,
-        early,
+        schedule,
+        pacer: Pacer::new(),
         next: 1,
         started: Duration::ZERO,
         setpoint: Setpoint::default(),
@@ -180,7 +201,7 @@ fn paced_session_with(
     let timing = FakeRobotTiming {
         period: clock.period,
         phase: clock.phase,
-        early,
+        schedule,
     };
     let mut c = config(ticks);
     c.pace_early = pace_early;
@@ -193,12 +214,12 @@ fn paced_session_with(
 struct FakeRobotTiming {
     period: Duration,
     phase: Duration,
-    early: Option<(u64, Duration)>,
+    schedule: Schedule,
 }
 
 impl FakeRobotTiming {
     fn arrival(&self, seq: u64) -> Duration {
-        extra_arrival(self.period, self.phase, self.early, seq)
+        scheduled_arrival(self.period, self.phase, self.schedule, seq)
     }
 }
 
@@ -306,7 +327,7 @@ fn a_state_sent_early_does_not_leave_the_ticks_a_state_ahead() {
         phase_ns,
         MAX_PACE_EARLY,
         Duration::MAX..Duration::MAX,
-        Some((500, at)),
+        Schedule::Extra(500, at),
         ticks,
     );
     assert_eq!(stats.ticks, ticks, "no tick added or lost");
@@ -338,6 +359,58 @@ fn a_state_sent_early_does_not_leave_the_ticks_a_state_ahead() {
         let (k, _, start) = w[1];
         let deadline = Duration::from_nanos(k * T_NS);
         assert!(start <= deadline, "tick {k} started after its deadline");
+        assert!(
+            start - w[0].2 >= Duration::from_nanos(T_NS / 10),
+            "ticks {} and {k} closer than a tenth of a period",
+            w[0].0
+        );
+    }
+}
+
+/// A robot whose states come in pairs (0.2 period apart, a pair every two
+/// periods) is not on a clock of its own: the second state of a pair is
+/// early for the next tick, and the robot's next state does not come a
+/// period after it. Each failed hold (its tick starts when the hold ends,
+/// 1.1 periods after the state) doubles the pause before the next one, up
+/// to HOLDS_OFF_WINDOWS; meanwhile the second state starts the next tick
+/// when its window opens, as a plain pending state does (0.65 period),
+/// instead of being held every other tick.
+#[test]
+fn a_robot_sending_in_pairs_is_held_rarely_not_every_tick() {
+    let ticks = 2000;
+    let phase_ns = T_NS / 4;
+    let (seen, frames, stats, timing) = paced_session_with(
+        phase_ns,
+        MAX_PACE_EARLY,
+        Duration::MAX..Duration::MAX,
+        Schedule::Pairs(Duration::from_nanos(T_NS / 5)),
+        ticks,
+    );
+    assert_eq!(stats.ticks, ticks, "no tick added or lost");
+    assert_eq!(frames.len() as u64, ticks);
+    let trips = round_trips(&seen, &timing);
+    assert!(trips.len() as u64 >= ticks - 2, "{}", trips.len());
+    let held = trips
+        .iter()
+        .filter(|d| **d > Duration::from_nanos(T_NS * 7 / 10))
+        .count();
+    // Holds after pauses of 1, 2, 4, … windows, then one every
+    // HOLDS_OFF_WINDOWS: 11 to reach the longest pause, then one a pause.
+    let most = 11 + ticks as usize / HOLDS_OFF_WINDOWS as usize;
+    assert!(
+        held <= most,
+        "{held} states held past 0.7 period (at most {most}); trips {:?}",
+        &trips[..trips.len().min(8)]
+    );
+    assert!(
+        trips
+            .iter()
+            .all(|d| *d <= Duration::from_nanos(T_NS * 11 / 10)),
+        "a held state starts its tick when the hold ends, at the latest"
+    );
+    for w in seen.ticks.windows(2) {
+        let (k, _, start) = w[1];
+        assert!(start <= Duration::from_nanos(k * T_NS), "tick {k} late");
         assert!(
             start - w[0].2 >= Duration::from_nanos(T_NS / 10),
             "ticks {} and {k} closer than a tenth of a period",

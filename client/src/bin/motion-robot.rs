@@ -408,7 +408,10 @@ impl Robot {
         }
         self.stats.sent.clear();
         let dt = 1.0 / self.args.rate_hz;
-        let mut tick = servo_clock(Duration::from_secs_f64(dt));
+        let mut tick = match servo_clock(Duration::from_secs_f64(dt)) {
+            Ok(t) => t,
+            Err(e) => return End::Fatal(format!("cannot start the servo clock thread: {e}")),
+        };
         let mut stop = self.stop.clone();
         loop {
             tokio::select! {
@@ -588,26 +591,26 @@ async fn main() -> ExitCode {
 /// deadlines `period` apart, as a robot controller's fixed-rate loop does,
 /// and hands each to the link task. (tokio's timer has a 1 ms resolution,
 /// so a 1 kHz interval fires late and then in pairs: the daemon would see
-/// the states in bursts.) A tick the task has not taken yet is skipped;
-/// the thread ends with the receiver.
-fn servo_clock(period: Duration) -> tokio::sync::mpsc::Receiver<Instant> {
+/// the states in bursts.) After a stall it skips the deadlines it missed
+/// rather than catching up in a burst, and a tick the task has not taken
+/// yet is not queued behind; the thread ends with the receiver.
+fn servo_clock(period: Duration) -> std::io::Result<tokio::sync::mpsc::Receiver<Instant>> {
     let (tx, rx) = tokio::sync::mpsc::channel(1);
-    let spawned = std::thread::Builder::new()
+    std::thread::Builder::new()
         .name("servo-clock".into())
         .spawn(move || {
-            let start = Instant::now();
-            let mut next = start;
+            let mut next = Instant::now() + period;
             loop {
-                next += period;
                 std::thread::sleep(next.saturating_duration_since(Instant::now()));
-                match tx.try_send(next) {
-                    Err(tokio::sync::mpsc::error::TrySendError::Closed(_)) => return,
-                    _ => continue,
+                if let Err(tokio::sync::mpsc::error::TrySendError::Closed(_)) = tx.try_send(next) {
+                    return;
+                }
+                // Missed deadlines are skipped: go on from the next one ahead.
+                next += period;
+                while next < Instant::now() {
+                    next += period;
                 }
             }
-        });
-    if let Err(e) = spawned {
-        eprintln!("cannot start the servo clock thread: {e}");
-    }
-    rx
+        })?;
+    Ok(rx)
 }

@@ -49,19 +49,23 @@ pub(crate) fn gait_pattern_json() -> String {
 /// deadlines `period` apart and sends the deadline, as a robot controller's
 /// fixed-rate loop would. (A tokio interval is not one: the runtime's timer
 /// has a 1 ms resolution, so at 1 kHz its ticks fire late, then in pairs,
-/// and a robot's states would arrive in bursts.) A tick the task has not
-/// taken yet is skipped; the thread ends with the receiver.
+/// and a robot's states would arrive in bursts.) After a stall it skips
+/// the deadlines it missed; a tick the task has not taken yet is not queued
+/// behind; the thread ends with the receiver.
 pub(crate) fn servo_clock(period: Duration) -> tokio::sync::mpsc::Receiver<Instant> {
     let (tx, rx) = tokio::sync::mpsc::channel(1);
     std::thread::Builder::new()
         .name("servo-clock".into())
         .spawn(move || {
-            let start = Instant::now();
-            for n in 1u32.. {
-                let at = start + period * n;
-                std::thread::sleep(at.saturating_duration_since(Instant::now()));
-                if let Err(tokio::sync::mpsc::error::TrySendError::Closed(_)) = tx.try_send(at) {
+            let mut next = Instant::now() + period;
+            loop {
+                std::thread::sleep(next.saturating_duration_since(Instant::now()));
+                if let Err(tokio::sync::mpsc::error::TrySendError::Closed(_)) = tx.try_send(next) {
                     return;
+                }
+                next += period;
+                while next < Instant::now() {
+                    next += period;
                 }
             }
         })
