@@ -30,6 +30,36 @@ async fn holding_causes(
         .collect()
 }
 
+/// The knee pattern on the remote robot `arm`, with a short soft start.
+fn knee_on_arm(pace_early: Option<f64>) -> v1::StartSessionRequest {
+    v1::StartSessionRequest {
+        robot: "arm".into(),
+        pattern: Some(v1::PatternRef {
+            library: "knee".into(),
+            version: 0,
+        }),
+        soft_start_s: Some(0.2),
+        pace_early,
+        ..Default::default()
+    }
+}
+
+/// Starts a session and waits until it runs.
+async fn start_running(
+    sc: &mut v1::session_service_client::SessionServiceClient<tonic::transport::Channel>,
+    req: v1::StartSessionRequest,
+) -> v1::SessionInfo {
+    let s = sc
+        .start_session(req)
+        .await
+        .unwrap()
+        .into_inner()
+        .session
+        .unwrap();
+    wait_state(sc, &s.id, v1::SessionState::Running, Duration::from_secs(5)).await;
+    s
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_lost_link_holds_at_once_and_silence_after_the_watchdog() {
     let (_dir, db) = temp_db();
@@ -41,28 +71,7 @@ async fn a_lost_link_holds_at_once_and_silence_after_the_watchdog() {
     d.import("knee", knee_pattern_json()).await;
     let robot = d.link_knee_robot("arm").await;
     let mut sc = v1::session_service_client::SessionServiceClient::new(d.channel().await);
-    let s = sc
-        .start_session(v1::StartSessionRequest {
-            robot: "arm".into(),
-            pattern: Some(v1::PatternRef {
-                library: "knee".into(),
-                version: 0,
-            }),
-            soft_start_s: Some(0.2),
-            ..Default::default()
-        })
-        .await
-        .unwrap()
-        .into_inner()
-        .session
-        .unwrap();
-    wait_state(
-        &mut sc,
-        &s.id,
-        v1::SessionState::Running,
-        Duration::from_secs(5),
-    )
-    .await;
+    let s = start_running(&mut sc, knee_on_arm(None)).await;
     let before = robot.setpoints.load(std::sync::atomic::Ordering::Relaxed);
     tokio::time::sleep(Duration::from_millis(300)).await;
     let flowed = robot.setpoints.load(std::sync::atomic::Ordering::Relaxed) - before;
@@ -137,37 +146,14 @@ async fn pacing_follows_the_daemon_flag_and_the_start_request() {
     d.import("knee", knee_pattern_json()).await;
     let robot = d.link_knee_robot("arm").await;
     let mut sc = v1::session_service_client::SessionServiceClient::new(d.channel().await);
-    let start = |pace_early: Option<f64>| v1::StartSessionRequest {
-        robot: "arm".into(),
-        pattern: Some(v1::PatternRef {
-            library: "knee".into(),
-            version: 0,
-        }),
-        soft_start_s: Some(0.2),
-        pace_early,
-        ..Default::default()
-    };
     for bad in [0.95, -0.1, f64::NAN, f64::INFINITY] {
-        let e = sc.start_session(start(Some(bad))).await.unwrap_err();
+        let e = sc.start_session(knee_on_arm(Some(bad))).await.unwrap_err();
         assert_eq!(e.code(), tonic::Code::InvalidArgument, "{bad}: {e:?}");
         assert!(e.message().contains("pace_early"), "{bad}: {e:?}");
     }
     // (the daemon's 0, then the request's 0.9)
     for (asked, paces) in [(None, false), (Some(0.9), true)] {
-        let s = sc
-            .start_session(start(asked))
-            .await
-            .unwrap()
-            .into_inner()
-            .session
-            .unwrap();
-        wait_state(
-            &mut sc,
-            &s.id,
-            v1::SessionState::Running,
-            Duration::from_secs(5),
-        )
-        .await;
+        let s = start_running(&mut sc, knee_on_arm(asked)).await;
         // Over a second: the link publishes its dwell once a second.
         tokio::time::sleep(Duration::from_millis(1300)).await;
         let stats = session_stats(&mut sc, &s.id).await;

@@ -131,11 +131,6 @@ impl Pacer {
         self.holds_off = self.holds_off.saturating_sub(1);
     }
 
-    /// The window of the wait in progress.
-    pub fn window(&self) -> PaceWindow {
-        self.window
-    }
-
     /// Given the time and how many measurements wait, what to do. Call it
     /// at each wake-up (an arrival, or the time it last returned).
     pub fn step(&mut self, now: Duration, pending: usize) -> PaceStep {
