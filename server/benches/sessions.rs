@@ -15,7 +15,11 @@
 //! sessions' p50, worst p99, worst max), missed ticks, compute p99 and,
 //! for remote robots, the round trip from a joint state to the first
 //! setpoint computed from it (median and p99 over all robots), and the
-//! platform floor: an idle thread ticking with the same scheduling.
+//! platform floor: an idle thread ticking with the same scheduling, and
+//! where the CPU went over the measured window (cores by role: the
+//! daemon's RT threads and the rest of the daemon, the simulated robots,
+//! the probe; and the kernel's share): robots that run in this process
+//! take cores a real deployment's robots would not.
 //! `MOTION_RT_CPUS=1` pins the RT threads (and the probe) to CPU 1.
 //!
 //! The robots run on their own tokio runtime (one worker thread, `robots`),
@@ -143,7 +147,15 @@ async fn run(robots_rt: tokio::runtime::Handle, kind: &str, n: usize, seconds: f
             probe_cpu,
         )
     });
-    tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
+    let cpu_start = common::CpuByRole::read();
+    let measured_from = Instant::now();
+    // The second read comes a little before the probe thread ends, so
+    // that it still counts.
+    let tail = (0.2f64).min(seconds / 2.0);
+    tokio::time::sleep(Duration::from_secs_f64(seconds - tail)).await;
+    let cpu = common::CpuByRole::read().since(&cpu_start);
+    let wall = measured_from.elapsed().as_secs_f64();
+    tokio::time::sleep(Duration::from_secs_f64(tail)).await;
     let probe = tokio::task::spawn_blocking(move || probe.join())
         .await
         .expect("join")
@@ -227,6 +239,21 @@ async fn run(robots_rt: tokio::runtime::Handle, kind: &str, n: usize, seconds: f
         let worst = watched.last().copied().unwrap_or(f64::NAN);
         println!(
             "  tick -> watching client (WatchSession at 250 Hz over loopback): median {m:.0} us, p99 {q99:.0} us, max {worst:.0} us ({n} samples)"
+        );
+    }
+    {
+        // Cores = CPU seconds per wall second over the measured window.
+        let daemon = cpu.rt + cpu.daemon_other;
+        println!(
+            "  CPU (cores over the measured {wall:.1} s; the host has {}): daemon {:.2} (RT threads {:.2}, tokio workers and storage {:.2}; {:.3} per session), simulated robots {:.2}, probe {:.2}; the process spent {:.0} % of its CPU time in the kernel",
+            std::thread::available_parallelism().map_or(0, |n| n.get()),
+            daemon / wall,
+            cpu.rt / wall,
+            cpu.daemon_other / wall,
+            daemon / wall / n as f64,
+            cpu.robots / wall,
+            cpu.probe / wall,
+            100.0 * cpu.kernel_share,
         );
     }
     if kind == "remote" {

@@ -188,3 +188,87 @@ pub(crate) fn remote_gait_robot(name: &str) -> v1::AddRobotRequest {
             .collect(),
     }
 }
+
+/// CPU time (seconds, summed over threads) of this process's threads by
+/// role, from `/proc/self/task/*/schedstat` (nanoseconds on the CPU,
+/// exact) and each thread's `comm`: the daemon's RT threads
+/// (`motion-rt-*`), the simulated robots (`robots`, `servo-clock`), the
+/// platform probe (`motion-probe`), and the rest (the daemon's tokio
+/// workers and storage threads; the bench's own few client calls run
+/// there too). [`CpuByRole::since`] counts only threads alive at both
+/// reads. Empty off Linux.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct CpuByRole {
+    /// Thread id → (comm, CPU seconds so far).
+    threads: std::collections::HashMap<u32, (String, f64)>,
+    /// The whole process's user and kernel CPU time so far, in clock
+    /// ticks (`/proc/self/stat` fields 14 and 15): only their ratio is used.
+    user_ticks: u64,
+    system_ticks: u64,
+}
+
+/// What [`CpuByRole::since`] found between two reads (CPU seconds).
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct CpuSpent {
+    pub rt: f64,
+    pub robots: f64,
+    pub probe: f64,
+    pub daemon_other: f64,
+    /// The process's kernel-mode share of its CPU time, 0–1.
+    pub kernel_share: f64,
+}
+
+impl CpuByRole {
+    pub(crate) fn read() -> Self {
+        let mut out = Self::default();
+        let Ok(tasks) = std::fs::read_dir("/proc/self/task") else {
+            return out;
+        };
+        for task in tasks.flatten() {
+            let Some(tid) = task.file_name().to_str().and_then(|t| t.parse().ok()) else {
+                continue;
+            };
+            let path = task.path();
+            let comm = std::fs::read_to_string(path.join("comm")).unwrap_or_default();
+            let ns: Option<f64> = std::fs::read_to_string(path.join("schedstat"))
+                .ok()
+                .and_then(|s| s.split_whitespace().next()?.parse().ok());
+            if let Some(ns) = ns {
+                out.threads.insert(tid, (comm.trim().to_owned(), ns / 1e9));
+            }
+        }
+        if let Ok(stat) = std::fs::read_to_string("/proc/self/stat")
+            && let Some((_, rest)) = stat.rsplit_once(')')
+        {
+            // `rest` starts at field 3 of stat(5).
+            let f: Vec<&str> = rest.split_whitespace().collect();
+            out.user_ticks = f.get(11).and_then(|v| v.parse().ok()).unwrap_or(0);
+            out.system_ticks = f.get(12).and_then(|v| v.parse().ok()).unwrap_or(0);
+        }
+        out
+    }
+
+    /// What the threads alive at both reads spent from `earlier` to `self`.
+    pub(crate) fn since(&self, earlier: &Self) -> CpuSpent {
+        let mut out = CpuSpent::default();
+        for (tid, (comm, now)) in &self.threads {
+            let Some((_, then)) = earlier.threads.get(tid) else {
+                continue;
+            };
+            let s = now - then;
+            if comm.starts_with("motion-rt-") {
+                out.rt += s;
+            } else if comm == "robots" || comm == "servo-clock" {
+                out.robots += s;
+            } else if comm == "motion-probe" {
+                out.probe += s;
+            } else {
+                out.daemon_other += s;
+            }
+        }
+        let user = self.user_ticks.saturating_sub(earlier.user_ticks);
+        let system = self.system_ticks.saturating_sub(earlier.system_ticks);
+        out.kernel_share = system as f64 / (user + system).max(1) as f64;
+        out
+    }
+}
