@@ -255,6 +255,12 @@ async fn run(robots_rt: tokio::runtime::Handle, kind: &str, n: usize, seconds: f
             cpu.probe / wall,
             100.0 * cpu.kernel_share,
         );
+        println!(
+            "  host over the same window: {:.2} cores busy (this process {:.2}: more means something else ran beside the bench), steal {:.2} cores",
+            cpu.host_busy / wall,
+            cpu.process / wall,
+            cpu.host_steal / wall,
+        );
     }
     if kind == "remote" {
         let (m, q99) = (quantile(&mut trips, 0.5), quantile(&mut trips, 0.99));

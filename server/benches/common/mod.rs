@@ -205,6 +205,11 @@ pub(crate) struct CpuByRole {
     /// ticks (`/proc/self/stat` fields 14 and 15): only their ratio is used.
     user_ticks: u64,
     system_ticks: u64,
+    /// The whole host's busy and steal time so far, in clock ticks
+    /// (`/proc/stat`'s `cpu` line: busy is everything but idle and
+    /// iowait).
+    host_busy_ticks: u64,
+    host_steal_ticks: u64,
 }
 
 /// What [`CpuByRole::since`] found between two reads (CPU seconds).
@@ -216,6 +221,15 @@ pub(crate) struct CpuSpent {
     pub daemon_other: f64,
     /// The process's kernel-mode share of its CPU time, 0–1.
     pub kernel_share: f64,
+    /// The host's busy CPU time over the same window (seconds, all
+    /// processes, this one included), and the time the hypervisor gave
+    /// to other guests (steal): busy well above this process's own
+    /// figures means something else ran beside the bench.
+    pub host_busy: f64,
+    pub host_steal: f64,
+    /// This process's CPU seconds over the window (every thread,
+    /// including any that ended).
+    pub process: f64,
 }
 
 impl CpuByRole {
@@ -245,6 +259,21 @@ impl CpuByRole {
             out.user_ticks = f.get(11).and_then(|v| v.parse().ok()).unwrap_or(0);
             out.system_ticks = f.get(12).and_then(|v| v.parse().ok()).unwrap_or(0);
         }
+        if let Ok(stat) = std::fs::read_to_string("/proc/stat")
+            && let Some(line) = stat.lines().find(|l| l.starts_with("cpu "))
+        {
+            // user nice system idle iowait irq softirq steal ...
+            let f: Vec<u64> = line
+                .split_whitespace()
+                .skip(1)
+                .filter_map(|v| v.parse().ok())
+                .collect();
+            if f.len() >= 8 {
+                let total: u64 = f.iter().take(8).sum();
+                out.host_busy_ticks = total - f[3] - f[4] - f[7];
+                out.host_steal_ticks = f[7];
+            }
+        }
         out
     }
 
@@ -269,6 +298,18 @@ impl CpuByRole {
         let user = self.user_ticks.saturating_sub(earlier.user_ticks);
         let system = self.system_ticks.saturating_sub(earlier.system_ticks);
         out.kernel_share = system as f64 / (user + system).max(1) as f64;
+        let hz = USER_HZ;
+        out.process = (user + system) as f64 / hz;
+        out.host_busy = self.host_busy_ticks.saturating_sub(earlier.host_busy_ticks) as f64 / hz;
+        out.host_steal = self
+            .host_steal_ticks
+            .saturating_sub(earlier.host_steal_ticks) as f64
+            / hz;
         out
     }
 }
+
+/// The unit of `/proc`'s tick counts (`sysconf(_SC_CLK_TCK)`, Linux's
+/// `USER_HZ`): 100 per second on every architecture, whatever the
+/// kernel's own tick rate.
+const USER_HZ: f64 = 100.0;
