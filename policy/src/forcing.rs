@@ -2,6 +2,14 @@
 //! `f_j = Σ_i Ψ_i (w_z,ij z + w_b,ij √E0) / Σ_i Ψ_i`, evaluated at an
 //! oscillator state.
 //!
+//! The policy's playback (time-scaling coupling) evaluates it from a
+//! table built at construction ([`table`]): `f_j = z·A_j(φ) + √E0·B_j(φ)`
+//! with `A_j`, `B_j` piecewise polynomials in the kernel phase, within
+//! 1e-13 of the weight scale of the kernel sum (derived and tested
+//! there). Banks too narrow for a table of sane size, and the exact
+//! forcing of [`PhaseCoupling::Paper`](crate::PhaseCoupling::Paper), sum
+//! the kernels as follows.
+//!
 //! On the usual uniform kernel grid the kernels are listed once by the
 //! recurrence of [`KernelEval::visit`], then each block of DOFs sums over
 //! them in registers. Each DOF sums its kernels in visit order with plain
@@ -17,6 +25,10 @@
 use crate::kernels::{FIXED_CAP, KernelEval};
 use crate::oscillator::OscillatorState;
 use crate::pattern::Pattern;
+
+mod table;
+
+use table::Table;
 
 /// Lanes a weight row is padded to: the DOF loop then runs only blocks of
 /// 16 and 4 (four-wide vectors on AVX2), never single DOFs.
@@ -39,13 +51,26 @@ pub(crate) struct Forcing {
     /// The CPU has AVX2 (detected once; selects the wide loop).
     avx2: bool,
     /// Kernels with the library `exp` (the bits as before 2026-12-21):
-    /// see [`Forcing::exact`].
+    /// see [`Forcing::new`].
     exact: bool,
+    /// The forcing tabulated in the phase ([`table`]), when the bank
+    /// allows a table of sane size and the forcing is not `exact`; then
+    /// every evaluation takes it instead of the kernel sum.
+    table: Option<Table>,
 }
 
 impl Forcing {
-    /// Lays out a validated pattern's weights.
-    pub(crate) fn new(pattern: &Pattern) -> Self {
+    /// Lays out a validated pattern's weights and, unless `exact`, builds
+    /// its table ([`table`]: a few milliseconds for the default bank at 30
+    /// DOFs; `None` for banks too narrow for one, which keep the kernel
+    /// sum).
+    ///
+    /// With `exact`, the kernel recurrence uses the library `exp`, which
+    /// keeps the forcing bit-identical to the one before the branch-free
+    /// exponential (2026-12-21), and there is no table; the policy asks
+    /// for it under [`PhaseCoupling::Paper`](crate::PhaseCoupling::Paper),
+    /// whose perturbed dynamics amplify an ulp (see `Policy::exact_forcing`).
+    pub(crate) fn new(pattern: &Pattern, exact: bool) -> Self {
         let n = pattern.dofs();
         let nk = pattern.kernels.len();
         let stride = n.div_ceil(LANES) * LANES;
@@ -57,6 +82,11 @@ impl Forcing {
                 wb[i * stride + j] = pair[1];
             }
         }
+        let table = if exact {
+            None
+        } else {
+            Table::build(&pattern.kernels, &wz, &wb, stride)
+        };
         Self {
             bank: KernelEval::new(&pattern.kernels),
             stride,
@@ -66,18 +96,9 @@ impl Forcing {
             active: vec![0; nk],
             visited: Visited::new(nk),
             avx2: has_avx2(),
-            exact: false,
+            exact,
+            table,
         }
-    }
-
-    /// With `exact`, the kernel recurrence uses the library `exp`, which
-    /// keeps the forcing bit-identical to the one before the branch-free
-    /// exponential (2026-12-21); the policy asks for it under
-    /// [`PhaseCoupling::Paper`](crate::PhaseCoupling::Paper), whose
-    /// perturbed dynamics amplify an ulp (see `Policy::exact_forcing`).
-    pub(crate) fn exact(mut self, exact: bool) -> Self {
-        self.exact = exact;
-        self
     }
 
     /// Length of an output buffer: the DOF count padded to a multiple of 4.
@@ -99,6 +120,20 @@ impl Forcing {
     #[inline]
     pub(crate) fn eval_at(&mut self, phi: f64, z: f64, sqrt_e0: f64, out: &mut [f64]) {
         debug_assert_eq!(out.len(), self.stride);
+        if let Some(table) = &self.table {
+            #[cfg(target_arch = "x86_64")]
+            if self.avx2 {
+                // SAFETY: `avx2` is true only when the CPU reported AVX2 at
+                // construction (`is_x86_feature_detected!`).
+                #[allow(unsafe_code)]
+                unsafe {
+                    table_avx2(table, phi, z, sqrt_e0, out)
+                };
+                return;
+            }
+            table.eval::<16>(phi, z, sqrt_e0, out);
+            return;
+        }
         if !self.bank.is_uniform() {
             out.fill(0.0);
             let n = self.stride;
@@ -168,8 +203,8 @@ impl Forcing {
         debug_assert_eq!(out_b.len(), self.stride);
         // (Only for one block of DOFs: wider ones list the kernels and
         // sum them throughput-bound, and the pair measured 2–3 % slower
-        // at 30 DOF than two evaluations.)
-        if self.stride == LANES && self.bank.is_uniform() && !self.exact {
+        // at 30 DOF than two evaluations. A table is two evaluations.)
+        if self.table.is_none() && self.stride == LANES && self.bank.is_uniform() && !self.exact {
             #[cfg(target_arch = "x86_64")]
             if self.avx2 {
                 // SAFETY: `avx2` is true only when the CPU reported AVX2
@@ -479,6 +514,14 @@ fn forcing_avx2<const LIBRARY_EXP: bool>(
     forcing_uniform::<LIBRARY_EXP, 32>(bank, wz, wb, phi, z, sqrt_e0, visited, out);
 }
 
+/// [`Table::eval`] compiled for AVX2 (4-wide lanes, blocks of 32 DOFs;
+/// the same bits as the SSE2 build).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn table_avx2(table: &Table, phi: f64, z: f64, sqrt_e0: f64, out: &mut [f64]) {
+    table.eval::<32>(phi, z, sqrt_e0, out);
+}
+
 /// [`forcing_pair`] compiled for AVX2 (4-wide lanes, blocks of 32 DOFs;
 /// the same bits as the SSE2 build).
 #[cfg(target_arch = "x86_64")]
@@ -567,6 +610,7 @@ mod tests {
                 visited: Visited::new(25),
                 avx2: false,
                 exact: false,
+                table: None,
             }
         };
         for dofs in [1, 30] {

@@ -38,7 +38,10 @@
 //!    change of `k` or `E0`; under [`PhaseCoupling::Paper`] `atan2`
 //!    throughout, see `exact_forcing`);
 //!    (the middle and end together, `Forcing::eval_pair`: for 1–4 DOFs
-//!    per member one interleaved pass, the same bits as two);
+//!    per member one interleaved pass, the same bits as two); under time
+//!    scaling from the pattern's forcing table, built here at
+//!    construction (once per policy, shared by a group's warm-ups),
+//!    within 1e-13 of the weight scale of the kernel sum (`forcing::table`);
 //! 3. each DOF's linear equation `ẏ = −λ y + g(t)` is integrated exactly for
 //!    its stiff part `λ = sβ + α_y` with `g` interpolated quadratically
 //!    through the three points ([`crate::etd`]). Under the coupling each
@@ -194,12 +197,15 @@ impl Policy {
             }
             None => pattern.initial_position.clone(),
         };
-        let mut p = Self::build(pattern, config, config.dt, theta, &offsets);
+        // (One forcing, and so one table, for the policy and every
+        // member's warm-up.)
+        let forcing = Forcing::new(pattern, exact_forcing(config.phase_coupling));
+        let mut p = Self::build(pattern, config, config.dt, theta, &offsets, &forcing);
         for (m, &offset) in offsets.iter().enumerate() {
             let start = if offset == 0.0 {
                 y0.clone()
             } else {
-                Self::warm_up(pattern, config, theta, &y0, offset)
+                Self::warm_up(pattern, config, theta, &y0, offset, &forcing)
             };
             p.y[m * pn..(m + 1) * pn].copy_from_slice(&start);
         }
@@ -208,19 +214,21 @@ impl Policy {
     }
 
     /// The policy's state at time 0 with every member's positions at
-    /// zero; inputs are checked by the callers.
+    /// zero and `forcing` (the pattern's, for `config`'s coupling); inputs
+    /// are checked by the callers.
     fn build(
         pattern: &Pattern,
         config: &PolicyConfig,
         dt: f64,
         theta: f64,
         offsets: &[f64],
+        forcing: &Forcing,
     ) -> Self {
         let pn = pattern.dofs();
         let members = offsets.len();
         let n = members * pn;
         let k0 = pattern.k0();
-        let forcing = Forcing::new(pattern).exact(exact_forcing(config.phase_coupling));
+        let forcing = forcing.clone();
         let blocks = members * forcing.stride();
         let midpoint_fit: Vec<f64> = (0..n).map(|d| pattern.midpoint[d % pn]).collect();
         Self {
@@ -271,11 +279,12 @@ impl Policy {
         theta: f64,
         y0: &[f64],
         offset: f64,
+        forcing: &Forcing,
     ) -> Vec<f64> {
         let duration = offset / pattern.frequency_hz;
         // (The factor keeps a rounding excess from adding a tick.)
         let ticks = (duration / config.dt * (1.0 - 1e-12)).ceil().max(1.0);
-        let mut single = Self::build(pattern, config, duration / ticks, theta, &[0.0]);
+        let mut single = Self::build(pattern, config, duration / ticks, theta, &[0.0], forcing);
         single.y.copy_from_slice(y0);
         for _ in 0..ticks as u64 {
             single.step();

@@ -326,17 +326,24 @@ fn modulated_and_reset_runs_match_the_recording() {
 
 #[test]
 fn a_non_uniform_kernel_bank_matches_the_recording() {
-    let mut pattern = bench_pattern(2);
-    // Move two centres: the general (non-recurrence) path.
-    let KernelBank { centers, .. } = &mut pattern.kernels;
-    centers[3] += 0.05;
-    centers[17] -= 0.03;
-    let config = PolicyConfig {
-        alpha_u: 200.0,
-        alpha_y: 50.0,
-        ..PolicyConfig::default()
-    };
-    let mut pair = Pair::new(&pattern, &config);
-    measured_inputs(&mut pair, 30_000, 1);
-    pair.check("non-uniform bank");
+    for narrow in [false, true] {
+        let mut pattern = bench_pattern(2);
+        // Move two centres: not the recurrence's grid (the forcing is
+        // tabulated); with one kernel 50× narrower too, no table of sane
+        // size serves the bank: the general (non-recurrence) path.
+        let KernelBank { centers, widths } = &mut pattern.kernels;
+        centers[3] += 0.05;
+        centers[17] -= 0.03;
+        if narrow {
+            widths[5] *= 50.0;
+        }
+        let config = PolicyConfig {
+            alpha_u: 200.0,
+            alpha_y: 50.0,
+            ..PolicyConfig::default()
+        };
+        let mut pair = Pair::new(&pattern, &config);
+        measured_inputs(&mut pair, 30_000, 1);
+        pair.check(&format!("non-uniform bank, narrow kernel {narrow}"));
+    }
 }
