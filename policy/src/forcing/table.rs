@@ -80,6 +80,9 @@ use crate::kernels::KernelBank;
 /// Polynomial terms per interval (degree `TERMS − 1`).
 pub(crate) const TERMS: usize = 8;
 
+/// DOFs per block (the stride is a multiple of it).
+const LANES: usize = super::LANES;
+
 /// Largest sampled `ε = max_φ Σ_i |e_i(φ)|` a table is accepted with.
 pub(crate) const TABLE_TOL: f64 = 5e-14;
 
@@ -277,18 +280,39 @@ impl Table {
     }
 
     /// `f_j = z·A_j(φ) + √E0·B_j(φ)` of every DOF into `out` (length
-    /// `stride`), blocks of `WIDE` DOFs (see `super::accumulate`).
+    /// `stride`): per DOF `acc += (z u^k)·a_jk + (√E0 u^k)·b_jk` for
+    /// `k = 0, 1, …` (the kernel sum's operation per term), by
+    /// `super::accumulate` in blocks of `WIDE` DOFs, or for one block of 4
+    /// DOFs (1–4 DOFs) by a loop over the terms with the block's
+    /// coefficients in registers (measured 129 → 113 ns a tick at 1 DOF;
+    /// at 30 DOFs the wide accumulate's eight independent chains were the
+    /// faster: 216 against 244 ns for a 16-wide form of this loop). The
+    /// same operations per DOF either way, so the same bits.
     #[inline(always)]
     pub(crate) fn eval<const WIDE: usize>(&self, phi: f64, z: f64, sqrt_e0: f64, out: &mut [f64]) {
         let (m, u) = self.locate(phi);
         let p = powers(u);
-        let index: [usize; TERMS] = std::array::from_fn(|k| k * self.stride);
         let pz: [f64; TERMS] = std::array::from_fn(|k| z * p[k]);
         let pb: [f64; TERMS] = std::array::from_fn(|k| sqrt_e0 * p[k]);
         let rows = m * TERMS * self.stride..(m + 1) * TERMS * self.stride;
         let (Some(a), Some(b)) = (self.a.get(rows.clone()), self.b.get(rows)) else {
             return;
         };
+        if let (Ok(a), Ok(b), Ok(out)) = (
+            <&[f64; TERMS * LANES]>::try_from(a),
+            <&[f64; TERMS * LANES]>::try_from(b),
+            <&mut [f64; LANES]>::try_from(&mut *out),
+        ) {
+            let mut acc = [0.0f64; LANES];
+            for k in 0..TERMS {
+                for l in 0..LANES {
+                    acc[l] += pz[k] * a[k * LANES + l] + pb[k] * b[k * LANES + l];
+                }
+            }
+            *out = acc;
+            return;
+        }
+        let index: [usize; TERMS] = std::array::from_fn(|k| k * self.stride);
         super::accumulate::<WIDE>(&index, &pz, &pb, a, b, 1.0, out);
     }
 }
@@ -556,6 +580,30 @@ mod tests {
         let stride = 96;
         let w = weights(25, stride, stride, 1.0, &mut rng);
         assert!(Table::build(&bank, &w[0], &w[1], stride).is_none());
+    }
+
+    /// One block of DOFs takes its own loop over the terms; the same
+    /// operations as the wide accumulate, so the same bits.
+    #[test]
+    fn the_one_block_loop_is_the_accumulate_bit_for_bit() {
+        let mut rng = Lcg(9);
+        let bank = KernelBank::uniform(25, DEFAULT_WIDTH).expect("bank");
+        let w = weights(25, 3, 4, 40.0, &mut rng);
+        let table = Table::build(&bank, &w[0], &w[1], 4).expect("table");
+        let (mut a, mut b) = (vec![0.0; 4], vec![0.0; 4]);
+        for _ in 0..5000 {
+            let (phi, z, s) = (-7.0 + 14.0 * rng.next(), rng.next() - 0.5, rng.next());
+            table.eval::<16>(phi, z, s, &mut a);
+            let (m, u) = table.locate(phi);
+            let p = powers(u);
+            let index: [usize; TERMS] = std::array::from_fn(|k| k * 4);
+            let pz: [f64; TERMS] = std::array::from_fn(|k| z * p[k]);
+            let pb: [f64; TERMS] = std::array::from_fn(|k| s * p[k]);
+            let rows = m * TERMS * 4..(m + 1) * TERMS * 4;
+            let (ra, rb) = (&table.a[rows.clone()], &table.b[rows]);
+            super::super::accumulate::<16>(&index, &pz, &pb, ra, rb, 1.0, &mut b);
+            assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
+        }
     }
 
     #[test]
