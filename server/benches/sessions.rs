@@ -7,8 +7,8 @@
 //! ```
 //!
 //! `remote N S`: N remote robots, each an in-process link client sending
-//! joint states at 1 kHz (from a servo-clock thread of its own, at exact
-//! deadlines, as a robot controller would) over gRPC loopback and
+//! joint states at 1 kHz (on a servo clock of its own, a periodic timerfd
+//! with exact deadlines, as a robot controller would) over gRPC loopback and
 //! following its setpoints,
 //! each driven by a 1 kHz session, for S seconds. `sim N S`: N sessions on
 //! the built-in rapier humanoid. Prints tick lateness (median of the

@@ -45,32 +45,67 @@ pub(crate) fn gait_pattern_json() -> String {
         .to_json()
 }
 
-/// A robot's servo clock: a thread of its own that wakes at absolute
-/// deadlines `period` apart and sends the deadline, as a robot controller's
-/// fixed-rate loop would. (A tokio interval is not one: the runtime's timer
-/// has a 1 ms resolution, so at 1 kHz its ticks fire late, then in pairs,
-/// and a robot's states would arrive in bursts.) After a stall it skips
-/// the deadlines it missed; a tick the task has not taken yet is not queued
-/// behind; the thread ends with the receiver.
-pub(crate) fn servo_clock(period: Duration) -> tokio::sync::mpsc::Receiver<Instant> {
-    let (tx, rx) = tokio::sync::mpsc::channel(1);
-    std::thread::Builder::new()
-        .name("servo-clock".into())
-        .spawn(move || {
-            let mut next = Instant::now() + period;
-            loop {
-                std::thread::sleep(next.saturating_duration_since(Instant::now()));
-                if let Err(tokio::sync::mpsc::error::TrySendError::Closed(_)) = tx.try_send(next) {
-                    return;
-                }
-                next += period;
-                while next < Instant::now() {
-                    next += period;
-                }
+/// A robot's servo clock: a periodic `timerfd` (`CLOCK_MONOTONIC`,
+/// deadlines exactly `period` apart) on the robot's own runtime, as a
+/// robot controller's fixed-rate loop would wake. (A tokio interval is
+/// not one: the runtime's timer has a 1 ms resolution, so at 1 kHz its
+/// ticks fire late, then in pairs, and a robot's states would arrive in
+/// bursts.) The runtime's poller wakes on the timer itself: no clock
+/// thread and no hand-off between threads per state, so twenty simulated
+/// robots cost the shared host less (`motion-robot` keeps a clock thread,
+/// which is portable). After a stall the deadlines it missed are skipped,
+/// not replayed in a burst.
+pub(crate) struct ServoClock {
+    fd: tokio::io::unix::AsyncFd<std::os::fd::OwnedFd>,
+}
+
+impl ServoClock {
+    /// Starts the clock: the first deadline is `period` from now. Must be
+    /// called on a tokio runtime with I/O enabled.
+    pub(crate) fn start(period: Duration) -> std::io::Result<Self> {
+        use rustix::time::{Itimerspec, TimerfdClockId, TimerfdFlags, TimerfdTimerFlags, Timespec};
+        let fd = rustix::time::timerfd_create(
+            TimerfdClockId::Monotonic,
+            TimerfdFlags::NONBLOCK | TimerfdFlags::CLOEXEC,
+        )?;
+        let every = Timespec {
+            tv_sec: period.as_secs() as _,
+            tv_nsec: period.subsec_nanos() as _,
+        };
+        rustix::time::timerfd_settime(
+            &fd,
+            TimerfdTimerFlags::empty(),
+            &Itimerspec {
+                it_interval: every,
+                it_value: every,
+            },
+        )?;
+        // SAFETY: the `OwnedFd` owns an open timerfd, keeps it open until
+        // the `AsyncFd` drops it, and `as_raw_fd` always returns that fd.
+        #[allow(unsafe_code)]
+        let fd = unsafe {
+            tokio::io::unix::AsyncFd::register_with_interest(fd, tokio::io::Interest::READABLE)
+        }
+        .map_err(std::io::Error::from)?;
+        Ok(Self { fd })
+    }
+
+    /// Waits for the next deadline; returns how many deadlines passed
+    /// since the last call (1, or more after a stall).
+    pub(crate) async fn tick(&mut self) -> std::io::Result<u64> {
+        loop {
+            let mut ready = self.fd.readable().await?;
+            let read = ready.try_io(|fd| {
+                let mut count = [0u8; 8];
+                rustix::io::read(fd.get_ref(), &mut count)
+                    .map(|_| u64::from_ne_bytes(count))
+                    .map_err(std::io::Error::from)
+            });
+            if let Ok(result) = read {
+                return result;
             }
-        })
-        .expect("servo clock thread");
-    rx
+        }
+    }
 }
 
 /// Time from a robot's newest setpoint arrival to its next state send, µs
@@ -107,7 +142,7 @@ pub(crate) async fn play_robot(channel: Channel, name: String, until: Instant) -
     let mut sent = std::collections::VecDeque::<(u64, Instant)>::new();
     let mut trips = Vec::with_capacity(TRIPS_KEPT);
     let (mut seen, mut lcg) = (0u64, 0x2545_f491_4f6c_dd1du64);
-    let mut tick = servo_clock(Duration::from_millis(1));
+    let mut clock = ServoClock::start(Duration::from_millis(1)).expect("servo clock");
     let mut last_setpoint: Option<Instant> = None;
     let a = 1.0 - (-1e-3f64 / 5e-3).exp();
     loop {
@@ -137,8 +172,8 @@ pub(crate) async fn play_robot(channel: Channel, name: String, until: Instant) -
                 Some(Ok(_)) => {}
                 _ => break,
             },
-            Some(_) = tick.recv() => {
-                if Instant::now() >= until { break; }
+            deadline = clock.tick() => {
+                if deadline.is_err() || Instant::now() >= until { break; }
                 for (p, t) in pos.iter_mut().zip(&target) { *p += a * (t - *p); }
                 seq += 1;
                 if let Some(at) = last_setpoint.take()
@@ -192,7 +227,8 @@ pub(crate) fn remote_gait_robot(name: &str) -> v1::AddRobotRequest {
 /// CPU time (seconds, summed over threads) of this process's threads by
 /// role, from `/proc/self/task/*/schedstat` (nanoseconds on the CPU,
 /// exact) and each thread's `comm`: the daemon's RT threads
-/// (`motion-rt-*`), the simulated robots (`robots`, `servo-clock`), the
+/// (`motion-rt-*`), the simulated robots (their runtime's thread, `robots`,
+/// which also runs their servo clocks), the
 /// platform probe (`motion-probe`), and the rest (the daemon's tokio
 /// workers and storage threads; the bench's own few client calls run
 /// there too). [`CpuByRole::since`] counts only threads alive at both
@@ -205,11 +241,14 @@ pub(crate) struct CpuByRole {
     /// ticks (`/proc/self/stat` fields 14 and 15): only their ratio is used.
     user_ticks: u64,
     system_ticks: u64,
-    /// The whole host's busy and steal time so far, in clock ticks
-    /// (`/proc/stat`'s `cpu` line: busy is everything but idle and
-    /// iowait).
-    host_busy_ticks: u64,
+    /// The whole host's idle (with iowait) and steal time so far, in
+    /// clock ticks (`/proc/stat`'s `cpu` line). Busy time is derived from
+    /// idle, which the kernel measures exactly on entry and exit; its
+    /// busy fields are sampled at the scheduler tick, which a thread
+    /// waking at 1 kHz for a few µs aliases with.
+    host_idle_ticks: u64,
     host_steal_ticks: u64,
+    at: Option<Instant>,
 }
 
 /// What [`CpuByRole::since`] found between two reads (CPU seconds).
@@ -219,7 +258,8 @@ pub(crate) struct CpuSpent {
     pub robots: f64,
     pub probe: f64,
     pub daemon_other: f64,
-    /// The process's kernel-mode share of its CPU time, 0–1.
+    /// The process's kernel-mode share of its CPU time, 0–1
+    /// (tick-sampled: approximate).
     pub kernel_share: f64,
     /// The host's busy CPU time over the same window (seconds, all
     /// processes, this one included), and the time the hypervisor gave
@@ -228,7 +268,7 @@ pub(crate) struct CpuSpent {
     pub host_busy: f64,
     pub host_steal: f64,
     /// This process's CPU seconds over the window (every thread,
-    /// including any that ended).
+    /// including any that ended; tick-sampled, so approximate).
     pub process: f64,
 }
 
@@ -269,11 +309,11 @@ impl CpuByRole {
                 .filter_map(|v| v.parse().ok())
                 .collect();
             if f.len() >= 8 {
-                let total: u64 = f.iter().take(8).sum();
-                out.host_busy_ticks = total - f[3] - f[4] - f[7];
+                out.host_idle_ticks = f[3] + f[4];
                 out.host_steal_ticks = f[7];
             }
         }
+        out.at = Some(Instant::now());
         out
     }
 
@@ -287,7 +327,7 @@ impl CpuByRole {
             let s = now - then;
             if comm.starts_with("motion-rt-") {
                 out.rt += s;
-            } else if comm == "robots" || comm == "servo-clock" {
+            } else if comm == "robots" {
                 out.robots += s;
             } else if comm == "motion-probe" {
                 out.probe += s;
@@ -300,11 +340,17 @@ impl CpuByRole {
         out.kernel_share = system as f64 / (user + system).max(1) as f64;
         let hz = USER_HZ;
         out.process = (user + system) as f64 / hz;
-        out.host_busy = self.host_busy_ticks.saturating_sub(earlier.host_busy_ticks) as f64 / hz;
+        let wall = match (earlier.at, self.at) {
+            (Some(a), Some(b)) => b.saturating_duration_since(a).as_secs_f64(),
+            _ => 0.0,
+        };
+        let cpus = std::thread::available_parallelism().map_or(1, |n| n.get()) as f64;
         out.host_steal = self
             .host_steal_ticks
             .saturating_sub(earlier.host_steal_ticks) as f64
             / hz;
+        let idle = self.host_idle_ticks.saturating_sub(earlier.host_idle_ticks) as f64 / hz;
+        out.host_busy = (cpus * wall - idle - out.host_steal).max(0.0);
         out
     }
 }
