@@ -521,8 +521,42 @@ fn step_shared_block<const SHORT: bool, const D: usize>(
     p: SharedTick,
     c: &SharedConsts,
 ) {
+    // The DOFs past the last multiple of 4 first, then the rest (a
+    // multiple of 4: the vectorised loop without a scalar tail): the
+    // scalar DOFs' latency-bound chains then overlap the vector loop
+    // instead of ending the tick. DOFs are independent, so the order
+    // changes no bit.
     let n = y.len();
-    let (ydot, m, ym) = (&mut ydot[..n], &measured[..n], &ym[..n]);
+    let v = n / 4 * 4;
+    let (y, y_tail) = y.split_at_mut(v);
+    let (ydot, ydot_tail) = ydot[..n].split_at_mut(v);
+    let (m, m_tail) = measured[..n].split_at(v);
+    let (ym, ym_tail) = ym[..n].split_at(v);
+    let (f0, f0_tail) = f0[..n].split_at(v);
+    let (fm, fm_tail) = fm[..n].split_at(v);
+    let (f1, f1_tail) = f1[..n].split_at(v);
+    shared_rows::<SHORT, D>(
+        y_tail, ydot_tail, m_tail, ym_tail, f0_tail, fm_tail, f1_tail, p, c,
+    );
+    shared_rows::<SHORT, D>(y, ydot, m, ym, f0, fm, f1, p, c);
+}
+
+/// [`step_shared_block`]'s loop over equal-length slices.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn shared_rows<const SHORT: bool, const D: usize>(
+    y: &mut [f64],
+    ydot: &mut [f64],
+    m: &[f64],
+    ym: &[f64],
+    f0: &[f64],
+    fm: &[f64],
+    f1: &[f64],
+    p: SharedTick,
+    c: &SharedConsts,
+) {
+    let n = y.len();
+    let (ydot, m, ym) = (&mut ydot[..n], &m[..n], &ym[..n]);
     let (f0, fm, f1) = (&f0[..n], &fm[..n], &f1[..n]);
     for j in 0..n {
         let d = dof_weights::<SHORT, D>(m[j], y[j], ym[j], p, c);
