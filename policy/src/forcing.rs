@@ -201,9 +201,25 @@ impl Forcing {
     ) {
         debug_assert_eq!(out_a.len(), self.stride);
         debug_assert_eq!(out_b.len(), self.stride);
+        // (A table at one block of DOFs: two evaluations, which measured
+        // ~4 ns a tick faster at 1 DOF than the pair.)
+        if let Some(table) = self.table.as_ref().filter(|_| self.stride > LANES) {
+            #[cfg(target_arch = "x86_64")]
+            if self.avx2 {
+                // SAFETY: `avx2` is true only when the CPU reported AVX2 at
+                // construction (`is_x86_feature_detected!`).
+                #[allow(unsafe_code)]
+                unsafe {
+                    table_pair_avx2(table, [a, b], sqrt_e0, [out_a, out_b])
+                };
+                return;
+            }
+            table.eval_pair::<16>([a, b], sqrt_e0, [out_a, out_b]);
+            return;
+        }
         // (Only for one block of DOFs: wider ones list the kernels and
         // sum them throughput-bound, and the pair measured 2–3 % slower
-        // at 30 DOF than two evaluations. A table is two evaluations.)
+        // at 30 DOF than two evaluations.)
         if self.table.is_none() && self.stride == LANES && self.bank.is_uniform() && !self.exact {
             #[cfg(target_arch = "x86_64")]
             if self.avx2 {
@@ -520,6 +536,14 @@ fn forcing_avx2<const LIBRARY_EXP: bool>(
 #[target_feature(enable = "avx2")]
 fn table_avx2(table: &Table, phi: f64, z: f64, sqrt_e0: f64, out: &mut [f64]) {
     table.eval::<32>(phi, z, sqrt_e0, out);
+}
+
+/// [`Table::eval_pair`] compiled for AVX2 (4-wide lanes; the same bits as
+/// the SSE2 build).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn table_pair_avx2(table: &Table, states: [(f64, f64); 2], sqrt_e0: f64, outs: [&mut [f64]; 2]) {
+    table.eval_pair::<32>(states, sqrt_e0, outs);
 }
 
 /// [`forcing_pair`] compiled for AVX2 (4-wide lanes, blocks of 32 DOFs;

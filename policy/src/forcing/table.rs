@@ -291,6 +291,19 @@ impl Table {
     #[inline(always)]
     pub(crate) fn eval<const WIDE: usize>(&self, phi: f64, z: f64, sqrt_e0: f64, out: &mut [f64]) {
         let (m, u) = self.locate(phi);
+        self.eval_located::<WIDE>(m, u, z, sqrt_e0, out);
+    }
+
+    /// [`eval`](Self::eval) in interval `m` at local variable `u`.
+    #[inline(always)]
+    fn eval_located<const WIDE: usize>(
+        &self,
+        m: usize,
+        u: f64,
+        z: f64,
+        sqrt_e0: f64,
+        out: &mut [f64],
+    ) {
         let p = powers(u);
         let pz: [f64; TERMS] = std::array::from_fn(|k| z * p[k]);
         let pb: [f64; TERMS] = std::array::from_fn(|k| sqrt_e0 * p[k]);
@@ -314,6 +327,88 @@ impl Table {
         }
         let index: [usize; TERMS] = std::array::from_fn(|k| k * self.stride);
         super::accumulate::<WIDE>(&index, &pz, &pb, a, b, 1.0, out);
+    }
+}
+
+impl Table {
+    /// [`eval`](Self::eval) at two states `(φ, z)` into `outs`, the same
+    /// bits as two calls. When both phases fall in one interval (a tick's
+    /// middle and end, ~0.5 ms apart, mostly do: an interval spans ~5
+    /// ticks of 1 ms at 1 Hz), one pass loads each coefficient once for
+    /// both sums (30 DOFs: 219 → 191 ns a tick, ideal; the policy takes
+    /// two evaluations at one block of DOFs, see `Forcing::eval_pair`).
+    #[inline(always)]
+    pub(crate) fn eval_pair<const WIDE: usize>(
+        &self,
+        states: [(f64, f64); 2],
+        sqrt_e0: f64,
+        outs: [&mut [f64]; 2],
+    ) {
+        let [out_a, out_b] = outs;
+        let (ma, ua) = self.locate(states[0].0);
+        let (mb, ub) = self.locate(states[1].0);
+        if ma != mb {
+            self.eval_located::<WIDE>(ma, ua, states[0].1, sqrt_e0, out_a);
+            self.eval_located::<WIDE>(mb, ub, states[1].1, sqrt_e0, out_b);
+            return;
+        }
+        let (pa, pb) = (powers(ua), powers(ub));
+        let terms = |p: &[f64; TERMS], z: f64| -> [[f64; TERMS]; 2] {
+            [
+                std::array::from_fn(|k| z * p[k]),
+                std::array::from_fn(|k| sqrt_e0 * p[k]),
+            ]
+        };
+        let (ta, tb) = (terms(&pa, states[0].1), terms(&pb, states[1].1));
+        let rows = ma * TERMS * self.stride..(ma + 1) * TERMS * self.stride;
+        let (Some(a), Some(b)) = (self.a.get(rows.clone()), self.b.get(rows)) else {
+            return;
+        };
+        let n = out_a.len().min(out_b.len()).min(self.stride);
+        let mut j = 0;
+        while j + 16 <= n {
+            pair_block::<16>(a, b, self.stride, j, [&ta, &tb], [&mut *out_a, &mut *out_b]);
+            j += 16;
+        }
+        while j + LANES <= n {
+            pair_block::<LANES>(a, b, self.stride, j, [&ta, &tb], [&mut *out_a, &mut *out_b]);
+            j += LANES;
+        }
+    }
+}
+
+/// DOFs `j..j+B` of both sums of [`Table::eval_pair`] from one interval's
+/// rows `a`, `b` (`TERMS` rows of `stride`), with `terms[p] = [z u^k,
+/// √E0 u^k]` of state `p`: per DOF and state `acc += (z u^k)·a_jk +
+/// (√E0 u^k)·b_jk`, terms in order (as `super::accumulate_block`).
+// (`k` indexes the rows and both states' terms alike.)
+#[allow(clippy::needless_range_loop)]
+#[inline(always)]
+fn pair_block<const B: usize>(
+    a: &[f64],
+    b: &[f64],
+    stride: usize,
+    j: usize,
+    terms: [&[[f64; TERMS]; 2]; 2],
+    outs: [&mut [f64]; 2],
+) {
+    let mut acc = [[0.0f64; B]; 2];
+    for k in 0..TERMS {
+        let start = k * stride + j;
+        let (Some(x), Some(y)) = (a.get(start..start + B), b.get(start..start + B)) else {
+            continue;
+        };
+        for p in 0..2 {
+            let (pz, pb) = (terms[p][0][k], terms[p][1][k]);
+            for l in 0..B {
+                acc[p][l] += pz * x[l] + pb * y[l];
+            }
+        }
+    }
+    for (out, acc) in outs.into_iter().zip(acc) {
+        if let Some(o) = out.get_mut(j..j + B) {
+            o.copy_from_slice(&acc);
+        }
     }
 }
 
@@ -603,6 +698,52 @@ mod tests {
             let (ra, rb) = (&table.a[rows.clone()], &table.b[rows]);
             super::super::accumulate::<16>(&index, &pz, &pb, ra, rb, 1.0, &mut b);
             assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
+        }
+    }
+
+    /// The fused pair gives the bits of two evaluations (portable and
+    /// AVX2), for phases in one interval and in two.
+    #[test]
+    fn a_table_pair_is_two_evaluations_bit_for_bit() {
+        let mut rng = Lcg(13);
+        let bank = KernelBank::uniform(25, DEFAULT_WIDTH).expect("bank");
+        for stride in [4, 8, 32, 36] {
+            let w = weights(25, stride, stride, 40.0, &mut rng);
+            let table = Table::build(&bank, &w[0], &w[1], stride).expect("table");
+            let mut v = [0, 1, 2, 3].map(|_| vec![0.0; stride]);
+            let (mut same, mut apart) = (0, 0);
+            for _ in 0..4000 {
+                let phi = -7.0 + 14.0 * rng.next();
+                // (Within 0.004 rad: mostly the same interval of 0.031.)
+                let a = (phi, rng.next() - 0.5);
+                let b = (phi + 0.004 * rng.next(), rng.next() - 0.5);
+                if table.locate(a.0).0 == table.locate(b.0).0 {
+                    same += 1;
+                } else {
+                    apart += 1;
+                }
+                for avx2 in [false, true] {
+                    let [pa, pb, ea, eb] = &mut v;
+                    if avx2 {
+                        if !super::super::has_avx2() {
+                            continue;
+                        }
+                        #[allow(unsafe_code)]
+                        // SAFETY: AVX2 was detected above.
+                        unsafe {
+                            super::super::table_pair_avx2(&table, [a, b], 0.9, [pa, pb])
+                        };
+                    } else {
+                        table.eval_pair::<16>([a, b], 0.9, [pa, pb]);
+                    }
+                    table.eval::<16>(a.0, a.1, 0.9, ea);
+                    table.eval::<16>(b.0, b.1, 0.9, eb);
+                    for (x, y) in pa.iter().zip(&*ea).chain(pb.iter().zip(&*eb)) {
+                        assert_eq!(x.to_bits(), y.to_bits(), "stride {stride}");
+                    }
+                }
+            }
+            assert!(same > 1000 && apart > 100, "{same} {apart}");
         }
     }
 
