@@ -61,9 +61,11 @@ pub(crate) struct Forcing {
 
 impl Forcing {
     /// Lays out a validated pattern's weights and, unless `exact`, builds
-    /// its table ([`table`]: a few milliseconds for the default bank at 30
-    /// DOFs; `None` for banks too narrow for one, which keep the kernel
-    /// sum).
+    /// its table ([`table`]: ~0.3 ms at 1 DOF and ~0.5 ms at 30 for the
+    /// default bank in a release build, ~5 ms for a bank off the uniform
+    /// grid; `None` for banks too narrow for one, which keep the kernel
+    /// sum). Not for the real-time path: the policy builds it once, at
+    /// construction.
     ///
     /// With `exact`, the kernel recurrence uses the library `exp`, which
     /// keeps the forcing bit-identical to the one before the branch-free

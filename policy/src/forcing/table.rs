@@ -36,7 +36,10 @@
 //! plus rounding: the coefficients' sums (`n` kernels) and the `TERMS`
 //! term evaluation add a few ulp of the same weight scale (~3e-15 of it at
 //! 25 kernels, measured). `ε` is measured at construction on every
-//! interval: the interpolation error at Chebyshev nodes is
+//! interval (on a bank exactly on `KernelBank::uniform`'s grid, with `M`
+//! a multiple of `n`, on the `M/n` intervals of one kernel spacing: the
+//! others repeat them with the kernel indices shifted, and are fitted
+//! from them, which makes the build ~25× cheaper): the interpolation error at Chebyshev nodes is
 //! `Σ_{k≥T} c_k (T_k(u) − its alias)`, dominated by `c_T T_T(u)`, whose
 //! modulus peaks at the `T + 1` extrema `u = cos(lπ/T)` of `T_T`, where it
 //! is sampled (with the common factor `|T_T(u)|`, so is the sum over
@@ -196,11 +199,28 @@ impl Table {
         // (Scratch: the normalised kernels at each node, their
         // coefficients in powers of u per kernel.)
         let mut values = vec![[0.0f64; TERMS]; n];
-        let mut coeffs = vec![[0.0f64; TERMS]; n];
         let (mut psi, mut active) = (vec![0.0; n], vec![0; n]);
         let at = |m: usize, u: f64| ORIGIN + (m as f64 + 0.5 * (1.0 + u)) * width;
+        // A bank exactly on `KernelBank::uniform`'s grid (centres
+        // `−π + 2πi/n`, equal widths) with `M = q·n` repeats every `q`
+        // intervals with the kernel indices shifted by one (`Ψ̂_i(φ + Δ) =
+        // Ψ̂_{i−1}(φ)`): the kernels are fitted and checked on the first
+        // `q` intervals only (the table test checks every interval
+        // against the exact sum). Other banks: every interval.
+        let grid = bank.widths.iter().all(|&h| h == bank.widths[0])
+            && bank
+                .centers
+                .iter()
+                .enumerate()
+                .all(|(i, &c)| c == -PI + TAU * i as f64 / n as f64);
+        let period = if grid && intervals.is_multiple_of(n) {
+            intervals / n
+        } else {
+            intervals
+        };
+        let mut fitted = vec![vec![[0.0f64; TERMS]; n]; period];
         let mut epsilon = 0.0f64;
-        for m in 0..intervals {
+        for (m, coeffs) in fitted.iter_mut().enumerate() {
             for (l, &u) in nodes.iter().enumerate() {
                 psi.fill(0.0);
                 bank.normalized(at(m, u), &mut psi, &mut active);
@@ -231,15 +251,21 @@ impl Table {
                     epsilon.max(sum)
                 };
             }
+        }
+        for m in 0..intervals {
+            // Interval `m = r + s·period` is interval `r` with kernel `i`
+            // there playing kernel `i + s` here (`s = 0` without the grid).
+            let (r, shift) = (m % period, m / period);
             // The DOFs' coefficients, kernel by kernel in index order.
             let base = m * TERMS * stride;
-            for (i, c) in coeffs.iter().enumerate() {
+            for (i, c) in fitted[r].iter().enumerate() {
                 if c.iter().all(|&x| x == 0.0) {
                     continue;
                 }
+                let w = (i + shift) % n;
                 let (wz, wb) = (
-                    &wz[i * stride..(i + 1) * stride],
-                    &wb[i * stride..(i + 1) * stride],
+                    &wz[w * stride..(w + 1) * stride],
+                    &wb[w * stride..(w + 1) * stride],
                 );
                 for (k, &ck) in c.iter().enumerate() {
                     let row = base + k * stride;
