@@ -188,10 +188,12 @@ impl Forcing {
     }
 
     /// [`eval_at`](Self::eval_at) at two states, `(φ, z)` each, into
-    /// `out_a` and `out_b`: the same bits as two calls. The playback on a
-    /// grid the fixed visit serves evaluates both at once (`forcing_pair`:
-    /// their chains of dependent operations overlap); other banks and the
-    /// exact forcing make the two calls.
+    /// `out_a` and `out_b`: the same bits as two calls. With a table and
+    /// more than one block of DOFs, one pass when both fall in one
+    /// interval ([`Table::eval_pair`]); without a table, one block of DOFs
+    /// on a grid the fixed visit serves evaluates both at once
+    /// (`forcing_pair`: their chains of dependent operations overlap);
+    /// otherwise two calls.
     #[inline]
     pub(crate) fn eval_pair(
         &mut self,

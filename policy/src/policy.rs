@@ -31,17 +31,20 @@
 //!    perturbation slow-down `1/(1+α_u‖ỹ−y‖²)` is taken at the tick start);
 //! 2. the forcing term ([`crate::forcing`]) is evaluated at the start,
 //!    middle and end of the tick (the start value is reused from the
-//!    previous tick's end when nothing changed, so a tick costs two kernel
+//!    previous tick's end when nothing changed, so a tick costs two
 //!    evaluations), at kernel phases that follow the start's by the angle
 //!    between the states (a division and a short series instead of an
 //!    `atan2` each; `atan2` again every 1024 ticks and after a reset or a
 //!    change of `k` or `E0`; under [`PhaseCoupling::Paper`] `atan2`
 //!    throughout, see `exact_forcing`);
-//!    (the middle and end together, `Forcing::eval_pair`: for 1–4 DOFs
-//!    per member one interleaved pass, the same bits as two); under time
-//!    scaling from the pattern's forcing table, built here at
-//!    construction (once per policy, shared by a group's warm-ups),
-//!    within 1e-13 of the weight scale of the kernel sum (`forcing::table`);
+//!    (the middle and end together, `Forcing::eval_pair`, the same bits
+//!    as two). Under time scaling they read the pattern's forcing table,
+//!    built here at construction (once per policy, shared by a group's
+//!    warm-ups), within 1e-13 of the weight scale of the kernel sum
+//!    (`forcing::table`; above 4 DOFs per member the middle and end share
+//!    one pass when they fall in one interval); banks too narrow for a
+//!    table, and the literal coupling, sum the kernels (for 1–4 DOFs per
+//!    member both in one interleaved pass);
 //! 3. each DOF's linear equation `ẏ = −λ y + g(t)` is integrated exactly for
 //!    its stiff part `λ = sβ + α_y` with `g` interpolated quadratically
 //!    through the three points ([`crate::etd`]). Under the coupling each
