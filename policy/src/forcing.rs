@@ -65,7 +65,9 @@ impl Forcing {
     /// default bank in a release build, ~5 ms for a bank off the uniform
     /// grid; `None` for banks too narrow for one, which keep the kernel
     /// sum). Not for the real-time path: the policy builds it once, at
-    /// construction.
+    /// construction. Nothing changes the weights afterwards (they are set
+    /// here only; a new pattern means a new policy), so the table stays
+    /// valid for the policy's life.
     ///
     /// With `exact`, the kernel recurrence uses the library `exp`, which
     /// keeps the forcing bit-identical to the one before the branch-free
@@ -663,6 +665,63 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The policy's forcing takes the table on the default bank, and the
+    /// table's values are the kernel sum's to its bound; the exact forcing
+    /// (`PhaseCoupling::Paper`) and a bank too narrow for a table keep
+    /// the kernel sum.
+    #[test]
+    fn the_playback_takes_the_table_where_one_serves() {
+        let pattern = |dofs: usize, bank: crate::KernelBank| crate::Pattern {
+            format_version: crate::FORMAT_VERSION,
+            dof_names: (0..dofs).map(|j| format!("j{j}")).collect(),
+            units: Vec::new(),
+            frequency_hz: 1.0,
+            e0: 0.5,
+            mu: 20.0,
+            beta: 3.0,
+            midpoint: vec![0.0; dofs],
+            weights: (0..dofs)
+                .map(|j| {
+                    (0..bank.len())
+                        .map(|i| {
+                            let w = ((i * 37 + j * 11) % 101) as f64 / 7.0 - 5.0;
+                            [w, 0.5 * w - 1.0]
+                        })
+                        .collect()
+                })
+                .collect(),
+            kernels: bank,
+            initial_position: vec![0.0; dofs],
+            initial_phase: 0.0,
+            method: crate::FitMethod::Batch,
+            report: None,
+        };
+        let default = || crate::KernelBank::uniform(25, crate::DEFAULT_WIDTH).expect("bank");
+        for dofs in [1, 30] {
+            let p = pattern(dofs, default());
+            p.validate().expect("valid pattern");
+            let mut table = Forcing::new(&p, false);
+            assert!(table.table.is_some(), "{dofs} DOF");
+            let mut sum = Forcing::new(&p, false);
+            sum.table = None;
+            assert!(Forcing::new(&p, true).table.is_none());
+            let n = table.stride();
+            let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
+            for step in 0..3000 {
+                let phi = -3.3 + step as f64 * 0.0022;
+                table.eval_at(phi, 0.7, 0.9, &mut a);
+                sum.eval_at(phi, 0.7, 0.9, &mut b);
+                // (Weights ≤ 10 here: the bound is 1e-13·(0.7·10 + 0.9·6).)
+                for (x, y) in a.iter().zip(&b) {
+                    assert!((x - y).abs() < 1.3e-12, "{x} vs {y}");
+                }
+            }
+        }
+        let mut narrow = default();
+        narrow.widths[5] *= 50.0;
+        assert!(Forcing::new(&pattern(1, narrow), false).table.is_none());
     }
 
     #[test]
