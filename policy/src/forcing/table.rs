@@ -61,7 +61,7 @@
 //! gain `1/β`). At the tick bench's 30-DOF pattern (largest `|w_z|` 38,
 //! `|w_b|` 57, `E0 = 0.5`, so `|z| ≤ √(2E0) = 1` on the limit cycle,
 //! `β = 3/s`) the bound is 7.8e-12 rad/s of forcing and 2.6e-12 rad of
-//! position (the sampled `ε` of 4.2e-14 gives 1.1e-12 rad), against
+//! position (the sampled `ε` of 4.1e-14 gives 1.1e-12 rad), against
 //! issue 10's 1e-9 rad; the oracle of `tests/trajectory.rs` moved by
 //! ~1e-14 rad (rounding-sized errors of both signs do not add up
 //! coherently).
@@ -74,7 +74,8 @@
 //! [`MAX_INTERVALS`] intervals, or a table larger than [`MAX_BYTES`] (many
 //! DOFs), is not tabulated: the forcing keeps the kernel sum. The default
 //! bank's table is `200 × 8` rows of `stride` DOFs × 2 (`w_z`, `w_b`):
-//! 26 KiB at 1 DOF, 820 KiB at 30 (the kernel sum's weights are 25 rows).
+//! 100 KiB at 1 DOF (stride 4), 820 KiB at 30 (the kernel sum's weights
+//! are 25 rows: 13 KiB at 30). A tick reads the 8 rows of its interval.
 
 use std::f64::consts::{PI, TAU};
 
@@ -95,7 +96,7 @@ pub(crate) const TABLE_TOL: f64 = 5e-14;
 pub(crate) const BOUND: f64 = 1e-13;
 
 /// Starting intervals per kernel spacing per unit of `hΔ²`: at `TERMS = 8`
-/// the default bank (`hΔ² = 1.637`) needs 8 (sampled `ε` 4.2e-14; 6
+/// the default bank (`hΔ² = 1.637`) needs 8 (sampled `ε` 4.1e-14; 6
 /// gives 4e-13).
 const Q_PER_WIDTH: f64 = 4.8;
 
