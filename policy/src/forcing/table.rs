@@ -35,11 +35,13 @@
 //!
 //! plus rounding: the coefficients' sums (`n` kernels) and the `TERMS`
 //! term evaluation add a few ulp of the same weight scale (~3e-15 of it at
-//! 25 kernels, measured). `ε` is measured at construction on every
-//! interval (on a bank exactly on `KernelBank::uniform`'s grid, with `M`
-//! a multiple of `n`, on the `M/n` intervals of one kernel spacing: the
-//! others repeat them with the kernel indices shifted, and are fitted
-//! from them, which makes the build ~25× cheaper): the interpolation error at Chebyshev nodes is
+//! 25 kernels, measured).
+//!
+//! `ε` is measured at construction on every interval (on a bank exactly
+//! on `KernelBank::uniform`'s grid, with `M` a multiple of `n`, on the
+//! `M/n` intervals of one kernel spacing: the others repeat them with the
+//! kernel indices shifted, and are built from them, which makes the build
+//! ~25× cheaper). The interpolation error at Chebyshev nodes is
 //! `Σ_{k≥T} c_k (T_k(u) − its alias)`, dominated by `c_T T_T(u)`, whose
 //! modulus peaks at the `T + 1` extrema `u = cos(lπ/T)` of `T_T`, where it
 //! is sampled (with the common factor `|T_T(u)|`, so is the sum over
@@ -47,10 +49,12 @@
 //! `ρ`: the normalised kernels are analytic in a strip about half a
 //! spacing wide in the complex phase (the denominator `Σ Ψ` has its
 //! zeros near `Im φ = ±π/(hΔ)` between two kernels, `Δ = 2π/n`), which
-//! for an interval of half-width `π/M` gives `ρ ≈ 4M/(n·hΔ²)`, ≈ 60 at
-//! the default bank (`hΔ² = 1.64`) and `M = 200`. The sampled maximum is
-//! then within a few percent of the true one (a dense sampling, 200 points
-//! per interval, agreed to 1 % in a Python check); the build accepts a
+//! for an interval of half-width `π/M` gives `ρ ≈ 2M/(hΔ) = 4πM/(n·hΔ²)`,
+//! ≈ 60 at the default bank (`hΔ² = 1.64`) and `M = 200`. The sampled
+//! maximum is then within a few percent of the true one (a dense sampling,
+//! 200 points per interval, agreed to 1 % in a Python check; 64 points per
+//! interval over all 200, to 5 % in the unit test, the rest being the
+//! rounding floor of ~2e-15); the build accepts a
 //! table only if the sampled `ε ≤ TABLE_TOL = 5e-14`, and the stated bound
 //! is `BOUND = 1e-13` (`ε` ≤ `BOUND` with a factor 2 for sampling and
 //! rounding), tested against the exact sum at random phases for several
@@ -62,12 +66,13 @@
 //! `|w_b|` 57, `E0 = 0.5`, so `|z| ≤ √(2E0) = 1` on the limit cycle,
 //! `β = 3/s`) the bound is 7.8e-12 rad/s of forcing and 2.6e-12 rad of
 //! position (the sampled `ε` of 4.1e-14 gives 1.1e-12 rad), against
-//! issue 10's 1e-9 rad; the oracle of `tests/trajectory.rs` moved by
-//! ~1e-14 rad (rounding-sized errors of both signs do not add up
-//! coherently).
+//! issue 10's 1e-9 rad; the differences to the oracle of
+//! `tests/trajectory.rs` stayed at their earlier sizes (1e-14 rad in the
+//! ideal and 30-DOF scenarios; `BENCHMARKS.md`): rounding-sized errors of
+//! both signs do not add up coherently.
 //!
 //! # Size
-//! The interpolation error falls as `ρ^−T`, and `ρ` grows with
+//! The interpolation error falls as `ρ^−T`, and `ρ` grows as
 //! `M/(n·hΔ²)`, so the intervals per kernel spacing `q = M/n` start at
 //! `⌈Q_PER_WIDTH · hΔ²⌉` (8 for the default bank) and grow by half until
 //! the sampled `ε` passes. A bank that would need more than
