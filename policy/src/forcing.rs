@@ -61,9 +61,13 @@ pub(crate) struct Forcing {
 
 impl Forcing {
     /// Lays out a validated pattern's weights and, unless `exact`, builds
-    /// its table ([`table`]: a few milliseconds for the default bank at 30
-    /// DOFs; `None` for banks too narrow for one, which keep the kernel
-    /// sum).
+    /// its table ([`table`]: ~0.3 ms at 1 DOF and ~0.5 ms at 30 for the
+    /// default bank in a release build, ~5 ms for a bank off the uniform
+    /// grid; `None` for banks too narrow for one, which keep the kernel
+    /// sum). Not for the real-time path: the policy builds it once, at
+    /// construction. Nothing changes the weights afterwards (they are set
+    /// here only; a new pattern means a new policy), so the table stays
+    /// valid for the policy's life.
     ///
     /// With `exact`, the kernel recurrence uses the library `exp`, which
     /// keeps the forcing bit-identical to the one before the branch-free
@@ -186,10 +190,12 @@ impl Forcing {
     }
 
     /// [`eval_at`](Self::eval_at) at two states, `(φ, z)` each, into
-    /// `out_a` and `out_b`: the same bits as two calls. The playback on a
-    /// grid the fixed visit serves evaluates both at once (`forcing_pair`:
-    /// their chains of dependent operations overlap); other banks and the
-    /// exact forcing make the two calls.
+    /// `out_a` and `out_b`: the same bits as two calls. With a table and
+    /// more than one block of DOFs, one pass when both fall in one
+    /// interval ([`Table::eval_pair`]); without a table, one block of DOFs
+    /// on a grid the fixed visit serves evaluates both at once
+    /// (`forcing_pair`: their chains of dependent operations overlap);
+    /// otherwise two calls.
     #[inline]
     pub(crate) fn eval_pair(
         &mut self,
@@ -201,9 +207,25 @@ impl Forcing {
     ) {
         debug_assert_eq!(out_a.len(), self.stride);
         debug_assert_eq!(out_b.len(), self.stride);
+        // (A table at one block of DOFs: two evaluations, which measured
+        // ~4 ns a tick faster at 1 DOF than the pair.)
+        if let Some(table) = self.table.as_ref().filter(|_| self.stride > LANES) {
+            #[cfg(target_arch = "x86_64")]
+            if self.avx2 {
+                // SAFETY: `avx2` is true only when the CPU reported AVX2 at
+                // construction (`is_x86_feature_detected!`).
+                #[allow(unsafe_code)]
+                unsafe {
+                    table_pair_avx2(table, [a, b], sqrt_e0, [out_a, out_b])
+                };
+                return;
+            }
+            table.eval_pair::<16>([a, b], sqrt_e0, [out_a, out_b]);
+            return;
+        }
         // (Only for one block of DOFs: wider ones list the kernels and
         // sum them throughput-bound, and the pair measured 2–3 % slower
-        // at 30 DOF than two evaluations. A table is two evaluations.)
+        // at 30 DOF than two evaluations.)
         if self.table.is_none() && self.stride == LANES && self.bank.is_uniform() && !self.exact {
             #[cfg(target_arch = "x86_64")]
             if self.avx2 {
@@ -522,6 +544,14 @@ fn table_avx2(table: &Table, phi: f64, z: f64, sqrt_e0: f64, out: &mut [f64]) {
     table.eval::<32>(phi, z, sqrt_e0, out);
 }
 
+/// [`Table::eval_pair`] compiled for AVX2 (4-wide lanes; the same bits as
+/// the SSE2 build).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn table_pair_avx2(table: &Table, states: [(f64, f64); 2], sqrt_e0: f64, outs: [&mut [f64]; 2]) {
+    table.eval_pair::<32>(states, sqrt_e0, outs);
+}
+
 /// [`forcing_pair`] compiled for AVX2 (4-wide lanes, blocks of 32 DOFs;
 /// the same bits as the SSE2 build).
 #[cfg(target_arch = "x86_64")]
@@ -635,6 +665,63 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The policy's forcing takes the table on the default bank, and the
+    /// table's values are the kernel sum's to its bound; the exact forcing
+    /// (`PhaseCoupling::Paper`) and a bank too narrow for a table keep
+    /// the kernel sum.
+    #[test]
+    fn the_playback_takes_the_table_where_one_serves() {
+        let pattern = |dofs: usize, bank: crate::KernelBank| crate::Pattern {
+            format_version: crate::FORMAT_VERSION,
+            dof_names: (0..dofs).map(|j| format!("j{j}")).collect(),
+            units: Vec::new(),
+            frequency_hz: 1.0,
+            e0: 0.5,
+            mu: 20.0,
+            beta: 3.0,
+            midpoint: vec![0.0; dofs],
+            weights: (0..dofs)
+                .map(|j| {
+                    (0..bank.len())
+                        .map(|i| {
+                            let w = ((i * 37 + j * 11) % 101) as f64 / 7.0 - 5.0;
+                            [w, 0.5 * w - 1.0]
+                        })
+                        .collect()
+                })
+                .collect(),
+            kernels: bank,
+            initial_position: vec![0.0; dofs],
+            initial_phase: 0.0,
+            method: crate::FitMethod::Batch,
+            report: None,
+        };
+        let default = || crate::KernelBank::uniform(25, crate::DEFAULT_WIDTH).expect("bank");
+        for dofs in [1, 30] {
+            let p = pattern(dofs, default());
+            p.validate().expect("valid pattern");
+            let mut table = Forcing::new(&p, false);
+            assert!(table.table.is_some(), "{dofs} DOF");
+            let mut sum = Forcing::new(&p, false);
+            sum.table = None;
+            assert!(Forcing::new(&p, true).table.is_none());
+            let n = table.stride();
+            let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
+            for step in 0..3000 {
+                let phi = -3.3 + step as f64 * 0.0022;
+                table.eval_at(phi, 0.7, 0.9, &mut a);
+                sum.eval_at(phi, 0.7, 0.9, &mut b);
+                // (Weights ≤ 10 here: the bound is 1e-13·(0.7·10 + 0.9·6).)
+                for (x, y) in a.iter().zip(&b) {
+                    assert!((x - y).abs() < 1.3e-12, "{x} vs {y}");
+                }
+            }
+        }
+        let mut narrow = default();
+        narrow.widths[5] *= 50.0;
+        assert!(Forcing::new(&pattern(1, narrow), false).table.is_none());
     }
 
     #[test]

@@ -35,8 +35,13 @@
 //!
 //! plus rounding: the coefficients' sums (`n` kernels) and the `TERMS`
 //! term evaluation add a few ulp of the same weight scale (~3e-15 of it at
-//! 25 kernels, measured). `ε` is measured at construction on every
-//! interval: the interpolation error at Chebyshev nodes is
+//! 25 kernels, measured).
+//!
+//! `ε` is measured at construction on every interval (on a bank exactly
+//! on `KernelBank::uniform`'s grid, with `M` a multiple of `n`, on the
+//! `M/n` intervals of one kernel spacing: the others repeat them with the
+//! kernel indices shifted, and are built from them, which makes the build
+//! ~25× cheaper). The interpolation error at Chebyshev nodes is
 //! `Σ_{k≥T} c_k (T_k(u) − its alias)`, dominated by `c_T T_T(u)`, whose
 //! modulus peaks at the `T + 1` extrema `u = cos(lπ/T)` of `T_T`, where it
 //! is sampled (with the common factor `|T_T(u)|`, so is the sum over
@@ -44,10 +49,12 @@
 //! `ρ`: the normalised kernels are analytic in a strip about half a
 //! spacing wide in the complex phase (the denominator `Σ Ψ` has its
 //! zeros near `Im φ = ±π/(hΔ)` between two kernels, `Δ = 2π/n`), which
-//! for an interval of half-width `π/M` gives `ρ ≈ 4M/(n·hΔ²)`, ≈ 60 at
-//! the default bank (`hΔ² = 1.64`) and `M = 200`. The sampled maximum is
-//! then within a few percent of the true one (a dense sampling, 200 points
-//! per interval, agreed to 1 % in a Python check); the build accepts a
+//! for an interval of half-width `π/M` gives `ρ ≈ 2M/(hΔ) = 4πM/(n·hΔ²)`,
+//! ≈ 60 at the default bank (`hΔ² = 1.64`) and `M = 200`. The sampled
+//! maximum is then within a few percent of the true one (a dense sampling,
+//! 200 points per interval, agreed to 1 % in a Python check; 64 points per
+//! interval over all 200, to 5 % in the unit test, the rest being the
+//! rounding floor of ~2e-15); the build accepts a
 //! table only if the sampled `ε ≤ TABLE_TOL = 5e-14`, and the stated bound
 //! is `BOUND = 1e-13` (`ε` ≤ `BOUND` with a factor 2 for sampling and
 //! rounding), tested against the exact sum at random phases for several
@@ -58,20 +65,22 @@
 //! gain `1/β`). At the tick bench's 30-DOF pattern (largest `|w_z|` 38,
 //! `|w_b|` 57, `E0 = 0.5`, so `|z| ≤ √(2E0) = 1` on the limit cycle,
 //! `β = 3/s`) the bound is 7.8e-12 rad/s of forcing and 2.6e-12 rad of
-//! position (the sampled `ε` of 4.2e-14 gives 1.1e-12 rad), against
-//! issue 10's 1e-9 rad; the oracle of `tests/trajectory.rs` moved by
-//! ~1e-14 rad (rounding-sized errors of both signs do not add up
-//! coherently).
+//! position (the sampled `ε` of 4.1e-14 gives 1.1e-12 rad), against
+//! issue 10's 1e-9 rad; the differences to the oracle of
+//! `tests/trajectory.rs` stayed at their earlier sizes (1e-14 rad in the
+//! ideal and 30-DOF scenarios; `BENCHMARKS.md`): rounding-sized errors of
+//! both signs do not add up coherently.
 //!
 //! # Size
-//! The interpolation error falls as `ρ^−T`, and `ρ` grows with
+//! The interpolation error falls as `ρ^−T`, and `ρ` grows as
 //! `M/(n·hΔ²)`, so the intervals per kernel spacing `q = M/n` start at
 //! `⌈Q_PER_WIDTH · hΔ²⌉` (8 for the default bank) and grow by half until
 //! the sampled `ε` passes. A bank that would need more than
 //! [`MAX_INTERVALS`] intervals, or a table larger than [`MAX_BYTES`] (many
 //! DOFs), is not tabulated: the forcing keeps the kernel sum. The default
 //! bank's table is `200 × 8` rows of `stride` DOFs × 2 (`w_z`, `w_b`):
-//! 26 KiB at 1 DOF, 820 KiB at 30 (the kernel sum's weights are 25 rows).
+//! 100 KiB at 1 DOF (stride 4), 820 KiB at 30 (the kernel sum's weights
+//! are 25 rows: 13 KiB at 30). A tick reads the 8 rows of its interval.
 
 use std::f64::consts::{PI, TAU};
 
@@ -92,7 +101,7 @@ pub(crate) const TABLE_TOL: f64 = 5e-14;
 pub(crate) const BOUND: f64 = 1e-13;
 
 /// Starting intervals per kernel spacing per unit of `hΔ²`: at `TERMS = 8`
-/// the default bank (`hΔ² = 1.637`) needs 8 (sampled `ε` 4.2e-14; 6
+/// the default bank (`hΔ² = 1.637`) needs 8 (sampled `ε` 4.1e-14; 6
 /// gives 4e-13).
 const Q_PER_WIDTH: f64 = 4.8;
 
@@ -196,11 +205,28 @@ impl Table {
         // (Scratch: the normalised kernels at each node, their
         // coefficients in powers of u per kernel.)
         let mut values = vec![[0.0f64; TERMS]; n];
-        let mut coeffs = vec![[0.0f64; TERMS]; n];
         let (mut psi, mut active) = (vec![0.0; n], vec![0; n]);
         let at = |m: usize, u: f64| ORIGIN + (m as f64 + 0.5 * (1.0 + u)) * width;
+        // A bank exactly on `KernelBank::uniform`'s grid (centres
+        // `−π + 2πi/n`, equal widths) with `M = q·n` repeats every `q`
+        // intervals with the kernel indices shifted by one (`Ψ̂_i(φ + Δ) =
+        // Ψ̂_{i−1}(φ)`): the kernels are fitted and checked on the first
+        // `q` intervals only (the table test checks every interval
+        // against the exact sum). Other banks: every interval.
+        let grid = bank.widths.iter().all(|&h| h == bank.widths[0])
+            && bank
+                .centers
+                .iter()
+                .enumerate()
+                .all(|(i, &c)| c == -PI + TAU * i as f64 / n as f64);
+        let period = if grid && intervals.is_multiple_of(n) {
+            intervals / n
+        } else {
+            intervals
+        };
+        let mut fitted = vec![vec![[0.0f64; TERMS]; n]; period];
         let mut epsilon = 0.0f64;
-        for m in 0..intervals {
+        for (m, coeffs) in fitted.iter_mut().enumerate() {
             for (l, &u) in nodes.iter().enumerate() {
                 psi.fill(0.0);
                 bank.normalized(at(m, u), &mut psi, &mut active);
@@ -231,15 +257,21 @@ impl Table {
                     epsilon.max(sum)
                 };
             }
+        }
+        for m in 0..intervals {
+            // Interval `m = r + s·period` is interval `r` with kernel `i`
+            // there playing kernel `i + s` here (`s = 0` without the grid).
+            let (r, shift) = (m % period, m / period);
             // The DOFs' coefficients, kernel by kernel in index order.
             let base = m * TERMS * stride;
-            for (i, c) in coeffs.iter().enumerate() {
+            for (i, c) in fitted[r].iter().enumerate() {
                 if c.iter().all(|&x| x == 0.0) {
                     continue;
                 }
+                let w = (i + shift) % n;
                 let (wz, wb) = (
-                    &wz[i * stride..(i + 1) * stride],
-                    &wb[i * stride..(i + 1) * stride],
+                    &wz[w * stride..(w + 1) * stride],
+                    &wb[w * stride..(w + 1) * stride],
                 );
                 for (k, &ck) in c.iter().enumerate() {
                     let row = base + k * stride;
@@ -291,6 +323,19 @@ impl Table {
     #[inline(always)]
     pub(crate) fn eval<const WIDE: usize>(&self, phi: f64, z: f64, sqrt_e0: f64, out: &mut [f64]) {
         let (m, u) = self.locate(phi);
+        self.eval_located::<WIDE>(m, u, z, sqrt_e0, out);
+    }
+
+    /// [`eval`](Self::eval) in interval `m` at local variable `u`.
+    #[inline(always)]
+    fn eval_located<const WIDE: usize>(
+        &self,
+        m: usize,
+        u: f64,
+        z: f64,
+        sqrt_e0: f64,
+        out: &mut [f64],
+    ) {
         let p = powers(u);
         let pz: [f64; TERMS] = std::array::from_fn(|k| z * p[k]);
         let pb: [f64; TERMS] = std::array::from_fn(|k| sqrt_e0 * p[k]);
@@ -314,6 +359,88 @@ impl Table {
         }
         let index: [usize; TERMS] = std::array::from_fn(|k| k * self.stride);
         super::accumulate::<WIDE>(&index, &pz, &pb, a, b, 1.0, out);
+    }
+}
+
+impl Table {
+    /// [`eval`](Self::eval) at two states `(φ, z)` into `outs`, the same
+    /// bits as two calls. When both phases fall in one interval (a tick's
+    /// middle and end, ~0.5 ms apart, mostly do: an interval spans ~5
+    /// ticks of 1 ms at 1 Hz), one pass loads each coefficient once for
+    /// both sums (30 DOFs: 219 → 191 ns a tick, ideal; the policy takes
+    /// two evaluations at one block of DOFs, see `Forcing::eval_pair`).
+    #[inline(always)]
+    pub(crate) fn eval_pair<const WIDE: usize>(
+        &self,
+        states: [(f64, f64); 2],
+        sqrt_e0: f64,
+        outs: [&mut [f64]; 2],
+    ) {
+        let [out_a, out_b] = outs;
+        let (ma, ua) = self.locate(states[0].0);
+        let (mb, ub) = self.locate(states[1].0);
+        if ma != mb {
+            self.eval_located::<WIDE>(ma, ua, states[0].1, sqrt_e0, out_a);
+            self.eval_located::<WIDE>(mb, ub, states[1].1, sqrt_e0, out_b);
+            return;
+        }
+        let (pa, pb) = (powers(ua), powers(ub));
+        let terms = |p: &[f64; TERMS], z: f64| -> [[f64; TERMS]; 2] {
+            [
+                std::array::from_fn(|k| z * p[k]),
+                std::array::from_fn(|k| sqrt_e0 * p[k]),
+            ]
+        };
+        let (ta, tb) = (terms(&pa, states[0].1), terms(&pb, states[1].1));
+        let rows = ma * TERMS * self.stride..(ma + 1) * TERMS * self.stride;
+        let (Some(a), Some(b)) = (self.a.get(rows.clone()), self.b.get(rows)) else {
+            return;
+        };
+        let n = out_a.len().min(out_b.len()).min(self.stride);
+        let mut j = 0;
+        while j + 16 <= n {
+            pair_block::<16>(a, b, self.stride, j, [&ta, &tb], [&mut *out_a, &mut *out_b]);
+            j += 16;
+        }
+        while j + LANES <= n {
+            pair_block::<LANES>(a, b, self.stride, j, [&ta, &tb], [&mut *out_a, &mut *out_b]);
+            j += LANES;
+        }
+    }
+}
+
+/// DOFs `j..j+B` of both sums of [`Table::eval_pair`] from one interval's
+/// rows `a`, `b` (`TERMS` rows of `stride`), with `terms[p] = [z u^k,
+/// √E0 u^k]` of state `p`: per DOF and state `acc += (z u^k)·a_jk +
+/// (√E0 u^k)·b_jk`, terms in order (as `super::accumulate_block`).
+// (`k` indexes the rows and both states' terms alike.)
+#[allow(clippy::needless_range_loop)]
+#[inline(always)]
+fn pair_block<const B: usize>(
+    a: &[f64],
+    b: &[f64],
+    stride: usize,
+    j: usize,
+    terms: [&[[f64; TERMS]; 2]; 2],
+    outs: [&mut [f64]; 2],
+) {
+    let mut acc = [[0.0f64; B]; 2];
+    for k in 0..TERMS {
+        let start = k * stride + j;
+        let (Some(x), Some(y)) = (a.get(start..start + B), b.get(start..start + B)) else {
+            continue;
+        };
+        for p in 0..2 {
+            let (pz, pb) = (terms[p][0][k], terms[p][1][k]);
+            for l in 0..B {
+                acc[p][l] += pz * x[l] + pb * y[l];
+            }
+        }
+    }
+    for (out, acc) in outs.into_iter().zip(acc) {
+        if let Some(o) = out.get_mut(j..j + B) {
+            o.copy_from_slice(&acc);
+        }
     }
 }
 
@@ -603,6 +730,52 @@ mod tests {
             let (ra, rb) = (&table.a[rows.clone()], &table.b[rows]);
             super::super::accumulate::<16>(&index, &pz, &pb, ra, rb, 1.0, &mut b);
             assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()));
+        }
+    }
+
+    /// The fused pair gives the bits of two evaluations (portable and
+    /// AVX2), for phases in one interval and in two.
+    #[test]
+    fn a_table_pair_is_two_evaluations_bit_for_bit() {
+        let mut rng = Lcg(13);
+        let bank = KernelBank::uniform(25, DEFAULT_WIDTH).expect("bank");
+        for stride in [4, 8, 32, 36] {
+            let w = weights(25, stride, stride, 40.0, &mut rng);
+            let table = Table::build(&bank, &w[0], &w[1], stride).expect("table");
+            let mut v = [0, 1, 2, 3].map(|_| vec![0.0; stride]);
+            let (mut same, mut apart) = (0, 0);
+            for _ in 0..4000 {
+                let phi = -7.0 + 14.0 * rng.next();
+                // (Within 0.004 rad: mostly the same interval of 0.031.)
+                let a = (phi, rng.next() - 0.5);
+                let b = (phi + 0.004 * rng.next(), rng.next() - 0.5);
+                if table.locate(a.0).0 == table.locate(b.0).0 {
+                    same += 1;
+                } else {
+                    apart += 1;
+                }
+                for avx2 in [false, true] {
+                    let [pa, pb, ea, eb] = &mut v;
+                    if avx2 {
+                        if !super::super::has_avx2() {
+                            continue;
+                        }
+                        #[allow(unsafe_code)]
+                        // SAFETY: AVX2 was detected above.
+                        unsafe {
+                            super::super::table_pair_avx2(&table, [a, b], 0.9, [pa, pb])
+                        };
+                    } else {
+                        table.eval_pair::<16>([a, b], 0.9, [pa, pb]);
+                    }
+                    table.eval::<16>(a.0, a.1, 0.9, ea);
+                    table.eval::<16>(b.0, b.1, 0.9, eb);
+                    for (x, y) in pa.iter().zip(&*ea).chain(pb.iter().zip(&*eb)) {
+                        assert_eq!(x.to_bits(), y.to_bits(), "stride {stride}");
+                    }
+                }
+            }
+            assert!(same > 1000 && apart > 100, "{same} {apart}");
         }
     }
 
