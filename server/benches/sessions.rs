@@ -148,13 +148,11 @@ async fn run(robots_rt: tokio::runtime::Handle, kind: &str, n: usize, seconds: f
         )
     });
     let cpu_start = common::CpuByRole::read();
-    let measured_from = Instant::now();
     // The second read comes a little before the probe thread ends, so
     // that it still counts.
     let tail = (0.2f64).min(seconds / 2.0);
     tokio::time::sleep(Duration::from_secs_f64(seconds - tail)).await;
     let cpu = common::CpuByRole::read().since(&cpu_start);
-    let wall = measured_from.elapsed().as_secs_f64();
     tokio::time::sleep(Duration::from_secs_f64(tail)).await;
     let probe = tokio::task::spawn_blocking(move || probe.join())
         .await
@@ -243,10 +241,10 @@ async fn run(robots_rt: tokio::runtime::Handle, kind: &str, n: usize, seconds: f
     }
     {
         // Cores = CPU seconds per wall second over the measured window.
-        let daemon = cpu.rt + cpu.daemon_other;
+        let (daemon, wall) = (cpu.rt + cpu.daemon_other, cpu.wall);
         println!(
             "  CPU (cores over the measured {wall:.1} s; the host has {}): daemon {:.2} (RT threads {:.2}, tokio workers and storage {:.2}; {:.3} per session), simulated robots {:.2}, probe {:.2}; the process spent {:.0} % of its CPU time in the kernel",
-            std::thread::available_parallelism().map_or(0, |n| n.get()),
+            cpu.host_cpus,
             daemon / wall,
             cpu.rt / wall,
             cpu.daemon_other / wall,

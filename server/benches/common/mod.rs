@@ -242,12 +242,15 @@ pub(crate) struct CpuByRole {
     user_ticks: u64,
     system_ticks: u64,
     /// The whole host's idle (with iowait) and steal time so far, in
-    /// clock ticks (`/proc/stat`'s `cpu` line). Busy time is derived from
-    /// idle, which the kernel measures exactly on entry and exit; its
-    /// busy fields are sampled at the scheduler tick, which a thread
-    /// waking at 1 kHz for a few µs aliases with.
+    /// clock ticks (`/proc/stat`'s `cpu` line), and its CPU count (the
+    /// `cpuN` lines). Busy time is derived from idle, which the kernel
+    /// accounts at idle entry and exit; its busy fields are sampled at the
+    /// scheduler tick, which a thread waking at 1 kHz for a few µs
+    /// aliases with.
     host_idle_ticks: u64,
     host_steal_ticks: u64,
+    host_cpus: usize,
+    /// When this read was taken (`None` off Linux).
     at: Option<Instant>,
 }
 
@@ -270,6 +273,10 @@ pub(crate) struct CpuSpent {
     /// This process's CPU seconds over the window (every thread,
     /// including any that ended; tick-sampled, so approximate).
     pub process: f64,
+    /// The window: wall seconds between the two reads.
+    pub wall: f64,
+    /// The host's CPUs (`/proc/stat`).
+    pub host_cpus: usize,
 }
 
 impl CpuByRole {
@@ -302,6 +309,13 @@ impl CpuByRole {
         if let Ok(stat) = std::fs::read_to_string("/proc/stat")
             && let Some(line) = stat.lines().find(|l| l.starts_with("cpu "))
         {
+            out.host_cpus = stat
+                .lines()
+                .filter(|l| {
+                    l.strip_prefix("cpu")
+                        .is_some_and(|r| r.starts_with(|c: char| c.is_ascii_digit()))
+                })
+                .count();
             // user nice system idle iowait irq softirq steal ...
             let f: Vec<u64> = line
                 .split_whitespace()
@@ -340,17 +354,17 @@ impl CpuByRole {
         out.kernel_share = system as f64 / (user + system).max(1) as f64;
         let hz = USER_HZ;
         out.process = (user + system) as f64 / hz;
-        let wall = match (earlier.at, self.at) {
+        out.wall = match (earlier.at, self.at) {
             (Some(a), Some(b)) => b.saturating_duration_since(a).as_secs_f64(),
             _ => 0.0,
         };
-        let cpus = std::thread::available_parallelism().map_or(1, |n| n.get()) as f64;
+        out.host_cpus = self.host_cpus;
         out.host_steal = self
             .host_steal_ticks
             .saturating_sub(earlier.host_steal_ticks) as f64
             / hz;
         let idle = self.host_idle_ticks.saturating_sub(earlier.host_idle_ticks) as f64 / hz;
-        out.host_busy = (cpus * wall - idle - out.host_steal).max(0.0);
+        out.host_busy = (self.host_cpus as f64 * out.wall - idle - out.host_steal).max(0.0);
         out
     }
 }
